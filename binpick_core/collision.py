@@ -1,0 +1,248 @@
+"""Allowed-collision matrix and the exact, fast collision checker.
+
+Exactness: every link mesh is wrapped by its convex hull (hull ⊇ mesh), so "hulls apart ⇒ meshes apart".
+The checker tests all active pairs on hulls in one C++ call and re-tests only the pairs whose hulls touch on
+the meshes. Its answers therefore equal a pure mesh check, at close to hull speed.
+
+The allowed-collision matrix (ACM) is computed by sampling as MoveIt's setup assistant does — adjacent
+links, pairs in collision at the default pose, pairs always in collision, pairs never in collision in N random
+configurations — written and read as SRDF ``<disable_collisions link1 link2 reason/>`` and cached on disk
+by the cell hash. Robot-vs-obstacle pairs are only ever disabled when they are *always* in collision:
+"never in N samples" is no proof of safety against the scene.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import BinpickError
+
+
+@dataclass
+class AllowedCollisionMatrix:
+    """Disabled link pairs with the reason (Adjacent, Default, Always, Never, User)."""
+    disabled: dict = field(default_factory=dict)  # frozenset({a, b}) -> reason
+
+    def allowed(self, a: str, b: str) -> bool:
+        return frozenset((a, b)) in self.disabled
+
+    def to_srdf(self, robot_name: str = "robot") -> str:
+        root = ET.Element("robot", name=robot_name)
+        for pair, reason in sorted(self.disabled.items(), key=lambda kv: sorted(kv[0])):
+            a, b = sorted(pair)
+            ET.SubElement(root, "disable_collisions", link1=a, link2=b, reason=reason)
+        ET.indent(root)
+        return ET.tostring(root, encoding="unicode") + "\n"
+
+    @staticmethod
+    def from_srdf(text: str, known_links=None, where: str = "srdf") -> "AllowedCollisionMatrix":
+        try:
+            root = ET.fromstring(text)
+        except ET.ParseError as e:
+            raise BinpickError(f"{where}: not valid XML ({e})") from None
+        acm = AllowedCollisionMatrix()
+        for el in root.iter("disable_collisions"):
+            a, b = el.get("link1"), el.get("link2")
+            if not a or not b:
+                raise BinpickError(f"{where}: <disable_collisions> needs link1 and link2")
+            for n in (a, b):
+                if known_links is not None and n not in known_links:
+                    raise BinpickError(f"{where}: link {n!r} in <disable_collisions> is not in the cell; "
+                                       f"links are {sorted(known_links)}")
+            acm.disabled[frozenset((a, b))] = el.get("reason", "User")
+        return acm
+
+
+def hull_model(mesh_model):
+    """Copy of ``mesh_model`` with every BVH mesh replaced by its convex hull (primitives kept)."""
+    import coal
+    import pinocchio as pin
+    hm = pin.GeometryModel()
+    for go in mesh_model.geometryObjects:
+        g = go.geometry
+        if isinstance(g, coal.BVHModelBase):
+            g.buildConvexHull(True, "Qt")
+            g = g.convex
+            g.computeLocalAABB()
+        hm.addGeometryObject(pin.GeometryObject(go.name, go.parentJoint, go.parentFrame, go.placement, g))
+    return hm
+
+
+def candidate_pairs(cell) -> list[tuple[int, int]]:
+    """Geometry pairs worth testing at all: different links, not both fixed in the world."""
+    n = len(cell.geom_links)
+    return [(i, j) for i in range(n) for j in range(i + 1, n)
+            if cell.geom_links[i] != cell.geom_links[j]
+            and not (i in cell.static_geoms and j in cell.static_geoms)]
+
+
+def _robot_geoms(cell) -> set[int]:
+    obstacle_names = {o.name for o in cell.spec.obstacles} | {s.name for s in cell.spec.bin.shapes()}
+    return {i for i, l in enumerate(cell.geom_links) if l not in obstacle_names}
+
+
+def _adjacent(cell, i, j, robot) -> bool:
+    if i not in robot or j not in robot:
+        return False
+    gi, gj = cell.mesh_model.geometryObjects[i], cell.mesh_model.geometryObjects[j]
+    if gi.parentJoint == gj.parentJoint:  # one rigid body (e.g. wrist_3_link and the tool parts)
+        return True
+    tool = {p.name for p in cell.spec.tool_parts}
+    if cell.geom_links[i] in tool or cell.geom_links[j] in tool:
+        return False
+    parents = cell.model.parents
+    return parents[gi.parentJoint] == gj.parentJoint or parents[gj.parentJoint] == gi.parentJoint
+
+
+def compute_acm(cell, samples: int | None = None, seed: int | None = None) -> AllowedCollisionMatrix:
+    """Sample the ACM the way MoveIt's setup assistant does (on the exact meshes)."""
+    import pinocchio as pin
+    samples = samples or cell.spec.acm_samples
+    seed = cell.spec.acm_seed if seed is None else seed
+    pairs = candidate_pairs(cell)
+    robot = _robot_geoms(cell)
+    acm = AllowedCollisionMatrix()
+    if cell.spec.srdf:
+        if not os.path.isfile(cell.spec.srdf):
+            raise BinpickError(f"cell.robot.srdf: file {cell.spec.srdf!r} does not exist")
+        user = AllowedCollisionMatrix.from_srdf(Path(cell.spec.srdf).read_text(), set(cell.geom_links),
+                                                "cell.robot.srdf")
+        acm.disabled.update(user.disabled)
+
+    def link_pair(i, j):
+        return frozenset((cell.geom_links[i], cell.geom_links[j]))
+
+    for i, j in pairs:
+        if _adjacent(cell, i, j, robot):
+            acm.disabled.setdefault(link_pair(i, j), "Adjacent")
+    gm = cell.mesh_model.copy()
+    gm.removeAllCollisionPairs()
+    todo = [(i, j) for i, j in pairs if link_pair(i, j) not in acm.disabled]
+    for i, j in todo:
+        gm.addCollisionPair(pin.CollisionPair(i, j))
+    gd = pin.GeometryData(gm)
+    data = cell.model.createData()
+
+    def hits(q):
+        pin.computeCollisions(cell.model, data, gm, gd, q, False)
+        return np.fromiter((r.isCollision() for r in gd.collisionResults), bool, len(todo))
+
+    default = hits(pin.neutral(cell.model))
+    rng = np.random.default_rng(seed)
+    count = np.zeros(len(todo), int)
+    for _ in range(samples):
+        count += hits(rng.uniform(cell.lower, cell.upper))
+    for k, (i, j) in enumerate(todo):
+        both_robot = i in robot and j in robot
+        if count[k] == samples:
+            acm.disabled.setdefault(link_pair(i, j), "Always")
+        elif both_robot and default[k]:
+            acm.disabled.setdefault(link_pair(i, j), "Default")
+        elif both_robot and count[k] == 0:
+            acm.disabled.setdefault(link_pair(i, j), "Never")
+    return acm
+
+
+def cache_root(cache_dir=None) -> Path:
+    return Path(cache_dir or os.environ.get("BINPICK_CACHE") or Path.home() / ".cache" / "binpick")
+
+
+def load_or_compute_acm(cell, cache_dir=None) -> AllowedCollisionMatrix:
+    """ACM from ``<cache>/acm_<cell hash>.srdf``, computed and written atomically when missing."""
+    path = cache_root(cache_dir) / f"acm_{cell.hash}.srdf"
+    if path.is_file():
+        try:
+            return AllowedCollisionMatrix.from_srdf(path.read_text(), set(cell.geom_links), str(path))
+        except BinpickError:
+            pass  # a damaged cache is recomputed, not trusted
+    acm = compute_acm(cell)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(acm.to_srdf(cell.spec.name))
+    os.replace(tmp, path)
+    return acm
+
+
+def active_pairs(cell) -> list[tuple[int, int]]:
+    return [(i, j) for i, j in candidate_pairs(cell)
+            if not cell.acm.allowed(cell.geom_links[i], cell.geom_links[j])]
+
+
+def activate_pairs(cell) -> None:
+    """Install the active pairs, in the same order, on both collision models (done once in build_cell)."""
+    import pinocchio as pin
+    pairs = active_pairs(cell)
+    for gm in (cell.mesh_model, cell.hull_model):
+        gm.removeAllCollisionPairs()
+        for i, j in pairs:
+            gm.addCollisionPair(pin.CollisionPair(i, j))
+
+
+class CollisionChecker:
+    """Exact collision and clearance queries for one thread (owns its pinocchio/coal scratch data)."""
+
+    def __init__(self, cell):
+        import pinocchio as pin
+        self._pin = pin
+        self.cell = cell
+        self.model = cell.model
+        self.data = cell.model.createData()
+        self.hull_data = pin.GeometryData(cell.hull_model)
+        self.mesh_data = pin.GeometryData(cell.mesh_model)
+        self.pairs = [(p.first, p.second) for p in cell.mesh_model.collisionPairs]
+        # AABB-tree broad phase over the active pairs: most pairs are far apart at any q.
+        self._hull_bp = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(cell.model, cell.hull_model,
+                                                                              self.hull_data)
+        self._mesh_bp = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(cell.model, cell.mesh_model,
+                                                                              self.mesh_data)
+        self.checks = 0
+
+    def in_collision(self, q) -> bool:
+        """Exact (= pure mesh) answer: hulls first, meshes only when some hulls touch."""
+        pin = self._pin
+        self.checks += 1
+        q = np.asarray(q, dtype=float)
+        if not pin.computeCollisions(self.model, self.data, self._hull_bp, q, True):
+            return False
+        return bool(pin.computeCollisions(self.model, self.data, self._mesh_bp, q, True))
+
+    def _mesh_hits(self, first_only: bool) -> list[int]:
+        """After a hull call at q: all hull pairs, then meshes where hulls touch."""
+        pin = self._pin
+        pin.computeCollisions(self.cell.hull_model, self.hull_data, False)
+        pin.updateGeometryPlacements(self.model, self.data, self.cell.mesh_model, self.mesh_data)
+        out = []
+        for k, r in enumerate(self.hull_data.collisionResults):
+            if r.isCollision() and pin.computeCollision(self.cell.mesh_model, self.mesh_data, k):
+                out.append(k)
+                if first_only:
+                    break
+        return out
+
+    def colliding_pairs(self, q) -> list[tuple[str, str]]:
+        """Link names of every active pair in collision at q (exact)."""
+        pin = self._pin
+        q = np.asarray(q, dtype=float)
+        pin.computeCollisions(self.model, self.data, self.cell.hull_model, self.hull_data, q, False)
+        links = self.cell.geom_links
+        return [(links[self.pairs[k][0]], links[self.pairs[k][1]]) for k in self._mesh_hits(first_only=False)]
+
+    def mesh_in_collision(self, q) -> bool:
+        """Reference: every active pair on the meshes, no hull filter."""
+        return bool(self._pin.computeCollisions(self.model, self.data, self.cell.mesh_model, self.mesh_data,
+                                                np.asarray(q, dtype=float), True))
+
+    def clearance(self, q, exact: bool = False) -> float:
+        """Minimum distance over active pairs [m] (≤ 0 in collision). Hull distances (default) are a lower
+        bound of the mesh distances, so the value is conservative; ``exact=True`` uses the meshes."""
+        pin = self._pin
+        gm, gd = (self.cell.mesh_model, self.mesh_data) if exact else (self.cell.hull_model, self.hull_data)
+        k = pin.computeDistances(self.model, self.data, gm, gd, np.asarray(q, dtype=float))
+        return float(gd.distanceResults[k].min_distance) if len(self.pairs) else float("inf")

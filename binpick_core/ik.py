@@ -1,0 +1,154 @@
+"""Inverse kinematics for TCP poses given in the cell's base frame.
+
+UR arms: every analytic branch from ``ur-analytic-ik`` (up to 8), after checking on random configurations that
+the solver's FK equals pinocchio's between the matching frames (so the URDF's ``base_link`` = Rz(π)·``base``
+offset and the TCP offset are taken care of, and a wrong robot model is detected). Other robots, or
+``robot.ik: numeric``: damped least-squares on pinocchio's FK (seeded; several restarts find several branches).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import BinpickError
+
+_UR_MODELS = ("ur3", "ur3e", "ur5", "ur5e", "ur10", "ur10e", "ur16e")
+
+
+@dataclass(frozen=True)
+class IKResult:
+    branches: tuple  # all solutions inside the joint limits
+    valid: tuple  # those that are also collision-free
+
+    @property
+    def outcome(self) -> str | None:
+        """None when some valid branch exists, else the thesis's failure outcome."""
+        if not self.branches:
+            return "no_ik"
+        if not self.valid:
+            return "goal_in_collision"
+        return None
+
+
+def _wrap_into_limits(q, lower, upper, ref):
+    """Shift each joint by multiples of 2π into [lower, upper], nearest to ``ref``; None if impossible."""
+    out = np.empty_like(q)
+    for j, (v, lo, hi, r) in enumerate(zip(q, lower, upper, ref)):
+        ks = np.arange(np.ceil((lo - v) / (2 * np.pi) - 1e-12), np.floor((hi - v) / (2 * np.pi) + 1e-12) + 1)
+        if ks.size == 0:
+            return None
+        cands = v + 2 * np.pi * ks
+        out[j] = cands[np.argmin(np.abs(cands - r))]
+    return out
+
+
+class IKSolver:
+    """One per thread. ``solve(T)`` -> IKResult for a 4×4 TCP pose in the base frame."""
+
+    def __init__(self, cell, checker=None, method: str | None = None):
+        import pinocchio as pin
+        self._pin = pin
+        self.cell = cell
+        self.checker = checker
+        self.data = cell.model.createData()
+        self._tcp_inv = cell.tcp.inverse()
+        self._ur = None
+        method = method or cell.spec.ik
+        if method in ("auto", "analytic"):
+            self._ur = self._match_ur_model()
+            if self._ur is None and method == "analytic":
+                raise BinpickError("cell.robot.ik: 'analytic' needs a UR arm whose FK matches ur-analytic-ik; "
+                                   "use 'numeric' for this robot")
+        self.method = "analytic" if self._ur else "numeric"
+
+    # -- frames -------------------------------------------------------------------------------------------
+    def _frame(self, name):
+        return self.cell.model.getFrameId(name)
+
+    def tip_pose(self, q) -> np.ndarray:
+        """Tip frame (tool0) in the base frame."""
+        pin = self._pin
+        pin.framesForwardKinematics(self.cell.model, self.data, np.asarray(q, float))
+        return (self.cell.base_pose.inverse() * self.data.oMf[self.cell.tip_frame_id]).homogeneous
+
+    def fk(self, q) -> np.ndarray:
+        """TCP in the base frame (pinocchio)."""
+        return self.tip_pose(q) @ self.cell.tcp.homogeneous
+
+    def _match_ur_model(self):
+        """Find the ur-analytic-ik model and the fixed frame offsets that reproduce pinocchio's FK."""
+        try:
+            import ur_analytic_ik as uik
+        except ImportError:
+            return None
+        if self.cell.nq != 6:
+            return None
+        rng = np.random.default_rng(0)
+        qs = rng.uniform(-np.pi, np.pi, (8, 6))
+        tips = [self.tip_pose(q) for q in qs]
+        for name in _UR_MODELS:
+            mod = getattr(uik, name, None)
+            if mod is None:
+                continue
+            # tip_pose(q) = A · FK_ur(q) with a constant A (base offset, e.g. Rz(π)); tool0 coincides.
+            A = tips[0] @ np.linalg.inv(mod.forward_kinematics(*qs[0]))
+            if all(np.abs(A @ mod.forward_kinematics(*q) - T).max() < 1e-9 for q, T in zip(qs, tips)):
+                return mod, np.linalg.inv(A)
+        return None
+
+    # -- solving ------------------------------------------------------------------------------------------
+    def solve(self, T_tcp, ref=None, check_collision: bool = True) -> IKResult:
+        T_tcp = np.asarray(T_tcp, dtype=float)
+        if T_tcp.shape != (4, 4) or not np.all(np.isfinite(T_tcp)):
+            raise BinpickError(f"grasp pose: expected a finite 4×4 matrix, got shape {T_tcp.shape}")
+        ref = self.cell.scan() if ref is None else np.asarray(ref, float)
+        T_tip = T_tcp @ self._tcp_inv.homogeneous
+        raw = self._analytic(T_tip) if self._ur else self.numeric_all(T_tip, ref)
+        lo, hi = self.cell.lower, self.cell.upper
+        branches = []
+        for q in raw:
+            w = _wrap_into_limits(np.asarray(q, float), lo, hi, ref)
+            if w is not None and not any(np.abs(w - b).max() < 1e-9 for b in branches):
+                branches.append(w)
+        valid = [q for q in branches if not check_collision or self.checker is None
+                 or not self.checker.in_collision(q)]
+        return IKResult(tuple(branches), tuple(valid))
+
+    def _analytic(self, T_tip):
+        mod, A_inv = self._ur
+        sols = mod.inverse_kinematics(np.ascontiguousarray(A_inv @ T_tip))
+        return [s for s in sols if np.all(np.isfinite(s))]
+
+    def numeric(self, T_tip, seed, max_iter: int = 200, tol: float = 1e-10, damping: float = 1e-6):
+        """Damped least squares on the SE(3) log error; returns q or None. ``T_tip`` is the tip frame pose."""
+        pin = self._pin
+        model, data = self.cell.model, self.data
+        target = self.cell.base_pose * pin.SE3(T_tip)
+        q = np.array(seed, dtype=float)
+        fid = self.cell.tip_frame_id
+        for _ in range(max_iter):
+            pin.framesForwardKinematics(model, data, q)
+            err = pin.log6(data.oMf[fid].actInv(target)).vector
+            if np.linalg.norm(err) < tol:
+                return q
+            J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)
+            dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+            q = pin.integrate(model, q, dq)
+        return None
+
+    def numeric_all(self, T_tip, ref, restarts: int = 16, seed: int = 0):
+        """Numeric IK from the reference and seeded random restarts: distinct solutions found."""
+        rng = np.random.default_rng(seed)
+        seeds = [ref] + list(rng.uniform(self.cell.lower, self.cell.upper, (restarts, self.cell.nq)))
+        out = []
+        for s in seeds:
+            q = self.numeric(T_tip, s)
+            if q is not None and not any(np.abs(_angdiff(q, b)).max() < 1e-6 for b in out):
+                out.append(q)
+        return out
+
+
+def _angdiff(a, b):
+    return (np.asarray(a) - np.asarray(b) + np.pi) % (2 * np.pi) - np.pi

@@ -1,0 +1,118 @@
+"""Optimization objectives by name, faithful to OMPL's C++ definitions (ompl/base/objectives/).
+
+The ompl 2.0.1 Python bindings expose PathLength and StateCostIntegral but not MaximizeMinClearance (a
+MinimaxObjective) nor MechanicalWork, so those two are re-implemented here as Python subclasses that OMPL
+calls from C++. Note what OMPL's defaults imply: MechanicalWork's state cost is the constant 1, so its motion
+cost is ``pathLengthWeight · distance``, and StateCostIntegral's state cost is also 1 (a trapezoid integral of 1
+is the segment length): both rank paths exactly as path length does, as they did in the thesis's MoveIt runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+from . import BinpickError
+
+MECHANICAL_WORK_PATH_LENGTH_WEIGHT = 0.00001  # OMPL's default pathLengthWeight
+
+
+def _ob():
+    from ompl import base as ob
+    return ob
+
+
+def _make_classes():
+    ob = _ob()
+
+    class MaximizeMinClearanceObjective(ob.OptimizationObjective):
+        """OMPL MinimaxObjective + MaximizeMinClearanceObjective: a path's cost is its worst (smallest)
+        state clearance, checked at the motion-validation resolution; larger is better."""
+
+        def __init__(self, si):
+            super().__init__(si)
+            self._si = si
+            self.setCostThreshold(ob.Cost(math.inf))
+
+        def stateCost(self, s):
+            return ob.Cost(self._si.getStateValidityChecker().clearance(s))
+
+        def isCostBetterThan(self, c1, c2):
+            return c1.value() > c2.value()
+
+        def identityCost(self):
+            return ob.Cost(math.inf)
+
+        def infiniteCost(self):
+            return ob.Cost(-math.inf)
+
+        def combineCosts(self, c1, c2):
+            return c2 if self.isCostBetterThan(c1, c2) else c1
+
+        def motionCost(self, s1, s2):
+            space = self._si.getStateSpace()
+            worst = self.stateCost(s1)
+            nd = space.validSegmentCount(s1, s2)
+            if nd > 1:
+                test = self._si.allocState()
+                for j in range(1, nd):
+                    space.interpolate(s1, s2, j / nd, test)
+                    c = self.stateCost(test)
+                    if self.isCostBetterThan(worst, c):
+                        worst = c
+            c = self.stateCost(s2)
+            return c if self.isCostBetterThan(worst, c) else worst
+
+    class MechanicalWorkOptimizationObjective(ob.OptimizationObjective):
+        """OMPL MechanicalWorkOptimizationObjective with its default constant state cost."""
+
+        def __init__(self, si, path_length_weight=MECHANICAL_WORK_PATH_LENGTH_WEIGHT):
+            super().__init__(si)
+            self._si = si
+            self.w = path_length_weight
+
+        def stateCost(self, s):
+            return ob.Cost(1.0)
+
+        def motionCost(self, s1, s2):
+            positive = max(self.stateCost(s2).value() - self.stateCost(s1).value(), 0.0)
+            return ob.Cost(positive + self.w * self._si.distance(s1, s2))
+
+    return MaximizeMinClearanceObjective, MechanicalWorkOptimizationObjective
+
+
+_CLASSES = None
+
+
+def _classes():
+    global _CLASSES
+    if _CLASSES is None:
+        _CLASSES = _make_classes()
+    return _CLASSES
+
+
+def _length(si):
+    return _ob().PathLengthOptimizationObjective(si)
+
+
+def _clearance(si):
+    return _classes()[0](si)
+
+
+def _work(si):
+    return _classes()[1](si)
+
+
+def _statecost(si):
+    # MoveIt enables motion-cost interpolation for this objective.
+    return _ob().StateCostIntegralObjective(si, True)
+
+
+OBJECTIVES = {"length": _length, "clearance": _clearance, "work": _work, "statecost": _statecost}
+
+
+def make_objective(name: str, si):
+    try:
+        factory = OBJECTIVES[name]
+    except KeyError:
+        raise BinpickError(f"objective: unknown objective {name!r}; choose one of {sorted(OBJECTIVES)}") from None
+    return factory(si)

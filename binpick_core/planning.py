@@ -1,0 +1,279 @@
+"""Plan to a grasp pose from a scan configuration with OMPL, with the thesis's outcomes (§7.3.5.1).
+
+One :class:`PathPlanner` per worker process: the state space, the validity checker (our exact checker) and
+the IK solver are built once; each attempt gets a fresh SimpleSetup + planner created right after
+``RNG.setSeed(seed)``, so an attempt is replayed exactly from its seed.
+
+Outcomes: ``success``, ``no_ik`` (no IK branch inside the joint limits), ``goal_in_collision`` (branches
+exist, all collide), ``not_found`` (no exact solution within the time limit), ``path_invalid`` (the dense
+re-check of the returned path found a collision) and ``error`` (with the message).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import BinpickError
+from .collision import CollisionChecker
+from .ik import IKSolver
+from .metrics import (execution_time, first_collision, joint_sweep_radii, min_clearance, moveit_waypoint_count,
+                      path_length)
+from .objectives import OBJECTIVES, make_objective
+
+OUTCOMES = ("success", "no_ik", "goal_in_collision", "not_found", "path_invalid", "error")
+
+
+def _og():
+    from ompl import geometric as og
+    return og
+
+
+def _projected(cls, joints=(0, 1)):
+    """KPIECE-family planners: project on (shoulder_pan, shoulder_lift) as the thesis's MoveIt config."""
+    def make(si):
+        from ompl import base as ob
+        p = cls(si)
+        p.setProjectionEvaluator(ob.RealVectorOrthogonalProjectionEvaluator(si.getStateSpace(), list(joints)))
+        return p
+    return make
+
+
+def _plain(name):
+    return lambda si: getattr(_og(), name)(si)
+
+
+PLANNERS = {
+    "RRTConnect": _plain("RRTConnect"),
+    "RRT": _plain("RRT"),
+    "RRTstar": _plain("RRTstar"),
+    "InformedRRTstar": _plain("InformedRRTstar"),
+    "BITstar": _plain("BITstar"),
+    "FMT": _plain("FMT"),
+    "KPIECE1": lambda si: _projected(_og().KPIECE1)(si),
+    "BKPIECE1": lambda si: _projected(_og().BKPIECE1)(si),
+    "LBKPIECE1": lambda si: _projected(_og().LBKPIECE1)(si),
+    "PRM": _plain("PRM"),
+    "PRMstar": _plain("PRMstar"),
+}
+# PRM/PRM* grow their roadmap in a second thread; with a Python validity checker that thread needs the GIL
+# the solving thread holds, and the ompl 2.0.1 bindings do not release it: they deadlock. Refuse clearly.
+UNSUPPORTED = {
+    "PRM": "PRM grows its roadmap in a second C++ thread that deadlocks on the Python validity checker "
+           "(ompl 2.0.1 bindings hold the GIL in solve)",
+    "PRMstar": "PRM* grows its roadmap in a second C++ thread that deadlocks on the Python validity checker "
+               "(ompl 2.0.1 bindings hold the GIL in solve)",
+}
+
+
+def register_planner(name: str, factory) -> None:
+    """Add a planner factory ``si -> ompl planner`` (e.g. the SBL implementation)."""
+    PLANNERS[name] = factory
+
+
+def check_planner(name: str) -> None:
+    if name not in PLANNERS:
+        raise BinpickError(f"planner: unknown planner {name!r}; choose one of {sorted(set(PLANNERS) - set(UNSUPPORTED))}")
+    if name in UNSUPPORTED:
+        raise BinpickError(f"planner: {name} is not usable here: {UNSUPPORTED[name]}; choose another planner")
+
+
+def check_objective(name: str) -> None:
+    if name not in OBJECTIVES:
+        raise BinpickError(f"objective: unknown objective {name!r}; choose one of {sorted(OBJECTIVES)}")
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    time_limit: float = 5.0  # s, the thesis's
+    resolution: float = 0.03  # rad, longest joint-space segment of OMPL's discrete motion validation
+    motion_check_mm: float = 0.0  # > 0: swept-distance motion validation instead (slower, see planning.py)
+    dense_check_mm: float = 5.0  # re-check of the returned path, finer than the motion validation
+    simplify: bool = True  # MoveIt's default
+    min_waypoints: int = 10  # MoveIt's minimum_waypoint_count
+    path_clearance: bool = True  # compute min clearance along the path (hull distances, conservative)
+    keep_path: bool = False  # return the waypoints
+
+    def __post_init__(self):
+        for f, lo in (("time_limit", 0.0), ("resolution", 0.0), ("dense_check_mm", 0.0)):
+            v = getattr(self, f)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > lo):
+                raise BinpickError(f"planning.{f}: must be a positive number, got {v!r}")
+        if int(self.min_waypoints) < 2:
+            raise BinpickError(f"planning.min_waypoints: must be ≥ 2, got {self.min_waypoints}")
+
+
+@dataclass
+class Attempt:
+    outcome: str
+    seed: int
+    n_branches: int = 0
+    n_valid_branches: int = 0
+    planning_time: float = float("nan")  # s, as OMPL measured it
+    simplify_time: float = float("nan")
+    path_length: float = float("nan")  # rad
+    waypoints: int = 0
+    execution_time: float = float("nan")  # s
+    min_clearance: float = float("nan")  # m
+    goal: np.ndarray | None = None  # joint configuration the path ends in
+    path: np.ndarray | None = None  # waypoints (n × nq) when kept
+    message: str = ""
+    collision_at: np.ndarray | None = field(default=None, repr=False)
+
+
+_ORDERS: dict = {}
+
+
+def _bisection_order(n: int):
+    """Interior indices 1..n-1 in bisection order (coarse to fine) like OMPL's DiscreteMotionValidator:
+    a colliding stretch is found after few checks."""
+    if n not in _ORDERS:
+        order, seen, queue = [], set(), [(0, n)]
+        while queue:
+            lo, hi = queue.pop(0)
+            mid = (lo + hi) // 2
+            if lo < mid < hi and mid not in seen:
+                seen.add(mid)
+                order.append(mid)
+                queue += [(lo, mid), (mid, hi)]
+        _ORDERS[n] = order
+    return _ORDERS[n]
+
+
+def _ompl_seed(seed: int) -> int:
+    """OMPL seeds must be positive 32-bit."""
+    return int(seed) % 2147483646 + 1
+
+
+class PathPlanner:
+    """Everything one worker needs to plan; not thread-safe (one per process/thread)."""
+
+    def __init__(self, cell, settings: PlanSettings | None = None):
+        from ompl import base as ob
+        from ompl import util as ou
+        ou.setLogLevel(ou.LogLevel.LOG_NONE)
+        self._ob, self._ou = ob, ou
+        self.cell = cell
+        self.settings = settings or PlanSettings()
+        self.checker = CollisionChecker(cell)
+        self.ik = IKSolver(cell, self.checker)
+        self.radii = joint_sweep_radii(cell)
+        self.vmax = np.full(cell.nq, cell.spec.max_velocity)
+        self.amax = np.full(cell.nq, cell.spec.max_acceleration)
+        n = cell.nq
+        space = ob.RealVectorStateSpace(n)
+        bounds = ob.RealVectorBounds(n)
+        for j in range(n):
+            bounds.setLow(j, float(cell.lower[j]))
+            bounds.setHigh(j, float(cell.upper[j]))
+        space.setBounds(bounds)
+        si = ob.SpaceInformation(space)
+        checker, nq = self.checker, n
+
+        class Validity(ob.StateValidityChecker):
+            def isValid(self, s):
+                return not checker.in_collision(s[0:nq])
+
+            def clearance(self, s):
+                return checker.clearance(s[0:nq])
+
+        radii, step = self.radii, max(self.settings.motion_check_mm, 1e-3) / 1000.0
+
+        class SweptMotionValidator(ob.MotionValidator):
+            """Discrete motion check with a Cartesian guarantee: states are spaced so that no robot point moves
+            more than ``motion_check_mm`` between two checks (joint steps weighted by the sweep radii), instead
+            of a fixed joint-space resolution that lets the far-out tool jump through thin bin walls."""
+
+            def checkMotion(self, s1, s2, *_):
+                a, b = np.asarray(s1[0:nq]), np.asarray(s2[0:nq])
+                if checker.in_collision(b):
+                    return False
+                n = int(np.ceil(float(radii @ np.abs(b - a)) / step))
+                for k in _bisection_order(n):
+                    if checker.in_collision(a + (k / n) * (b - a)):
+                        return False
+                return True
+
+        self._validity = Validity(si)
+        si.setStateValidityChecker(self._validity)
+        si.setStateValidityCheckingResolution(self.settings.resolution / space.getMaximumExtent())
+        if self.settings.motion_check_mm > 0:
+            self._motion = SweptMotionValidator(si)
+            si.setMotionValidator(self._motion)
+        si.setup()
+        self.space, self.si, self.nq = space, si, n
+
+    def _state(self, q):
+        s = self.si.allocState()
+        s[0:self.nq] = [float(x) for x in q]
+        return s
+
+    def plan(self, T_tcp, planner: str = "RRTConnect", objective: str = "length", seed: int = 1,
+             start=None) -> Attempt:
+        """Plan from ``start`` (default: the first scan configuration) to a TCP pose in the base frame."""
+        start = self.cell.scan() if start is None else np.asarray(start, float)
+        try:
+            ik = self.ik.solve(T_tcp, ref=start)
+        except BinpickError:
+            raise
+        except Exception as e:  # a solver failure is an outcome, not a crash of the sweep
+            return Attempt("error", seed, message=f"IK: {e}")
+        if ik.outcome:
+            return Attempt(ik.outcome, seed, len(ik.branches), 0)
+        a = self.plan_to_configurations(ik.valid, planner, objective, seed, start)
+        a.n_branches = len(ik.branches)
+        return a
+
+    def plan_to_configurations(self, goals, planner: str, objective: str, seed: int, start) -> Attempt:
+        check_planner(planner)
+        check_objective(objective)
+        og, ob = _og(), self._ob
+        st = self.settings
+        att = Attempt("error", seed, len(goals), len(goals))
+        try:
+            self._ou.RNG.setSeed(_ompl_seed(seed))
+            ss = og.SimpleSetup(self.si)
+            s0 = self._state(start)
+            ss.setStartState(s0)
+            goal = ob.GoalStates(self.si)
+            goal_states = [self._state(q) for q in goals]
+            for g in goal_states:
+                goal.addState(g)
+            ss.setGoal(goal)
+            obj = make_objective(objective, self.si)
+            ss.setOptimizationObjective(obj)
+            ss.setPlanner(PLANNERS[planner](self.si))
+            ss.solve(float(st.time_limit))
+            att.planning_time = float(ss.getLastPlanComputationTime())
+            if not ss.haveExactSolutionPath():
+                att.outcome = "not_found"
+                return att
+            if st.simplify:  # MoveIt simplifies within the time left of the planning budget
+                ss.simplifySolution(max(float(st.time_limit) - att.planning_time, 0.05))
+                att.simplify_time = float(ss.getLastSimplificationTime())
+            path = ss.getSolutionPath()
+            path.interpolate(moveit_waypoint_count(path.length(), self.space.getMaximumExtent(), st.min_waypoints))
+            Q = np.array([path.getState(i)[0:self.nq] for i in range(path.getStateCount())])
+            del ss, goal, goal_states, s0, obj
+        except BinpickError:
+            raise
+        except Exception as e:
+            att.outcome, att.message = "error", f"{type(e).__name__}: {e}"
+            return att
+        att.goal = Q[-1].copy()
+        att.waypoints = len(Q)
+        att.path_length = path_length(Q)
+        att.execution_time = execution_time(Q, self.vmax, self.amax)
+        if st.keep_path:
+            att.path = Q
+        hit = first_collision(Q, self.checker, self.radii, st.dense_check_mm / 1000.0)
+        if hit is not None:
+            att.outcome, att.collision_at = "path_invalid", hit
+            att.message = "dense re-check: " + ", ".join(f"{a}-{b}" for a, b in self.checker.colliding_pairs(hit))
+            return att
+        if st.path_clearance:
+            att.min_clearance = min_clearance(Q, self.checker)
+        att.outcome = "success"
+        return att
