@@ -1,0 +1,5 @@
+# Join a running Ray cluster (`ray start --head` on one machine, `ray start --address=<head>:6379` on others).
+address: auto
+num_cpus: null
+max_retries: 3
+max_in_flight: null

@@ -1,0 +1,5 @@
+# Local Ray: one worker per core.
+address: null        # null: start Ray here; "auto" or "ray://host:10001": join a running cluster
+num_cpus: null       # null: all cores (local only)
+max_retries: 3       # a failed task (worker crash) is retried this often
+max_in_flight: null  # null: 2 x cluster CPUs (back-pressure)

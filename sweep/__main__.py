@@ -1,0 +1,46 @@
+"""Entry point: ``python -m sweep [hydra overrides]``."""
+
+from __future__ import annotations
+
+import sys
+
+
+def _plain(cfg) -> dict:
+    from omegaconf import OmegaConf
+    d = OmegaConf.to_container(cfg, resolve=True)
+    d.pop("hydra", None)
+    return d
+
+
+def main() -> int:
+    import hydra
+    from omegaconf import DictConfig
+
+    from binpick_core import BinpickError
+
+    status = {"code": 0}
+
+    @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
+    def _run(cfg: DictConfig) -> None:
+        from sweep.run import run_sweep
+        from sweep.spec import SweepSpec
+        try:
+            spec = SweepSpec.from_dict(_plain(cfg))
+            out = run_sweep(spec)
+        except BinpickError as e:
+            print(f"error: {e}", file=sys.stderr)
+            status["code"] = 2
+            return
+        print(out["summary"])
+        print(f"\nmap:     {out['map']}")
+        if out["figures"]:
+            print(f"figures: {len(out['figures'])} in {out['root']}/figures/")
+        print(f"wall time {out['wall_time']:.1f} s for {out['attempts']} attempts "
+              f"({len(out['computed'])} chunks computed)")
+
+    _run()
+    return status["code"]
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""Driver: validate → expand the grid into chunks → skip complete shards → Ray tasks with back-pressure and a
+progress bar → reduce into the map and figures."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from sweep.spec import SweepSpec
+from tasks.shards import run_chunk, shard_complete
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _init_ray(ray_cfg: dict):
+    import ray
+    if ray.is_initialized():
+        return ray
+    address = ray_cfg.get("address")
+    kwargs = dict(include_dashboard=False, log_to_driver=True, configure_logging=False)
+    if address:
+        # Ship our code to the cluster's workers (they may not have this checkout).
+        kwargs["runtime_env"] = {"py_modules": [str(PROJECT_ROOT / m) for m in ("binpick_core", "sweep", "tasks")]}
+        ray.init(address=address, **kwargs)
+    else:
+        ray.init(num_cpus=ray_cfg.get("num_cpus") or os.cpu_count(), **kwargs)
+    return ray
+
+
+def pending_chunks(spec: SweepSpec, resume: bool):
+    chunks = spec.chunks()
+    shard_dir = os.path.join(spec.root, "shards")
+    todo = [c for c in chunks if not (resume and shard_complete(os.path.join(shard_dir, c.relpath), spec, c))]
+    return chunks, todo
+
+
+def execute(spec: SweepSpec, todo, progress: bool = True) -> list[dict]:
+    """Run the chunks on Ray; returns the workers' summaries (chunk, rows, success, node)."""
+    from tqdm import tqdm
+    ray_cfg = spec.raw.get("ray") or {}
+    ray = _init_ray(ray_cfg)
+    remote = ray.remote(run_chunk).options(max_retries=int(ray_cfg.get("max_retries", 3)), retry_exceptions=True,
+                                           num_cpus=1)
+    cpus = int(ray.cluster_resources().get("CPU", 1))
+    max_in_flight = int(ray_cfg.get("max_in_flight") or 2 * cpus)
+    raw_ref = ray.put(spec.raw)
+    queue, pending, done = list(todo), [], []
+    bar = tqdm(total=sum(len(c) for c in todo), unit="plan", disable=not progress, smoothing=0.05,
+               desc=f"sweep {spec.sweep_id} on {cpus} CPUs", file=sys.stderr, dynamic_ncols=True)
+    try:
+        while queue or pending:
+            while queue and len(pending) < max_in_flight:
+                pending.append(remote.remote(raw_ref, queue.pop(0)))
+            ready, pending = ray.wait(pending, num_returns=1)
+            for r in ray.get(ready):
+                done.append(r)
+                bar.update(r["rows"])
+                bar.set_postfix(success=f"{sum(d['success'] for d in done) / max(1, sum(d['rows'] for d in done)):.0%}")
+    finally:
+        bar.close()
+        for ref in pending:  # interrupted: cancel the rest; written shards stay valid for a rerun
+            ray.cancel(ref, force=True)
+    return done
+
+
+def run_sweep(spec: SweepSpec, progress: bool = True) -> dict:
+    from binpick_core.cell import build_cell
+    from results.reduce import reduce_sweep
+
+    t0 = time.time()
+    resume = bool(spec.sweep.get("resume", True))
+    build_cell(spec.cell_spec())  # fail on a bad cell before any work; warms the ACM cache for the workers
+    os.makedirs(spec.root, exist_ok=True)
+    with open(os.path.join(spec.root, "config.json"), "w") as f:
+        json.dump(spec.raw, f, indent=2, sort_keys=True, default=str)
+    chunks, todo = pending_chunks(spec, resume)
+    n_all = sum(len(c) for c in chunks)
+    print(f"sweep {spec.sweep_id}: {len(chunks)} chunks, {n_all} attempts; {len(chunks) - len(todo)} chunks "
+          f"reused, {len(todo)} to compute -> {spec.root}", file=sys.stderr)
+    done = execute(spec, todo, progress) if todo else []
+    t_plan = time.time() - t0
+    out = reduce_sweep(spec)
+    out.update(computed=[d["chunk"] for d in done], nodes=sorted({d["node"] for d in done}),
+               wall_time=time.time() - t0, planning_wall_time=t_plan, attempts=n_all)
+    with open(os.path.join(spec.root, "run.json"), "w") as f:
+        json.dump({"wall_time_s": out["wall_time"], "attempts": n_all, "computed_chunks": len(done),
+                   "reused_chunks": len(chunks) - len(todo), "nodes": out["nodes"]}, f, indent=2)
+    return out

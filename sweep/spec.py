@@ -1,0 +1,197 @@
+"""The resolved sweep as plain data: validation, sweep id, grid expansion into chunks, attempt seeds.
+
+No Hydra here (``sweep/__main__.py`` converts the DictConfig to a plain dict first), so Ray workers and
+tests can import it cheaply.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import os
+from dataclasses import dataclass
+from importlib import metadata
+
+from binpick_core import BinpickError
+from binpick_core.cell import CellSpec
+from binpick_core.grasps import make_grasp_set
+from binpick_core.planning import PlanSettings, check_objective, check_planner
+
+RUNTIME_ONLY = ("ray", "output_root")  # never part of the sweep id
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Chunk:
+    planner: str
+    objective: str
+    region: str
+    rep: int
+    index: int
+    start: int  # grasp ids [start, stop)
+    stop: int
+
+    @property
+    def relpath(self) -> str:
+        return (f"planner={self.planner}/objective={self.objective}/region={self.region}/rep={self.rep}/"
+                f"part-{self.index:05d}.arrow")
+
+    def __len__(self) -> int:
+        return self.stop - self.start
+
+
+def _fail(field: str, msg: str):
+    raise BinpickError(f"{field}: {msg}")
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    raw: dict  # the resolved plain config
+
+    # ---- construction & validation --------------------------------------------------------------------
+    @staticmethod
+    def from_dict(cfg: dict) -> "SweepSpec":
+        cfg = copy.deepcopy(cfg)
+        sw = cfg.get("sweep") or _fail("sweep", "missing section")
+        for key in ("planners", "objectives", "regions"):
+            v = sw.get(key)
+            if not isinstance(v, list) or not v:
+                _fail(f"sweep.{key}", f"give a non-empty list, got {v!r}")
+            if len(set(v)) != len(v):
+                _fail(f"sweep.{key}", f"has duplicates: {v}")
+        for p in sw["planners"]:
+            try:
+                check_planner(p)
+            except BinpickError as e:
+                _fail("sweep.planners", str(e).split(": ", 1)[1])
+        for o in sw["objectives"]:
+            try:
+                check_objective(o)
+            except BinpickError as e:
+                _fail("sweep.objectives", str(e).split(": ", 1)[1])
+        reps = sw.get("repetitions")
+        if not isinstance(reps, int) or isinstance(reps, bool) or reps < 1:
+            _fail("sweep.repetitions", f"must be an integer ≥ 1, got {reps!r}")
+        cs = sw.get("chunk_size")
+        if not isinstance(cs, int) or isinstance(cs, bool) or cs < 1:
+            _fail("sweep.chunk_size", f"must be an integer ≥ 1, got {cs!r}")
+        tl = sw.get("time_limit")
+        if not isinstance(tl, (int, float)) or isinstance(tl, bool) or not math.isfinite(tl) or tl <= 0:
+            _fail("sweep.time_limit", f"must be a positive number of seconds, got {tl!r}")
+        seed = cfg.get("seed")
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            _fail("seed", f"must be an integer ≥ 0, got {seed!r}")
+        regions = cfg.get("regions") or {}
+        overrides = sw.get("region_overrides") or {}
+        for name in list(overrides):
+            if name not in regions:
+                _fail(f"sweep.region_overrides.{name}", f"no such region; regions are {sorted(regions)}")
+        resolved = {}
+        for name in sw["regions"]:
+            if name not in regions:
+                _fail("sweep.regions", f"unknown region {name!r}; define it under regions: or pick one of "
+                      f"{sorted(regions)}")
+            r = copy.deepcopy(regions[name])
+            r.update(overrides.get(name) or {})
+            resolved[name] = r
+        cfg["regions"] = resolved
+        sw.pop("region_overrides", None)
+        w = cfg.get("weights") or {}
+        for k in ("alpha", "beta", "delta"):
+            v = w.get(k)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+                _fail(f"weights.{k}", f"must be a number ≥ 0, got {v!r}")
+        spec = SweepSpec(cfg)
+        spec.plan_settings()  # validates planning.*
+        cell_spec = spec.cell_spec()  # validates cell.*
+        if cfg.get("scan") is not None and cfg["scan"] not in dict(cell_spec.scan_configurations):
+            _fail("scan", f"unknown scan configuration {cfg['scan']!r}; the cell has "
+                  f"{[k for k, _ in cell_spec.scan_configurations]}")
+        for name, r in resolved.items():
+            try:
+                make_grasp_set(r, cell_spec)
+            except BinpickError as e:
+                _fail(f"regions.{name}", str(e))
+        return spec
+
+    # ---- views ----------------------------------------------------------------------------------------
+    @property
+    def sweep(self) -> dict:
+        return self.raw["sweep"]
+
+    def cell_spec(self) -> CellSpec:
+        c = dict(self.raw.get("cell") or {})
+        try:
+            return CellSpec.from_dict(c)
+        except BinpickError as e:
+            msg = str(e)
+            raise BinpickError(msg if msg.startswith("cell") else f"cell.{msg}") from None
+
+    def plan_settings(self) -> PlanSettings:
+        p = dict(self.raw.get("planning") or {})
+        p["time_limit"] = float(self.sweep["time_limit"])
+        p["keep_path"] = bool(self.raw.get("store_waypoints", False))
+        known = set(PlanSettings.__dataclass_fields__)
+        for k in p:
+            if k not in known:
+                _fail(f"planning.{k}", f"unknown setting; known are {sorted(known - {'time_limit', 'keep_path'})}")
+        try:
+            return PlanSettings(**p)
+        except BinpickError as e:
+            msg = str(e)
+            raise BinpickError(msg.replace("planning.time_limit", "sweep.time_limit")) from None
+
+    def grasp_set(self, region: str):
+        return make_grasp_set(self.raw["regions"][region], self.cell_spec())
+
+    @property
+    def output_root(self) -> str:
+        return str(self.raw.get("output_root") or "outputs")
+
+    def identity(self) -> dict:
+        """What the results depend on (not where they are written or which machines compute them)."""
+        ident = {k: v for k, v in self.raw.items() if k not in RUNTIME_ONLY and k != "hydra"}
+        ident = copy.deepcopy(ident)
+        ident["sweep"].pop("resume", None)
+        ident["cell_hash"] = self.cell_spec().content_hash()
+        ident["schema_version"] = SCHEMA_VERSION
+        return ident
+
+    @property
+    def sweep_id(self) -> str:
+        return hashlib.sha256(json.dumps(self.identity(), sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+    @property
+    def root(self) -> str:
+        return os.path.join(self.output_root, self.sweep_id)
+
+    def chunks(self) -> list[Chunk]:
+        out = []
+        cs = self.sweep["chunk_size"]
+        sizes = {r: len(self.grasp_set(r)) for r in self.sweep["regions"]}
+        for p in self.sweep["planners"]:
+            for o in self.sweep["objectives"]:
+                for r in self.sweep["regions"]:
+                    for rep in range(self.sweep["repetitions"]):
+                        n = sizes[r]
+                        for k, s in enumerate(range(0, n, cs)):
+                            out.append(Chunk(p, o, r, rep, k, s, min(s + cs, n)))
+        return out
+
+
+def attempt_seed(seed: int, planner: str, objective: str, region: str, rep: int, grasp_id: int) -> int:
+    """Deterministic per-attempt seed: the same attempt gets the same seed wherever and whenever it runs."""
+    h = hashlib.blake2b(f"{seed}|{planner}|{objective}|{region}|{rep}|{grasp_id}".encode(), digest_size=4)
+    return int.from_bytes(h.digest(), "big")
+
+
+def package_versions() -> dict:
+    out = {}
+    for name in ("ompl", "pin", "coal", "numpy", "pyarrow", "ray", "hydra-core", "ur-analytic-ik", "python-fcl"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return out

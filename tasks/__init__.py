@@ -1,0 +1,1 @@
+"""Ray-side work: plan chunks of test grasps and write Arrow shards."""
