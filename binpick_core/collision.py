@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -196,6 +197,13 @@ class CollisionChecker:
         self.data = cell.model.createData()
         self.hull_data = pin.GeometryData(cell.hull_model)
         self.mesh_data = pin.GeometryData(cell.mesh_model)
+        # pinocchio warm-starts GJK from the previous query's guess: answers within ~1e-5 m of contact then
+        # depend on the query history (hull vs mesh data, replays). Cold starts make every answer a function of q.
+        for gd in (self.hull_data, self.mesh_data):
+            for req in gd.collisionRequests:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", DeprecationWarning)
+                    req.enable_cached_gjk_guess = False
         self.pairs = [(p.first, p.second) for p in cell.mesh_model.collisionPairs]
         # AABB-tree broad phase over the active pairs: most pairs are far apart at any q.
         self._hull_bp = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(cell.model, cell.hull_model,

@@ -4,10 +4,12 @@ defaults:
   - cell: sintef_ur5
   - sweep: default
   - ray: local
-  - optional region: null      # region=bin|voxel_right|voxel_left|workspace selects one region
-  - optional planner: null     # planner=RRTConnect selects one planner
-  - optional objective: null   # objective=clearance selects one objective
+  - region: null      # region=bin|voxel_right|voxel_left|workspace selects one region
+  - planner: null     # planner=RRTConnect selects one planner
+  - objective: null   # objective=clearance selects one objective
   - _self_
+  - override hydra/job_logging: disabled
+  - override hydra/hydra_logging: disabled
 
 seed: 0                        # every attempt's OMPL seed is derived from this and the attempt's keys
 output_root: outputs           # the sweep lands in <output_root>/<sweep id>/

@@ -75,7 +75,7 @@ def merge_overlaps(cols: dict) -> dict:
     gid = np.empty(n, int)
     for i in range(n):
         gid[i] = ids.setdefault((group_key[i], *key[i], int(cols["orientation_id"][i])), len(ids))
-    order = np.lexsort((cols["grasp_id"], -np.asarray(cols["success_count"]), gid))
+    order = np.lexsort((cols["grasp_id"], -np.asarray(cols["success_count"], np.int64), gid))
     first = np.ones(n, bool)
     first[1:] = gid[order][1:] != gid[order][:-1]
     keep = order[first]
@@ -112,6 +112,8 @@ MAP_ORDER = KEYS + ["grasp_id"] + GRASP_COLS + ["reachable", "success_count", "r
 def build_map(attempts: pa.Table, weights: dict) -> pa.Table:
     sat = saturate(attempts)
     cols = {c: sat[c].to_numpy(zero_copy_only=False) for c in sat.column_names}
+    for c in ("success_count", "repetitions"):
+        cols[c] = cols[c].astype(np.int64)
     for m in METRICS:
         cols[m] = pc.fill_null(sat[m].cast(pa.float64()), np.nan).to_numpy(zero_copy_only=False)
     cols = normalize_and_cost(merge_overlaps(cols), weights)

@@ -1,0 +1,341 @@
+"""3-D figure of the cell: robot at a configuration, tool, obstacles, bin, bin grid points and TCP frame.
+
+    python -m results.cell_figure [out.png]        # default docs/cell.png, robot at the first scan configuration
+
+Everything is drawn from the cell's own collision model (what the checker sees): the URDF links are the coal
+BVH meshes (their triangles), tool parts, obstacles and bin walls the box/cylinder primitives, each placed with
+``pin.updateGeometryPlacements`` (``GeometryData.oMg``). All faces go into one depth-sorted
+``Poly3DCollection`` (large faces cut into tiles), because matplotlib orders *separate* collections by one depth
+each, which draws e.g. the table over the robot from some viewpoints.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+
+# name -> (RGB hex, alpha); robot links use ROBOT
+ROBOT = ("#c3cad3", 1.0)
+COLORS = {
+    "ee_link": ("#c3cad3", 1.0),
+    "camera_housing": ("#3b4048", 1.0),
+    "gripper_arm": ("#e8862f", 1.0),
+    "gripper_foot": ("#e8862f", 1.0),
+    "suction_cup": ("#1e1e1e", 1.0),
+    "pedestal": ("#6d727a", 1.0),
+    "kinect_post": ("#a9b0b8", 1.0),
+    "kinect_arm": ("#a9b0b8", 1.0),
+    "table": ("#cfae80", 1.0),
+    "bin_floor": ("#8fb8e3", 1.0),
+    "bin_wall": ("#2f78c4", 0.30),
+}
+GRID_COLOR = "#d62728"
+PATH_COLOR = "#9b30d0"
+LIGHT = np.array([0.35, -0.55, 0.76]) / np.linalg.norm([0.35, -0.55, 0.76])
+TILE = 0.04  # m, largest primitive face tile (for the per-face depth sort)
+
+
+def _rgb(hexcolor):
+    h = hexcolor.lstrip("#")
+    return np.array([int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4)])
+
+
+def _grid_quad(p0, u, v, nu, nv):
+    """Quad p0 + [0,1]u × [0,1]v cut into nu × nv tiles."""
+    out = []
+    for i in range(nu):
+        for j in range(nv):
+            a = p0 + u * (i / nu) + v * (j / nv)
+            du, dv = u / nu, v / nv
+            out.append(np.array([a, a + du, a + du + dv, a + dv]))
+    return out
+
+
+def _box_faces(half):
+    hx, hy, hz = half
+    faces = []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            c = np.zeros(3)
+            c[axis] = sign * half[axis]
+            o1, o2 = [k for k in range(3) if k != axis]
+            u, v = np.zeros(3), np.zeros(3)
+            u[o1], v[o2] = 2 * half[o1], 2 * half[o2]
+            p0 = c - u / 2 - v / 2
+            nu = max(1, int(np.ceil(2 * half[o1] / TILE)))
+            nv = max(1, int(np.ceil(2 * half[o2] / TILE)))
+            faces += _grid_quad(p0, u, v, nu, nv)
+    return faces
+
+
+def _cylinder_faces(radius, half_length, n=40):
+    """Along local z, centred at the origin (coal's convention)."""
+    t = np.linspace(0, 2 * np.pi, n + 1)
+    ring = np.stack([radius * np.cos(t), radius * np.sin(t)], axis=1)
+    nz = max(1, int(np.ceil(2 * half_length / TILE)))
+    zs = np.linspace(-half_length, half_length, nz + 1)
+    faces = []
+    for k in range(n):
+        (x0, y0), (x1, y1) = ring[k], ring[k + 1]
+        for z0, z1 in zip(zs[:-1], zs[1:]):
+            faces.append(np.array([[x0, y0, z0], [x1, y1, z0], [x1, y1, z1], [x0, y0, z1]]))
+    for z in (-half_length, half_length):
+        faces.append(np.column_stack([ring[:-1], np.full(n, z)]))
+    return faces
+
+
+def _mesh_faces(g):
+    V = np.asarray(g.vertices(), float)
+    T = np.array([[t[0], t[1], t[2]] for t in (g.tri_indices(i) for i in range(g.num_tris))], int)
+    return list(V[T])
+
+
+def geometry_faces(geom):
+    """Faces (list of k×3 arrays, local frame) of a coal geometry: BVH mesh, Box, Cylinder or Sphere."""
+    import coal
+    if isinstance(geom, coal.BVHModelBase):
+        return _mesh_faces(geom)
+    if isinstance(geom, coal.Box):
+        return _box_faces(np.asarray(geom.halfSide, float))
+    if isinstance(geom, coal.Cylinder):
+        return _cylinder_faces(float(geom.radius), float(geom.halfLength))
+    if isinstance(geom, coal.Sphere):
+        r = float(geom.radius)
+        faces = []
+        th, ph = np.linspace(0, np.pi, 9), np.linspace(0, 2 * np.pi, 17)
+        for i in range(8):
+            for j in range(16):
+                p = [(th[a], ph[b]) for a, b in ((i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1))]
+                faces.append(np.array([[r * np.sin(a) * np.cos(b), r * np.sin(a) * np.sin(b), r * np.cos(a)]
+                                       for a, b in p]))
+        return faces
+    return []
+
+
+def _color_of(name, robot_link):
+    if robot_link:
+        return ROBOT
+    if name.startswith("bin_wall"):
+        return COLORS["bin_wall"]
+    return COLORS.get(name, ("#8c8c8c", 1.0))
+
+
+def _shade(rgb, normals, ambient=0.42):
+    lam = np.abs(normals @ LIGHT)  # two-sided: back faces are painted over by front faces anyway
+    return np.clip(rgb[None, :] * (ambient + (1 - ambient) * lam)[:, None] + 0.06 * lam[:, None] ** 8, 0, 1)
+
+
+def _inside(p, M, geom, eps=1e-6):
+    """Is world point p inside or on the surface of a box/cylinder placed at M?"""
+    import coal
+    x = M[:3, :3].T @ (p - M[:3, 3])
+    if isinstance(geom, coal.Box):
+        return bool(np.all(np.abs(x) <= np.asarray(geom.halfSide) + eps))
+    if isinstance(geom, coal.Cylinder):
+        return bool(np.hypot(x[0], x[1]) <= geom.radius + eps and abs(x[2]) <= geom.halfLength + eps)
+    return False
+
+
+def _normals(faces):
+    n = np.array([np.cross(f[1] - f[0], f[2] - f[0]) for f in faces])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-15)
+
+
+def scene_faces(cell, q, alpha_scale=1.0, include_static=True, cache=None):
+    """[(faces in the world frame, RGBA per face)] for every geometry object at configuration q."""
+    import pinocchio as pin
+    data = cell.model.createData()
+    gdata = pin.GeometryData(cell.mesh_model)
+    pin.updateGeometryPlacements(cell.model, data, cell.mesh_model, gdata, np.asarray(q, float))
+    tool = {p.name for p in cell.spec.tool_parts}
+    cache = {} if cache is None else cache
+    solids = [(i, gdata.oMg[i].homogeneous, cell.mesh_model.geometryObjects[i].geometry)
+              for i in sorted(cell.static_geoms) if include_static]
+    out = []
+    for i, go in enumerate(cell.mesh_model.geometryObjects):
+        static = i in cell.static_geoms
+        if static and not include_static:
+            continue
+        if i not in cache:
+            cache[i] = geometry_faces(go.geometry)
+        local = cache[i]
+        if not local:
+            continue
+        M = gdata.oMg[i].homogeneous
+        faces = [f @ M[:3, :3].T + M[:3, 3] for f in local]
+        if static:  # faces where two fixed solids touch (bin floor on the table, ...) are hidden: drop them
+            faces = [f for f in faces if not any(j != i and _inside(f.mean(axis=0), Mj, gj) for j, Mj, gj in solids)]
+        link = cell.geom_links[i]
+        robot_link = not static and link not in tool and link != "ee_link"
+        hexc, alpha = _color_of(link, robot_link)
+        rgb = _shade(_rgb(hexc), _normals(faces))
+        rgba = np.column_stack([rgb, np.full(len(faces), alpha * alpha_scale)])
+        out.append((link, faces, rgba))
+    return out
+
+
+def _grid_marker_faces(points, radius=0.0055, n=10):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    disc = np.stack([radius * np.cos(t), radius * np.sin(t), np.zeros(n)], axis=1)
+    return [p + disc for p in points]
+
+
+def _tcp_trace(cell, path, step=0.005):
+    from binpick_core.metrics import dense_states, joint_sweep_radii
+    data = cell.model.createData()
+    B = cell.base_pose.homogeneous
+    pts = [(B @ cell.tcp_pose(q, data))[:3, 3] for q in dense_states(np.asarray(path, float), joint_sweep_radii(cell),
+                                                                     step)]
+    return np.array(pts)
+
+
+def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=26.0, azim=-56.0, dpi=150):
+    """Draw the cell at ``q`` (default: the first scan configuration; with a ``path`` and no q, its start) and
+    write ``out`` (PNG). With ``path`` (n × nq joint waypoints) the TCP trace is drawn and the robot at the path's
+    end as a ghost. Returns ``out``."""
+    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from binpick_core.grasps import make_grasp_set
+
+    del matplotlib  # only the object-oriented Agg API is used: no global pyplot/backend state is touched
+    scan_name = None
+    if q is None:
+        if path is not None:
+            q = np.asarray(path, float)[0]
+        else:
+            scan_name = next(iter(cell.scan_configurations))
+            q = cell.scan(scan_name)
+    q = np.asarray(q, float)
+    B = cell.base_pose.homogeneous  # base frame in the model's world frame (drawing frame)
+
+    cache = {}
+    parts = scene_faces(cell, q, cache=cache)
+    if path is not None:
+        parts += [(n, f, c) for n, f, c in scene_faces(cell, np.asarray(path, float)[-1], alpha_scale=0.22,
+                                                       include_static=False, cache=cache)]
+    gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
+    grid = (B[:3, :3] @ gs.points.xyz.T).T + B[:3, 3]
+    marks = _grid_marker_faces(grid)
+    parts.append(("grid", marks, np.tile(np.r_[_rgb(GRID_COLOR), 1.0], (len(marks), 1))))
+
+    faces = [f for _, fs, _ in parts for f in fs]
+    colors = np.concatenate([c for _, _, c in parts])
+    allv = np.concatenate(faces)
+    lo, hi = allv.min(axis=0), allv.max(axis=0)
+    pad = 0.04 * (hi - lo).max()
+    lo, hi = lo - pad, hi + pad
+
+    fig = Figure(figsize=(10, 9.6), dpi=dpi)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(projection="3d", computed_zorder=False)
+    ax.set_position([0.02, 0.035, 0.96, 0.9])
+    edge = colors.copy()
+    edge[:, 3] = np.where(edge[:, 3] < 1.0, 0.0, 1.0)  # hide tile seams; no edges on see-through faces
+    pc = Poly3DCollection(faces, facecolors=colors, edgecolors=edge, linewidths=0.15, zsort="average")
+    pc.set_zorder(1)
+    ax.add_collection3d(pc)
+
+    # TCP frame (x red, y green, z blue) and the path's TCP trace: drawn on top of the geometry
+    T = B @ cell.tcp_pose(q)
+    L = 0.11
+    for k, col in enumerate(("#e41a1c", "#2ca02c", "#1f5fd6")):
+        a, b = T[:3, 3], T[:3, 3] + L * T[:3, k]
+        ax.plot(*np.stack([a, b]).T, color=col, lw=2.4, zorder=5, solid_capstyle="round")
+        ax.text(*(T[:3, 3] + (L + 0.025) * T[:3, k]), "xyz"[k], color=col, fontsize=8, zorder=6,
+                ha="center", va="center", fontweight="bold")
+    if path is not None:
+        tr = _tcp_trace(cell, path)
+        ax.plot(*tr.T, color=PATH_COLOR, lw=1.8, zorder=4)
+
+    # labels
+    spec = cell.spec
+    box = dict(boxstyle="round,pad=0.2", fc="white", ec="#999999", lw=0.5, alpha=0.85)
+
+    def label(p, text, **kw):
+        p = B[:3, :3] @ np.asarray(p, float) + B[:3, 3]
+        ax.text(*p, text, fontsize=8, zorder=10, bbox=box, **kw)
+
+    obs = {o.name: o for o in spec.obstacles}
+    if "pedestal" in obs:
+        o = obs["pedestal"]
+        label(np.array(o.xyz) + [0.0, -o.dims[0] - 0.02, -0.2], "pedestal", ha="right")
+    if "kinect_post" in obs:
+        o = obs["kinect_post"]
+        label(np.array(o.xyz) + [0.0, -o.dims[1] / 2 - 0.02, o.dims[2] / 2 - 0.35], "Kinect post", ha="right")
+    if "kinect_arm" in obs:
+        o = obs["kinect_arm"]
+        label(np.array(o.xyz) + [0.0, 0.0, 0.07], "Kinect arm", ha="center")
+    if "table" in obs:
+        o = obs["table"]
+        label(np.array(o.xyz) + [o.dims[0] / 2 - 0.08, -o.dims[1] / 2 + 0.05, -0.06], "table", ha="center")
+    if spec.bin.enabled:
+        c = np.array(spec.bin.center)
+        w, l = spec.bin.inner
+        label(c + [w / 2 + 0.03, -l / 2 - 0.05, 0.0], f"bin {w * 100:.0f}×{l * 100:.0f} cm,\n"
+              f"{gs.n_points} grid points", ha="left", va="top")
+    p_tcp = np.linalg.inv(B)[:3, :3] @ (T[:3, 3] - B[:3, 3])
+    label(p_tcp + [0.15, -0.10, 0.25], "camera housing +\nL-shaped suction gripper", ha="left")
+    label(p_tcp + [0.0, 0.05, 0.0], "TCP", ha="left", va="center")
+    M = cell.model.createData()
+    import pinocchio as pin
+    pin.framesForwardKinematics(cell.model, M, q)
+    elbow = M.oMi[3].translation if cell.model.njoints > 3 else M.oMi[-1].translation
+    ax.text(*(elbow + [0.0, 0.0, 0.08]), "UR5", fontsize=9, fontweight="bold", zorder=10, bbox=box, ha="center")
+
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(hi - lo, zoom=1.04)  # equal scaling on all axes
+    ax.view_init(elev=elev, azim=azim)
+    ax.set_proj_type("ortho")
+    ax.set_xlabel("x [m]", labelpad=6)
+    ax.set_ylabel("y [m]", labelpad=6)
+    ax.set_zlabel("z [m]", labelpad=4)
+    ax.tick_params(labelsize=7, pad=1)
+    for a in (ax.xaxis, ax.yaxis, ax.zaxis):
+        a.set_pane_color((0.96, 0.96, 0.97, 1.0))
+        a._axinfo["grid"]["color"] = (0.82, 0.82, 0.84, 1.0)
+        a._axinfo["grid"]["linewidth"] = 0.5
+
+    if title is None:
+        title = f"{spec.name}: UR5 bin-picking cell (our estimate)"
+    qtxt = ", ".join(f"{v:.3f}" for v in q)
+    sub = (f"robot at scan configuration '{scan_name}'" if scan_name else "robot at q") + f" = [{qtxt}] rad"
+    if path is not None:
+        sub += f"; path of {len(path)} waypoints (end pose as ghost)"
+    fig.suptitle(title, fontsize=13, y=0.975)
+    fig.text(0.5, 0.935, sub + f"  —  base frame '{spec.base_frame}', TCP axes x/y/z = red/green/blue",
+             ha="center", fontsize=8, color="#444444")
+    handles = [Patch(fc=ROBOT[0], ec="#888", label="UR5 links (collision meshes)"),
+               Patch(fc=COLORS["camera_housing"][0], label="camera housing"),
+               Patch(fc=COLORS["gripper_arm"][0], label="suction gripper"),
+               Patch(fc=COLORS["pedestal"][0], label="pedestal"),
+               Patch(fc=COLORS["kinect_post"][0], label="Kinect mount"),
+               Patch(fc=COLORS["table"][0], label="table"),
+               Patch(fc=COLORS["bin_wall"][0], alpha=0.6, label="bin"),
+               Patch(fc=GRID_COLOR, label=f"bin grid {gs.points.index[:, 0].max() + 1}×"
+                                           f"{gs.points.index[:, 1].max() + 1}")]
+    fig.legend(handles=handles, loc="upper left", fontsize=8, frameon=True, framealpha=0.9,
+               bbox_to_anchor=(0.03, 0.91), ncol=1)
+    d = os.path.dirname(os.path.abspath(out))
+    os.makedirs(d, exist_ok=True)
+    fig.savefig(out, dpi=dpi, facecolor="white")
+    return out
+
+
+def main(argv=None) -> int:
+    from binpick_core.cell import build_cell
+    argv = sys.argv[1:] if argv is None else argv
+    out = argv[0] if argv else "docs/cell.png"
+    print(render_cell(build_cell(), out=out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,29 @@
+"""Shared fixtures: ONE default cell per test session (the ACM sampling takes a few seconds)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from binpick_core.cell import build_cell
+from binpick_core.collision import CollisionChecker
+
+
+@pytest.fixture(scope="session")
+def cell(tmp_path_factory):
+    return build_cell(cache_dir=tmp_path_factory.mktemp("acm"))
+
+
+@pytest.fixture(scope="session")
+def checker(cell):
+    return CollisionChecker(cell)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
+
+
+def angdiff(a, b):
+    """Elementwise difference wrapped to [-π, π)."""
+    return (np.asarray(a, float) - np.asarray(b, float) + np.pi) % (2 * np.pi) - np.pi

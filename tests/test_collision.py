@@ -1,0 +1,227 @@
+"""The hull-first checker against the pure mesh check, and both against python-fcl (a second library)."""
+
+from __future__ import annotations
+
+import fcl
+import numpy as np
+import pinocchio as pin
+import pytest
+import coal
+
+
+def _configs(cell, checker, n_uniform, n_scan, n_boundary, seed):
+    """Uniform in the limits, near the scan configuration, and pairs straddling the collision boundary."""
+    rng = np.random.default_rng(seed)
+    Q = [rng.uniform(cell.lower, cell.upper, (n_uniform, cell.nq))]
+    scan = cell.scan()
+    near = scan + rng.normal(0.0, 0.35, (n_scan, cell.nq))
+    Q.append(np.clip(near, cell.lower, cell.upper))
+    # bisect between a free and a colliding configuration down to ~1e-4 rad: both sides are near contact
+    out = []
+    while len(out) < n_boundary:
+        a = np.clip(scan + rng.normal(0.0, 0.5, cell.nq), cell.lower, cell.upper)
+        b = rng.uniform(cell.lower, cell.upper)
+        if checker.mesh_in_collision(a) or not checker.mesh_in_collision(b):
+            continue
+        for _ in range(14):
+            m = 0.5 * (a + b)
+            if checker.mesh_in_collision(m):
+                b = m
+            else:
+                a = m
+        out += [a, b]
+    Q.append(np.array(out[:n_boundary]))
+    return np.vstack(Q)
+
+
+def _cold(gd):
+    """Cold-started GJK (as the checker uses) so that answers do not depend on query history."""
+    import warnings
+    for req in gd.collisionRequests:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            req.enable_cached_gjk_guess = False
+    return gd
+
+
+def _hull_in_collision(cell, q, data, gd):
+    return bool(pin.computeCollisions(cell.model, data, cell.hull_model, gd, q, True))
+
+
+def test_hull_first_equals_pure_mesh_on_10000_configurations(cell, checker):
+    Q = _configs(cell, checker, 7000, 2000, 1400, seed=1)
+    assert len(Q) >= 10000
+    fast = np.array([checker.in_collision(q) for q in Q])
+    ref = np.array([checker.mesh_in_collision(q) for q in Q])
+    bad = np.flatnonzero(fast != ref)
+    assert bad.size == 0, f"{bad.size} disagreements, first at q={Q[bad[0]]}: fast={fast[bad[0]]}"
+    # the sample is not trivial: both answers occur often, and hulls touch without meshes touching often,
+    # so the mesh stage of the hull-first checker was really exercised
+    data, gd = cell.model.createData(), _cold(pin.GeometryData(cell.hull_model))
+    hull = np.array([_hull_in_collision(cell, q, data, gd) for q in Q])
+    assert 0.2 < ref.mean() < 0.8
+    assert np.all(hull[ref])  # hull ⊇ mesh
+    assert (hull & ~ref).sum() > 200
+
+
+def test_colliding_pairs_match_per_pair_mesh_results(cell, checker):
+    Q = _configs(cell, checker, 1500, 500, 200, seed=2)
+    gm = cell.mesh_model
+    gd, data = _cold(pin.GeometryData(gm)), cell.model.createData()
+    links = cell.geom_links
+    for q in Q:
+        pin.computeCollisions(cell.model, data, gm, gd, q, False)
+        expect = {(links[p.first], links[p.second])
+                  for p, r in zip(gm.collisionPairs, gd.collisionResults) if r.isCollision()}
+        got = checker.colliding_pairs(q)
+        assert len(got) == len(set(got))
+        assert set(got) == expect, q
+        assert bool(got) == checker.in_collision(q)
+
+
+def test_hull_model_contains_the_meshes(cell):
+    """Every mesh vertex lies inside its convex hull (hull ⊇ mesh is what makes the pre-filter exact)."""
+    for go_m, go_h in zip(cell.mesh_model.geometryObjects, cell.hull_model.geometryObjects):
+        assert go_m.name == go_h.name and go_m.parentJoint == go_h.parentJoint
+        assert np.allclose(go_m.placement.homogeneous, go_h.placement.homogeneous)
+        g = go_m.geometry
+        if not isinstance(g, coal.BVHModelBase):
+            continue
+        h = go_h.geometry
+        assert isinstance(h, coal.ConvexBase)
+        V = np.asarray(g.vertices())
+        P = np.asarray(h.points())
+        # each hull facet plane has every mesh vertex on its inner side
+        c = P.mean(axis=0)
+        for k in range(h.num_polygons):
+            tri = h.polygons(k)
+            a, b, d = (P[tri[i]] for i in range(3))
+            n = np.cross(b - a, d - a)
+            n /= np.linalg.norm(n)
+            if np.dot(n, c - a) > 0:
+                n = -n
+            assert np.max((V - a) @ n) < 1e-9, go_m.name
+    assert [tuple((p.first, p.second)) for p in cell.mesh_model.collisionPairs] == \
+        [tuple((p.first, p.second)) for p in cell.hull_model.collisionPairs]
+
+
+def test_answers_do_not_depend_on_query_history(cell, checker):
+    """Same q, same answer: in any order, and from a fresh checker (seeded replays rely on this)."""
+    from binpick_core.collision import CollisionChecker
+    Q = _configs(cell, checker, 0, 0, 3000, seed=4)  # all within ~1e-4 rad of a contact
+    fwd = np.array([checker.in_collision(q) for q in Q])
+    perm = np.random.default_rng(0).permutation(len(Q))
+    back = np.empty_like(fwd)
+    back[perm] = [checker.in_collision(Q[i]) for i in perm]
+    fresh = CollisionChecker(cell)
+    ref = np.array([fresh.mesh_in_collision(q) for q in Q[::-1]])[::-1]
+    assert np.array_equal(fwd, back)
+    assert np.array_equal(fwd, ref)
+    assert 0.3 < fwd.mean() < 0.7
+
+
+# -- python-fcl cross-check -------------------------------------------------------------------------------
+
+def _fcl_geometry(g):
+    if isinstance(g, coal.BVHModelBase):
+        V = np.asarray(g.vertices(), float)
+        T = np.array([[g.tri_indices(k)[i] for i in range(3)] for k in range(g.num_tris)], dtype=np.int64)
+        m = fcl.BVHModel()
+        m.beginModel(len(V), len(T))
+        m.addSubModel(V, T)
+        m.endModel()
+        return m
+    if isinstance(g, coal.Box):
+        return fcl.Box(*(2.0 * np.asarray(g.halfSide)))
+    if isinstance(g, coal.Cylinder):
+        return fcl.Cylinder(g.radius, 2.0 * g.halfLength)
+    if isinstance(g, coal.Sphere):
+        return fcl.Sphere(g.radius)
+    raise AssertionError(f"no fcl counterpart for {type(g).__name__}")
+
+
+@pytest.fixture(scope="module")
+def fcl_scene(cell):
+    gm = cell.mesh_model
+    objs = [fcl.CollisionObject(_fcl_geometry(go.geometry), fcl.Transform()) for go in gm.geometryObjects]
+    return objs
+
+
+def _place(cell, objs, q, data, gd):
+    pin.updateGeometryPlacements(cell.model, data, cell.mesh_model, gd, q)
+    for o, M in zip(objs, gd.oMg):
+        o.setTransform(fcl.Transform(np.array(M.rotation), np.array(M.translation)))
+
+
+def test_fcl_geometry_matches_coal(cell, fcl_scene):
+    """Sizes agree with the spec, so the two libraries really test the same objects."""
+    by_name = {go.name: i for i, go in enumerate(cell.mesh_model.geometryObjects)}
+    for s in list(cell.spec.tool_parts) + list(cell.spec.obstacles) + cell.spec.bin.shapes():
+        g = cell.mesh_model.geometryObjects[by_name[s.name]].geometry
+        if s.type == "box":
+            assert np.allclose(2 * np.asarray(g.halfSide), s.dims)
+        elif s.type == "cylinder":
+            assert np.isclose(g.radius, s.dims[0]) and np.isclose(2 * g.halfLength, s.dims[1])
+
+
+def test_fcl_agrees_pair_by_pair(cell, checker, fcl_scene):
+    Q = _configs(cell, checker, 800, 300, 200, seed=3)
+    assert len(Q) >= 1000
+    gm = cell.mesh_model
+    data = cell.model.createData()
+    gd = _cold(pin.GeometryData(gm))
+    pairs = [(p.first, p.second) for p in gm.collisionPairs]
+    assert pairs
+    req = fcl.CollisionRequest()
+    mismatches = []
+    n_hit = 0
+    for q in Q:
+        _place(cell, fcl_scene, q, data, gd)
+        pin.computeCollisions(cell.model, data, gm, gd, q, False)
+        any_fcl = False
+        for k, (i, j) in enumerate(pairs):
+            hit = fcl.collide(fcl_scene[i], fcl_scene[j], req, fcl.CollisionResult()) > 0
+            any_fcl |= hit
+            if hit != gd.collisionResults[k].isCollision():
+                mismatches.append((q, cell.geom_links[i], cell.geom_links[j], hit))
+        n_hit += any_fcl
+        if any_fcl != checker.in_collision(q):
+            mismatches.append((q, "any", "any", any_fcl))
+    assert not mismatches, f"{len(mismatches)} fcl/pinocchio disagreements, first: {mismatches[0]}"
+    assert 0.2 * len(Q) < n_hit < 0.8 * len(Q)
+
+
+def test_active_pairs_cover_every_robot_obstacle_pair(cell):
+    """No robot-vs-scene pair is left unchecked (only static-static pairs are skipped)."""
+    obstacles = {o.name for o in cell.spec.obstacles} | {s.name for s in cell.spec.bin.shapes()}
+    active = {frozenset((cell.geom_links[p.first], cell.geom_links[p.second]))
+              for p in cell.mesh_model.collisionPairs}
+    moving = [cell.geom_links[i] for i, go in enumerate(cell.mesh_model.geometryObjects) if go.parentJoint != 0]
+    assert "camera_housing" in moving and "suction_cup" in moving and "forearm_link" in moving
+    for r in moving:
+        for o in obstacles:
+            assert frozenset((r, o)) in active, (r, o)
+
+
+# -- clearance --------------------------------------------------------------------------------------------
+
+def test_clearance_against_fcl_distance(cell, checker, fcl_scene):
+    rng = np.random.default_rng(5)
+    gm = cell.mesh_model
+    data, gd = cell.model.createData(), pin.GeometryData(gm)
+    pairs = [(p.first, p.second) for p in gm.collisionPairs]
+    n = 0
+    while n < 40:
+        q = np.clip(cell.scan() + rng.normal(0, 0.4, cell.nq), cell.lower, cell.upper)
+        if checker.in_collision(q):
+            assert checker.clearance(q) <= 1e-9  # hull distance of a colliding pair
+            continue
+        n += 1
+        _place(cell, fcl_scene, q, data, gd)
+        d_fcl = min(fcl.distance(fcl_scene[i], fcl_scene[j], fcl.DistanceRequest(), fcl.DistanceResult())
+                    for i, j in pairs)
+        exact = checker.clearance(q, exact=True)
+        hull = checker.clearance(q)
+        assert exact > 0
+        assert exact == pytest.approx(d_fcl, abs=2e-5)
+        assert hull <= exact + 1e-9  # hull distances are a lower bound
