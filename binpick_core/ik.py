@@ -32,16 +32,17 @@ class IKResult:
         return None
 
 
-def _wrap_into_limits(q, lower, upper, ref):
-    """Shift each joint by multiples of 2π into [lower, upper], nearest to ``ref``; None if impossible."""
-    out = np.empty_like(q)
-    for j, (v, lo, hi, r) in enumerate(zip(q, lower, upper, ref)):
-        ks = np.arange(np.ceil((lo - v) / (2 * np.pi) - 1e-12), np.floor((hi - v) / (2 * np.pi) + 1e-12) + 1)
-        if ks.size == 0:
-            return None
-        cands = v + 2 * np.pi * ks
-        out[j] = cands[np.argmin(np.abs(cands - r))]
-    return out
+def _wrap_into_limits(Q, lower, upper, ref):
+    """Shift every joint of every row of Q (n × nq) by a multiple of 2π into [lower, upper], choosing the
+    value nearest to ``ref``. Returns the wrapped rows that fit and their row indices."""
+    Q = np.atleast_2d(np.asarray(Q, float))
+    two_pi = 2 * np.pi
+    k = np.round((ref - Q) / two_pi)  # nearest representative to ref ...
+    W = Q + two_pi * k
+    W = np.where(W > upper + 1e-12, W - two_pi, W)  # ... pulled inside the limits when it falls out
+    W = np.where(W < lower - 1e-12, W + two_pi, W)
+    ok = np.all((W >= lower - 1e-12) & (W <= upper + 1e-12), axis=1)
+    return W[ok], np.flatnonzero(ok)
 
 
 class IKSolver:
@@ -106,12 +107,12 @@ class IKSolver:
         ref = self.cell.scan() if ref is None else np.asarray(ref, float)
         T_tip = T_tcp @ self._tcp_inv.homogeneous
         raw = self._analytic(T_tip) if self._ur else self.numeric_all(T_tip, ref)
-        lo, hi = self.cell.lower, self.cell.upper
         branches = []
-        for q in raw:
-            w = _wrap_into_limits(np.asarray(q, float), lo, hi, ref)
-            if w is not None and not any(np.abs(w - b).max() < 1e-9 for b in branches):
-                branches.append(w)
+        if len(raw):
+            wrapped, _ = _wrap_into_limits(np.array(raw), self.cell.lower, self.cell.upper, ref)
+            for w in wrapped:
+                if not any(np.abs(w - b).max() < 1e-9 for b in branches):
+                    branches.append(w)
         valid = [q for q in branches if not check_collision or self.checker is None
                  or not self.checker.in_collision(q)]
         return IKResult(tuple(branches), tuple(valid))

@@ -55,6 +55,7 @@ PLANNERS = {
     "KPIECE1": lambda si: _projected(_og().KPIECE1)(si),
     "BKPIECE1": lambda si: _projected(_og().BKPIECE1)(si),
     "LBKPIECE1": lambda si: _projected(_og().LBKPIECE1)(si),
+    "SBL": lambda si: __import__("binpick_core.sbl", fromlist=["SBL"]).SBL(si),  # ours: not in the bindings
     "PRM": _plain("PRM"),
     "PRMstar": _plain("PRMstar"),
 }
@@ -68,12 +69,17 @@ UNSUPPORTED = {
 }
 
 
+IK_ONLY = "IK"  # pseudo-planner: the thesis's IK map (Alg. 2); success iff a collision-free IK branch exists
+
+
 def register_planner(name: str, factory) -> None:
     """Add a planner factory ``si -> ompl planner`` (e.g. the SBL implementation)."""
     PLANNERS[name] = factory
 
 
 def check_planner(name: str) -> None:
+    if name == IK_ONLY:
+        return
     if name not in PLANNERS:
         raise BinpickError(f"planner: unknown planner {name!r}; choose one of {sorted(set(PLANNERS) - set(UNSUPPORTED))}")
     if name in UNSUPPORTED:
@@ -213,6 +219,8 @@ class PathPlanner:
     def plan(self, T_tcp, planner: str = "RRTConnect", objective: str = "length", seed: int = 1,
              start=None) -> Attempt:
         """Plan from ``start`` (default: the first scan configuration) to a TCP pose in the base frame."""
+        check_planner(planner)  # bad names are bad input for every pose, not only the reachable ones
+        check_objective(objective)
         start = self.cell.scan() if start is None else np.asarray(start, float)
         try:
             ik = self.ik.solve(T_tcp, ref=start)
@@ -220,8 +228,9 @@ class PathPlanner:
             raise
         except Exception as e:  # a solver failure is an outcome, not a crash of the sweep
             return Attempt("error", seed, message=f"IK: {e}")
-        if ik.outcome:
-            return Attempt(ik.outcome, seed, len(ik.branches), 0)
+        if ik.outcome or planner == IK_ONLY:
+            return Attempt(ik.outcome or "success", seed, len(ik.branches), len(ik.valid),
+                           goal=ik.valid[0].copy() if ik.valid else None)
         a = self.plan_to_configurations(ik.valid, planner, objective, seed, start)
         a.n_branches = len(ik.branches)
         return a

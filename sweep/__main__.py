@@ -5,13 +5,6 @@ from __future__ import annotations
 import sys
 
 
-def _plain(cfg) -> dict:
-    from omegaconf import OmegaConf
-    d = OmegaConf.to_container(cfg, resolve=True)
-    d.pop("hydra", None)
-    return d
-
-
 def main() -> int:
     import hydra
     from omegaconf import DictConfig
@@ -22,10 +15,11 @@ def main() -> int:
 
     @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
     def _run(cfg: DictConfig) -> None:
+        from sweep.config import to_plain
         from sweep.run import run_sweep
         from sweep.spec import SweepSpec
         try:
-            spec = SweepSpec.from_dict(_plain(cfg))
+            spec = SweepSpec.from_dict(to_plain(cfg))
             out = run_sweep(spec)
         except BinpickError as e:
             print(f"error: {e}", file=sys.stderr)
