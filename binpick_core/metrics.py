@@ -79,7 +79,9 @@ def joint_sweep_radii(cell) -> np.ndarray:
             continue
         g = go.geometry
         g.computeLocalAABB()
-        radius[go.parentJoint] = max(radius[go.parentJoint], np.linalg.norm(go.placement.translation) + g.aabb_radius)
+        # aabb_radius is measured from the local AABB's centre, which meshes do not have at their origin
+        centre = go.placement.translation + go.placement.rotation @ np.asarray(g.aabb_center)
+        radius[go.parentJoint] = max(radius[go.parentJoint], np.linalg.norm(centre) + g.aabb_radius)
     r = np.zeros(model.nq)
     for j in range(1, model.njoints):
         best = 0.0

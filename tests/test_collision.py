@@ -30,17 +30,18 @@ def _configs(cell, checker, n_uniform, n_scan, n_boundary, seed):
             else:
                 a = m
         out += [a, b]
-    Q.append(np.array(out[:n_boundary]))
+    Q.append(np.array(out[:n_boundary]).reshape(-1, cell.nq))
     return np.vstack(Q)
 
 
-def _cold(gd):
-    """Cold-started GJK (as the checker uses) so that answers do not depend on query history."""
+def _exact(gd):
+    """The checker's narrow-phase settings (cold-started GJK, tight tolerance) on a reference GeometryData."""
     import warnings
     for req in gd.collisionRequests:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             req.enable_cached_gjk_guess = False
+        req.gjk_tolerance = 1e-9
     return gd
 
 
@@ -57,7 +58,7 @@ def test_hull_first_equals_pure_mesh_on_10000_configurations(cell, checker):
     assert bad.size == 0, f"{bad.size} disagreements, first at q={Q[bad[0]]}: fast={fast[bad[0]]}"
     # the sample is not trivial: both answers occur often, and hulls touch without meshes touching often,
     # so the mesh stage of the hull-first checker was really exercised
-    data, gd = cell.model.createData(), _cold(pin.GeometryData(cell.hull_model))
+    data, gd = cell.model.createData(), _exact(pin.GeometryData(cell.hull_model))
     hull = np.array([_hull_in_collision(cell, q, data, gd) for q in Q])
     assert 0.2 < ref.mean() < 0.8
     assert np.all(hull[ref])  # hull ⊇ mesh
@@ -67,7 +68,7 @@ def test_hull_first_equals_pure_mesh_on_10000_configurations(cell, checker):
 def test_colliding_pairs_match_per_pair_mesh_results(cell, checker):
     Q = _configs(cell, checker, 1500, 500, 200, seed=2)
     gm = cell.mesh_model
-    gd, data = _cold(pin.GeometryData(gm)), cell.model.createData()
+    gd, data = _exact(pin.GeometryData(gm)), cell.model.createData()
     links = cell.geom_links
     for q in Q:
         pin.computeCollisions(cell.model, data, gm, gd, q, False)
@@ -164,31 +165,63 @@ def test_fcl_geometry_matches_coal(cell, fcl_scene):
             assert np.isclose(g.radius, s.dims[0]) and np.isclose(2 * g.halfLength, s.dims[1])
 
 
+def _fcl_pair_hits(cell, objs, q, data, gd, pairs):
+    _place(cell, objs, q, data, gd)
+    req = fcl.CollisionRequest()
+    return np.array([fcl.collide(objs[i], objs[j], req, fcl.CollisionResult()) > 0 for i, j in pairs])
+
+
+def _pin_pair_hits(cell, q, data, gd):
+    pin.computeCollisions(cell.model, data, cell.mesh_model, gd, q, False)
+    return np.array([r.isCollision() for r in gd.collisionResults])
+
+
 def test_fcl_agrees_pair_by_pair(cell, checker, fcl_scene):
-    Q = _configs(cell, checker, 800, 300, 200, seed=3)
+    """Uniform and near-scan configurations: python-fcl and the checker give identical answers, pair by pair."""
+    Q = _configs(cell, checker, 900, 300, 0, seed=3)
     assert len(Q) >= 1000
     gm = cell.mesh_model
-    data = cell.model.createData()
-    gd = _cold(pin.GeometryData(gm))
+    data, gd = cell.model.createData(), _exact(pin.GeometryData(gm))
     pairs = [(p.first, p.second) for p in gm.collisionPairs]
-    assert pairs
-    req = fcl.CollisionRequest()
-    mismatches = []
-    n_hit = 0
+    links = cell.geom_links
+    mismatches, n_hit = [], 0
     for q in Q:
-        _place(cell, fcl_scene, q, data, gd)
-        pin.computeCollisions(cell.model, data, gm, gd, q, False)
-        any_fcl = False
-        for k, (i, j) in enumerate(pairs):
-            hit = fcl.collide(fcl_scene[i], fcl_scene[j], req, fcl.CollisionResult()) > 0
-            any_fcl |= hit
-            if hit != gd.collisionResults[k].isCollision():
-                mismatches.append((q, cell.geom_links[i], cell.geom_links[j], hit))
-        n_hit += any_fcl
-        if any_fcl != checker.in_collision(q):
-            mismatches.append((q, "any", "any", any_fcl))
-    assert not mismatches, f"{len(mismatches)} fcl/pinocchio disagreements, first: {mismatches[0]}"
+        f = _fcl_pair_hits(cell, fcl_scene, q, data, gd, pairs)
+        p = _pin_pair_hits(cell, q, data, gd)
+        for k in np.flatnonzero(f != p):
+            mismatches.append((q, links[pairs[k][0]], links[pairs[k][1]], bool(f[k])))
+        got = checker.colliding_pairs(q)
+        assert set(got) == {(links[pairs[k][0]], links[pairs[k][1]]) for k in np.flatnonzero(f)}, q
+        n_hit += f.any()
+        if f.any() != checker.in_collision(q) or f.any() != checker.mesh_in_collision(q):
+            mismatches.append((q, "any", "any", bool(f.any())))
+    assert not mismatches, f"{len(mismatches)} fcl/checker disagreements, first: {mismatches[0]}"
     assert 0.2 * len(Q) < n_hit < 0.8 * len(Q)
+
+
+def test_fcl_agrees_near_contact(cell, checker, fcl_scene):
+    """Configurations within ~1e-4 rad of a contact (penetrations/gaps up to ~0.1 mm): the checker agrees with
+    python-fcl except inside a ±1e-6 m band where the answer is numerically undefined. (Pinocchio's default
+    coal requests missed penetrations of up to 4 mm here.)"""
+    Q = _configs(cell, checker, 0, 0, 1200, seed=8)
+    gm = cell.mesh_model
+    data, gd = cell.model.createData(), _exact(pin.GeometryData(gm))
+    ddata, dgd = cell.model.createData(), pin.GeometryData(gm)
+    pairs = [(p.first, p.second) for p in gm.collisionPairs]
+    n_ambiguous, bad = 0, []
+    for q in Q:
+        f = _fcl_pair_hits(cell, fcl_scene, q, data, gd, pairs)
+        fast = checker.in_collision(q)
+        if f.any() == fast:
+            continue
+        pin.computeDistances(cell.model, ddata, gm, dgd, q)
+        d = np.array([r.min_distance for r in dgd.distanceResults])
+        if np.all(np.abs(d[f]) <= 1e-6) and np.min(d) > -1e-6:
+            n_ambiguous += 1
+        else:
+            bad.append((q, fast, bool(f.any()), float(d.min())))
+    assert not bad, f"{len(bad)} near-contact disagreements with fcl, first: {bad[0]}"
+    assert n_ambiguous <= 3
 
 
 def test_active_pairs_cover_every_robot_obstacle_pair(cell):

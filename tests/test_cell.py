@@ -1,0 +1,205 @@
+"""Cell building: bad input raises BinpickError naming the field; hashes and caches behave."""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from binpick_core import BinpickError
+from binpick_core.cell import DEFAULT_SPEC, CellSpec, build_cell
+
+SMALL = {"acm": {"samples": 200}}
+
+
+def _spec(**over):
+    d = {**SMALL}
+    d.update(over)
+    return d
+
+
+def test_binpick_error_is_value_error():
+    assert issubclass(BinpickError, ValueError)
+
+
+def test_default_cell(cell):
+    assert cell.nq == 6
+    assert cell.joint_names[0] == "shoulder_pan_joint"
+    assert np.allclose(cell.lower, -np.pi) and np.allclose(cell.upper, np.pi)
+    assert np.array_equal(cell.scan(), DEFAULT_SPEC["scan_configurations"]["north"])
+    assert np.array_equal(cell.scan("north"), cell.scan())
+    with pytest.raises(BinpickError, match="south"):
+        cell.scan("south")
+    # at the scan configuration the flange (tool0) looks straight down from ~0.55-0.6 m over the bin centre
+    import pinocchio as pin
+    data = cell.model.createData()
+    pin.framesForwardKinematics(cell.model, data, cell.scan())
+    F = (cell.base_pose.inverse() * data.oMf[cell.tip_frame_id]).homogeneous
+    assert np.allclose(F[:3, 2], [0, 0, -1], atol=1e-3)
+    assert np.allclose(F[:2, 3], cell.spec.bin.center[:2], atol=0.01)
+    assert 0.5 < F[2, 3] - cell.spec.bin.center[2] < 0.65
+    names = [go.name for go in cell.mesh_model.geometryObjects]
+    for s in list(cell.spec.tool_parts) + list(cell.spec.obstacles) + cell.spec.bin.shapes():
+        assert s.name in names
+    assert cell.spec == CellSpec.default()
+    assert CellSpec.from_dict(cell.spec.to_dict()) == cell.spec  # to_dict round trip
+
+
+def test_tcp_pose_against_hand_chain(cell):
+    """tcp_pose = base⁻¹ · tool0 · tcp, with the TCP 0.325 m along tool0's z and 0.06 m along its y."""
+    import pinocchio as pin
+    q = np.array([0.3, -1.1, 0.9, -0.4, 1.2, 0.7])
+    data = cell.model.createData()
+    pin.framesForwardKinematics(cell.model, data, q)
+    tool0 = data.oMf[cell.model.getFrameId("tool0")].homogeneous
+    base = data.oMf[cell.model.getFrameId("base_link")].homogeneous
+    offset = np.eye(4)
+    offset[:3, 3] = [0.0, 0.06, 0.325]
+    assert np.abs(cell.tcp_pose(q) - np.linalg.inv(base) @ tool0 @ offset).max() < 1e-12
+
+
+def test_missing_urdf(tmp_path):
+    path = str(tmp_path / "no_such_robot.urdf")
+    with pytest.raises(BinpickError, match=r"cell\.robot\.urdf") as e:
+        build_cell(_spec(robot={"urdf": path}), cache_dir=tmp_path)
+    assert "no_such_robot.urdf" in str(e.value)
+
+
+def test_malformed_urdf(tmp_path):
+    path = tmp_path / "garbage.urdf"
+    path.write_text("this is <not a robot\x00 at all")
+    with pytest.raises(BinpickError, match=r"cell\.robot\.urdf") as e:
+        build_cell(_spec(robot={"urdf": str(path)}), cache_dir=tmp_path)
+    assert "garbage.urdf" in str(e.value)
+
+
+def test_urdf_without_joints(tmp_path):
+    path = tmp_path / "rock.urdf"
+    path.write_text('<robot name="rock"><link name="base_link"/><link name="tool0"/>'
+                    '<joint name="j" type="fixed"><parent link="base_link"/><child link="tool0"/></joint></robot>')
+    with pytest.raises(BinpickError, match=r"cell\.robot\.urdf"):
+        build_cell(_spec(robot={"urdf": str(path)}), cache_dir=tmp_path)
+
+
+@pytest.mark.parametrize("field", ["tip_frame", "base_frame"])
+def test_unknown_frames(tmp_path, field):
+    with pytest.raises(BinpickError, match=rf"cell\.robot\.{field}") as e:
+        build_cell(_spec(robot={field: "flange_of_doom"}), cache_dir=tmp_path)
+    assert "flange_of_doom" in str(e.value)
+
+
+def test_missing_srdf(tmp_path):
+    with pytest.raises(BinpickError, match=r"cell\.robot\.srdf"):
+        build_cell(_spec(robot={"srdf": str(tmp_path / "nope.srdf")}), cache_dir=tmp_path)
+
+
+def test_srdf_with_unknown_link(tmp_path):
+    srdf = tmp_path / "user.srdf"
+    srdf.write_text('<robot name="r"><disable_collisions link1="forearm_link" link2="hamster"/></robot>')
+    with pytest.raises(BinpickError, match="hamster") as e:
+        build_cell(_spec(robot={"srdf": str(srdf)}), cache_dir=tmp_path)
+    assert "cell.robot.srdf" in str(e.value)
+
+
+def test_user_srdf_pairs_are_disabled(tmp_path):
+    srdf = tmp_path / "user.srdf"
+    srdf.write_text('<robot name="r"><disable_collisions link1="forearm_link" link2="kinect_post" '
+                    'reason="User"/></robot>')
+    c = build_cell(_spec(robot={"srdf": str(srdf)}), cache_dir=tmp_path)
+    assert c.acm.disabled[frozenset(("forearm_link", "kinect_post"))] == "User"
+    active = {frozenset((c.geom_links[p.first], c.geom_links[p.second])) for p in c.mesh_model.collisionPairs}
+    assert frozenset(("forearm_link", "kinect_post")) not in active
+    assert frozenset(("forearm_link", "table")) in active
+
+
+def _table_only_collision(cell, checker):
+    rng = np.random.default_rng(0)
+    for _ in range(20000):
+        q = np.clip(cell.scan() + rng.normal(0, 0.6, cell.nq), cell.lower, cell.upper)
+        hits = checker.colliding_pairs(q)
+        if hits and all("table" in h for h in hits):
+            return q, hits
+    raise AssertionError("no configuration found that only hits the table")
+
+
+def test_scan_configuration_in_collision(cell, checker, tmp_path):
+    q, hits = _table_only_collision(cell, checker)
+    assert checker.mesh_in_collision(q)
+    spec = _spec(scan_configurations={"north": list(cell.scan()), "dive": [float(x) for x in q]})
+    with pytest.raises(BinpickError, match=r"cell\.scan_configurations\.dive") as e:
+        build_cell(spec, cache_dir=tmp_path)
+    assert "collision" in str(e.value) and "table" in str(e.value)
+
+
+def test_scan_configuration_out_of_limits(cell, tmp_path):
+    q = list(cell.scan())
+    q[1] = 3.5
+    with pytest.raises(BinpickError, match=r"cell\.scan_configurations\.high") as e:
+        build_cell(_spec(scan_configurations={"high": q}), cache_dir=tmp_path)
+    assert "shoulder_lift_joint" in str(e.value) and "limits" in str(e.value)
+
+
+def test_scan_configuration_bad_values(tmp_path):
+    with pytest.raises(BinpickError, match=r"cell\.scan_configurations\.short"):
+        build_cell(_spec(scan_configurations={"short": [0.0, 0.0, 0.0]}), cache_dir=tmp_path)
+    with pytest.raises(BinpickError, match=r"cell\.scan_configurations\.nan"):
+        CellSpec.from_dict({"scan_configurations": {"nan": [0, 0, float("nan"), 0, 0, 0]}})
+    with pytest.raises(BinpickError, match=r"cell\.scan_configurations"):
+        CellSpec.from_dict({"scan_configurations": {}})
+
+
+@pytest.mark.parametrize("d, field", [
+    ({"robots": {}}, "cell.robots"),
+    ({"robot": {"ik": "magic"}}, "cell.robot.ik"),
+    ({"robot": {"colour": "red"}}, "cell.robot.colour"),
+    ({"robot": {"max_velocity": 0}}, "cell.robot.max_velocity"),
+    ({"robot": {"max_acceleration": -1}}, "cell.robot.max_acceleration"),
+    ({"robot": {"urdf": 5}}, "cell.robot.urdf"),
+    ({"robot": "ur5"}, "cell.robot"),
+    ({"acm": {"samples": 10}}, "cell.acm.samples"),
+    ({"obstacles": [{"name": "x", "type": "cone", "radius": 1}]}, r"cell.obstacles[0].type"),
+    ({"obstacles": [{"name": "x", "type": "box", "size": [1, 1]}]}, r"cell.obstacles[0].size"),
+    ({"obstacles": [{"name": "x", "type": "box", "size": [1, 0, 1]}]}, r"cell.obstacles[0]"),
+    ({"obstacles": [{"type": "box", "size": [1, 1, 1]}]}, r"cell.obstacles[0].name"),
+    ({"obstacles": [{"name": "x", "type": "cylinder", "radius": 0.1}]}, r"cell.obstacles[0].length"),
+    ({"tool": {"tcp": {"xyz": [0, 0]}}}, "cell.tool.tcp.xyz"),
+    ({"bin": {"inner": [0.2, -0.1]}}, "bin.inner"),
+    ({"bin": {"wall_height": 0}}, "bin.wall_height"),
+    ({"bin": {"center": [0, 0]}}, "bin.center"),
+])
+def test_spec_validation_names_the_field(d, field):
+    with pytest.raises(BinpickError) as e:
+        CellSpec.from_dict(d)
+    assert str(e.value).startswith(field), str(e.value)
+
+
+def test_duplicate_and_clashing_names(tmp_path):
+    box = {"type": "box", "size": [0.1, 0.1, 0.1]}
+    with pytest.raises(BinpickError, match="'table'"):
+        CellSpec.from_dict({"tool": {"parts": [{"name": "table", **box}]}})
+    with pytest.raises(BinpickError, match="wrist_1_link"):
+        build_cell(_spec(obstacles=[{"name": "wrist_1_link", "xyz": [2, 2, 2], **box}]), cache_dir=tmp_path)
+
+
+def test_content_hash_tracks_spec_and_urdf(tmp_path):
+    a = CellSpec.default()
+    assert a.content_hash() == CellSpec.default().content_hash()
+    assert CellSpec.from_dict({"bin": {"yaw": 0.1}}).content_hash() != a.content_hash()
+    urdf = tmp_path / "ur5.urdf"
+    shutil.copy(a.resolved_urdf(), urdf)
+    s1 = CellSpec.from_dict({"robot": {"urdf": str(urdf)}})
+    h1 = s1.content_hash()
+    with open(urdf, "a") as f:
+        f.write("\n<!-- edited -->\n")
+    assert s1.content_hash() != h1
+
+
+def test_acm_cache_file_written(tmp_path):
+    c = build_cell(SMALL, cache_dir=tmp_path)
+    f = tmp_path / f"acm_{c.hash}.srdf"
+    assert f.is_file()
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+    c2 = build_cell(SMALL, cache_dir=tmp_path)  # from the cache
+    assert c2.acm == c.acm and c2.hash == c.hash

@@ -1,0 +1,163 @@
+"""Plan-to-pose: successes re-checked densely on the pure meshes, the failure outcomes, seeded replays."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from binpick_core import BinpickError
+from binpick_core.grasps import DOWN, make_grasp_set
+from binpick_core.metrics import dense_states, execution_time, joint_sweep_radii, path_length
+from binpick_core.planning import OUTCOMES, PathPlanner, PlanSettings
+
+
+@pytest.fixture(scope="module")
+def planner(cell):
+    return PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True))
+
+
+@pytest.fixture(scope="module")
+def grasps(cell):
+    return make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
+
+
+@pytest.fixture(scope="module")
+def reachable(planner, grasps):
+    """A handful of bin grasps spread over the bin that have a collision-free IK branch."""
+    rng = np.random.default_rng(42)
+    out = []
+    for g in rng.permutation(len(grasps)):
+        if planner.ik.solve(grasps.pose(g)).valid:
+            out.append(int(g))
+        if len(out) == 6:
+            break
+    assert len(out) == 6
+    return out
+
+
+def _pose(xyz, R=DOWN):
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = xyz
+    return T
+
+
+def _dist_to_segment(p, a, b):
+    t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + t * (b - a))))
+
+
+def _dense_mesh_collisions(cell, checker, Q):
+    radii = joint_sweep_radii(cell)
+    n = bad = 0
+    for q in dense_states(Q, radii, 0.002):
+        n += 1
+        bad += checker.mesh_in_collision(q)
+    return n, bad
+
+
+def test_successful_paths_are_collision_free(cell, checker, planner, grasps, reachable):
+    n_success = 0
+    for g in reachable:
+        T = grasps.pose(g)
+        a = planner.plan(T, "RRTConnect", "length", seed=g)
+        assert a.outcome in OUTCOMES
+        if a.outcome == "path_invalid":  # the planner's coarse motion check let a collision through
+            assert checker.mesh_in_collision(a.collision_at), a.message
+            Q = a.path
+            assert min(_dist_to_segment(a.collision_at, Q[i], Q[i + 1]) for i in range(len(Q) - 1)) < 1e-9
+            continue
+        if a.outcome != "success":
+            assert a.outcome == "not_found", (g, a.outcome, a.message)
+            continue
+        n_success += 1
+        Q = a.path
+        assert Q is not None and Q.shape == (a.waypoints, cell.nq) and a.waypoints >= 10
+        assert np.allclose(Q[0], cell.scan(), atol=1e-12)
+        assert np.array_equal(Q[-1], a.goal)
+        assert np.abs(cell.tcp_pose(Q[-1]) - T).max() < 1e-9  # ends at the grasp
+        assert np.all(Q >= cell.lower - 1e-12) and np.all(Q <= cell.upper + 1e-12)
+        assert a.path_length == pytest.approx(path_length(Q), rel=1e-12)
+        assert a.execution_time == pytest.approx(execution_time(Q, cell.spec.max_velocity,
+                                                                cell.spec.max_acceleration), rel=1e-12)
+        assert a.n_branches >= a.n_valid_branches >= 1
+        assert a.min_clearance <= min(checker.clearance(q, exact=True) for q in Q) + 1e-9
+        n, bad = _dense_mesh_collisions(cell, checker, Q)
+        assert n > len(Q)
+        assert bad == 0, f"grasp {g}: {bad} of {n} dense states collide"
+    assert n_success >= 4
+
+
+def test_no_ik_far_away(planner):
+    a = planner.plan(_pose([3.0, 0.0, 0.3]), "RRTConnect", "length", seed=1)
+    assert a.outcome == "no_ik" and a.n_branches == 0 and a.path is None
+
+
+def test_goal_in_collision_inside_table(planner, checker):
+    T = _pose([0.45, 0.30, -0.065])  # TCP 2 cm deep in the table top, beside the bin
+    res = planner.ik.solve(T)
+    assert len(res.branches) > 0 and not res.valid
+    for q in res.branches:
+        assert ("suction_cup", "table") in checker.colliding_pairs(q)
+    a = planner.plan(T, "RRTConnect", "length", seed=1)
+    assert a.outcome == "goal_in_collision"
+    assert a.n_branches == len(res.branches) and a.n_valid_branches == 0 and a.path is None
+
+
+def test_seeded_replay_is_identical(cell, planner, grasps, reachable):
+    g = reachable[0]
+    T = grasps.pose(g)
+    a = planner.plan(T, "RRTConnect", "length", seed=77)
+    planner.plan(grasps.pose(reachable[1]), "RRTConnect", "length", seed=5)  # something in between
+    b = planner.plan(T, "RRTConnect", "length", seed=77)
+    fresh = PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True))  # as a replay in a new worker
+    c = fresh.plan(T, "RRTConnect", "length", seed=77)
+    assert a.outcome == b.outcome == c.outcome == "success"
+    assert a.path_length == b.path_length == c.path_length
+    assert np.array_equal(a.path, b.path) and np.array_equal(a.path, c.path)
+    # and the seed matters
+    others = [planner.plan(T, "RRTConnect", "length", seed=s).path_length for s in (78, 79, 80)]
+    assert any(o != a.path_length for o in others)
+
+
+def test_swept_motion_validation_and_python_objective(cell, checker, grasps, reachable):
+    """The swept-distance motion validator and the Python clearance objective inside a C++ planner."""
+    p = PathPlanner(cell, PlanSettings(time_limit=1.0, motion_check_mm=5.0, keep_path=True))
+    a = p.plan(grasps.pose(reachable[2]), "RRTstar", "clearance", seed=3)
+    assert a.outcome == "success", a.message
+    assert _dense_mesh_collisions(cell, checker, a.path)[1] == 0
+
+
+def test_unknown_planner_and_objective(planner, grasps, reachable):
+    T = grasps.pose(reachable[0])
+    with pytest.raises(BinpickError, match="planner") as e:
+        planner.plan(T, "Nope", "length")
+    assert "Nope" in str(e.value)
+    with pytest.raises(BinpickError, match="objective"):
+        planner.plan(T, "RRTConnect", "shortest")
+    with pytest.raises(BinpickError, match="planner: PRM"):
+        planner.plan(T, "PRM", "length")
+
+
+def test_unknown_planner_raises_even_when_the_goal_is_unreachable(planner):
+    """Bad names are bad input whatever the pose: not a silent 'no_ik' row for every unreachable grasp."""
+    far = _pose([3.0, 0.0, 0.3])
+    with pytest.raises(BinpickError, match="planner"):
+        planner.plan(far, "Nope", "length")
+    with pytest.raises(BinpickError, match="objective"):
+        planner.plan(far, "RRTConnect", "shortest")
+
+
+@pytest.mark.parametrize("bad", [0, 0.0, -1.0, float("nan"), float("inf"), "5"])
+def test_non_positive_time_limit(bad):
+    with pytest.raises(BinpickError, match="time_limit"):
+        PlanSettings(time_limit=bad)
+
+
+def test_other_settings_validated():
+    with pytest.raises(BinpickError, match="resolution"):
+        PlanSettings(resolution=0)
+    with pytest.raises(BinpickError, match="dense_check_mm"):
+        PlanSettings(dense_check_mm=-1)
+    with pytest.raises(BinpickError, match="min_waypoints"):
+        PlanSettings(min_waypoints=1)
