@@ -20,6 +20,10 @@ Sections
   4. re-check  every successful path of both runs, independently re-checked with the pure mesh check at 2 mm
                swept-distance spacing (metrics.dense_states with the joint sweep radii).
   5. ik        IKSolver.solve with collision filtering on all 7560 bin poses × all analytic branches.
+
+Times are wall time with this process's CPU time next to them (the same on an otherwise idle core); PASS/MISS is
+judged on CPU time where it is measured, so that other jobs on a shared machine do not decide it. OMPL's own
+planning times are wall time.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import argparse
 import cProfile
 import dataclasses
 import io
+import os
 import pstats
 import sys
 import time
@@ -195,6 +200,24 @@ class Instrument:
         planning.min_clearance = self._min_clearance
 
 
+def code_version() -> str:
+    """git HEAD and a hash of the binpick_core sources as run (the core may have uncommitted edits)."""
+    import hashlib
+    import subprocess
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for f in sorted((root / "binpick_core").glob("*.py")):
+        h.update(f.read_bytes())
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10).stdout.strip() or "?"
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "binpick_core"], capture_output=True,
+                               text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        head, dirty = "?", ""
+    return f"git {head}{' + uncommitted binpick_core edits' if dirty else ''}, binpick_core sha {h.hexdigest()[:12]}"
+
+
 def verdict(ok) -> str:
     return "-" if ok is None else ("PASS" if ok else "MISS")
 
@@ -211,8 +234,10 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", action="store_true", help="also cProfile the instrumented attempts")
     args = ap.parse_args(argv)
 
-    t0 = time.perf_counter()
-    cell = build_cell(cache_dir=args.cache_dir)
+    total = Stopwatch().__enter__()
+    load0 = os.getloadavg()
+    with Stopwatch() as sw:
+        cell = build_cell(cache_dir=args.cache_dir)
     gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
     rng = np.random.default_rng(args.seed)
     n = min(args.grasps, len(gs))
@@ -221,11 +246,14 @@ def main(argv=None) -> int:
     settings = PlanSettings(time_limit=args.time_limit, keep_path=True)
     print(f"binpick core benchmark: cell {cell.spec.name} ({cell.hash}), {len(cell.mesh_model.collisionPairs)} "
           f"active pairs, {len(gs)} bin grasps, {n} sampled (seed {args.seed}), {PLANNER}/{OBJECTIVE}, "
-          f"time limit {args.time_limit:g} s; cell built in {time.perf_counter() - t0:.2f} s")
-    rows = []
+          f"time limit {args.time_limit:g} s; cell built in {sw.wall:.2f} s")
+    print(f"  code: {code_version()}")
+    print(f"  single process; load average at start {load0[0]:.2f} on {os.cpu_count()} cores. Times are wall "
+          f"time, with this process's CPU time next to it (equal when the core is not shared).")
+    rows = []  # (metric, wall value, cpu value, target, verdict)
 
     # 1. checker ------------------------------------------------------------------------------------------------
-    t_sec = time.perf_counter()
+    sec = Stopwatch().__enter__()
     checker = CollisionChecker(cell)
     Qr = rng.uniform(cell.lower, cell.upper, (args.random_configs, cell.nq)).tolist()
     ours_r = us_per_call(checker.in_collision, Qr, 2)
@@ -235,14 +263,13 @@ def main(argv=None) -> int:
     pp_i = PathPlanner(cell, settings)
     k = min(args.instrumented, n)
     prof = cProfile.Profile() if args.profile else None
-    with Instrument(pp_i) as inst:
+    with Instrument(pp_i) as inst, Stopwatch() as sw_i:
         if prof:
             prof.enable()
-        t = time.perf_counter()
         att_i = [pp_i.plan(gs.pose(g), PLANNER, OBJECTIVE, seed=int(g)) for g in ids[:k]]
-        wall_i = time.perf_counter() - t
         if prof:
             prof.disable()
+    wall_i = sw_i.wall
     Qp = inst.configs["plan"]
     sub = [Qp[i] for i in np.random.default_rng(1).choice(len(Qp), min(len(Qp), 40000), replace=False)]
     ours_p = us_per_call(checker.in_collision, sub, 2)
@@ -253,124 +280,137 @@ def main(argv=None) -> int:
     t_plan = sum(a.planning_time for a in att_i if np.isfinite(a.planning_time))
     t_simp = sum(a.simplify_time for a in att_i if np.isfinite(a.simplify_time))
     inloop = (t_plan + t_simp) / max(len(Qp), 1) * 1e6
-    print(f"\n[1] collision checker ({time.perf_counter() - t_sec:.1f} s)")
-    print(f"  uniform random configs: {len(Qr)} ({coll_r:.0%} in collision)   in_collision {ours_r:6.1f} µs   "
-          f"mesh_in_collision {mesh_r:6.1f} µs   ({mesh_r / ours_r:.2f}×)")
+    sec.__exit__()
+
+    def us(p):
+        return f"{p[0]:6.1f} µs (cpu {p[1]:5.1f})"
+
+    print(f"\n[1] collision checker ({sec.wall:.1f} s)")
+    print(f"  uniform random configs: {len(Qr)} ({coll_r:.0%} in collision)")
+    print(f"    in_collision {us(ours_r)}   mesh_in_collision {us(mesh_r)}   mesh/ours {mesh_r[1] / ours_r[1]:.2f}×")
     print(f"  planner's configs: {len(Qp)} checked in planning+simplify of {k} attempts, {len(sub)} re-timed "
           f"({coll_p:.0%} in collision, hulls touch in {hull_hit_p:.0%})")
-    print(f"    in_collision {ours_p:6.1f} µs   mesh_in_collision {mesh_p:6.1f} µs   ({mesh_p / ours_p:.2f}×)   "
-          f"hull broad+narrow phase alone {hull_p:5.1f} µs")
+    print(f"    in_collision {us(ours_p)}   mesh_in_collision {us(mesh_p)}   mesh/ours {mesh_p[1] / ours_p[1]:.2f}×")
+    print(f"    hull stage alone (broad phase + hull narrow phase) {us(hull_p)}")
     print(f"    in-loop: (OMPL planning {t_plan:.2f} s + simplify {t_simp:.2f} s) / {len(Qp)} checks = "
-          f"{inloop:.1f} µs per check (incl. OMPL and the Python callback)")
+          f"{inloop:.1f} µs per check (wall; incl. OMPL and the Python callback)")
     n_ik, n_re = len(inst.configs["ik"]), len(inst.configs["recheck"])
     other = wall_i - t_plan - t_simp - inst.time["ik"] - inst.time["recheck"] - inst.time["clearance"]
-    print(f"  where an attempt's time goes ({k} attempts, {wall_i:.2f} s wall, {fmt_outcomes(att_i)}):")
+    print(f"  where an attempt's time goes ({k} attempts, {wall_i:.2f} s wall, cpu {sw_i.cpu:.2f} s; "
+          f"{fmt_outcomes(att_i)}):")
     print(f"    {'phase':<22}{'s':>8}{'share':>8}{'checks':>10}")
-    for name, s, c in (("IK + goal checks", inst.time["ik"], n_ik), ("OMPL solve", t_plan, None),
+    for name, t, c in (("IK + goal checks", inst.time["ik"], n_ik), ("OMPL solve", t_plan, None),
                        ("OMPL simplify", t_simp, None), ("  (solve+simplify)", t_plan + t_simp, len(Qp)),
                        ("dense re-check 5 mm", inst.time["recheck"], n_re),
                        ("clearance (hulls)", inst.time["clearance"], None), ("other", other, None)):
-        print(f"    {name:<22}{s:8.2f}{s / wall_i:8.0%}{'' if c is None else c:>10}")
-    rows += [("in_collision µs/config, random", f"{ours_r:.1f}", f"≤ {TARGET_CHECK_US:g}",
-              verdict(ours_r <= TARGET_CHECK_US)),
-             ("in_collision µs/config, planner's", f"{ours_p:.1f}", f"≤ {TARGET_CHECK_US:g}",
-              verdict(ours_p <= TARGET_CHECK_US)),
-             ("mesh_in_collision µs/config, random", f"{mesh_r:.1f}", "ref", "-"),
-             ("mesh_in_collision µs/config, planner's", f"{mesh_p:.1f}", "ref", "-"),
-             ("in-loop µs per planner check", f"{inloop:.1f}", "info", "-")]
+        print(f"    {name:<22}{t:8.2f}{t / wall_i:8.0%}{'' if c is None else c:>10}")
+    rows += [("in_collision µs/config, random", f"{ours_r[0]:.1f}", f"{ours_r[1]:.1f}", f"≤ {TARGET_CHECK_US:g}",
+              verdict(ours_r[1] <= TARGET_CHECK_US)),
+             ("in_collision µs/config, planner's", f"{ours_p[0]:.1f}", f"{ours_p[1]:.1f}", f"≤ {TARGET_CHECK_US:g}",
+              verdict(ours_p[1] <= TARGET_CHECK_US)),
+             ("mesh_in_collision µs/config, random", f"{mesh_r[0]:.1f}", f"{mesh_r[1]:.1f}", "ref", "-"),
+             ("mesh_in_collision µs/config, planner's", f"{mesh_p[0]:.1f}", f"{mesh_p[1]:.1f}", "ref", "-"),
+             ("in-loop µs per planner check", f"{inloop:.1f}", "", "info", "-")]
     if prof:
-        s = io.StringIO()
-        pstats.Stats(prof, stream=s).sort_stats("tottime").print_stats(14)
+        buf = io.StringIO()
+        pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(14)
         print("  cProfile of the instrumented pass (tottime):")
-        print("\n".join("    " + line for line in s.getvalue().strip().splitlines()[3:]))
+        print("\n".join("    " + line for line in buf.getvalue().strip().splitlines()[3:]))
 
     # 2. ours ---------------------------------------------------------------------------------------------------
-    t_sec = time.perf_counter()
     pp = PathPlanner(cell, settings)
-    ours, wall_o = run_attempts(pp, gs, ids)
+    ours, sw_o = run_attempts(pp, gs, ids)
     ok_o = [a for a in ours if a.outcome == "success"]
     med_o = float(np.median([a.planning_time for a in ok_o])) * 1e3 if ok_o else float("nan")
-    rate_o = n / wall_o
+    rate_o = (n / sw_o.wall, n / sw_o.cpu)
     print(f"\n[2] ours: default PlanSettings, resolution {settings.resolution} rad "
           f"(fraction {pp.si.getStateValidityCheckingResolution():.5f}), hull-first exact checker, dense re-check "
-          f"{settings.dense_check_mm:g} mm ({time.perf_counter() - t_sec:.1f} s)")
-    print(f"  {n} attempts in {wall_o:.2f} s = {rate_o:.1f} attempts/s; {pp.checker.checks} checks "
-          f"({pp.checker.checks / n:.0f}/attempt); {fmt_outcomes(ours)}")
+          f"{settings.dense_check_mm:g} mm, clearance ({sw_o.wall:.1f} s)")
+    print(f"  {n} attempts in {sw_o.wall:.2f} s (cpu {sw_o.cpu:.2f}) = {rate_o[0]:.1f} attempts/s "
+          f"(cpu {rate_o[1]:.1f}); {pp.checker.checks} checks ({pp.checker.checks / n:.0f}/attempt)")
+    print(f"  outcomes: {fmt_outcomes(ours)}")
     if ok_o:
         pt = np.array([a.planning_time for a in ok_o]) * 1e3
         print(f"  OMPL planning time of {len(ok_o)} successes: median {med_o:.2f} ms, mean {pt.mean():.2f}, "
               f"p90 {np.percentile(pt, 90):.2f}, max {pt.max():.1f} ms")
 
     # 3. baseline -----------------------------------------------------------------------------------------------
-    t_sec = time.perf_counter()
     bl = ThesisBaselinePlanner(cell, settings, fraction=0.01)
-    base, wall_b = run_attempts(bl, gs, ids)
+    base, sw_b = run_attempts(bl, gs, ids)
     assert bl.checker._c.checks == 0, "baseline used the hull-first checker somewhere"
     ok_b = [a for a in base if a.outcome == "success"]
     med_b = float(np.median([a.planning_time for a in ok_b])) * 1e3 if ok_b else float("nan")
-    rate_b = n / wall_b
-    ratio = rate_o / rate_b
+    rate_b = (n / sw_b.wall, n / sw_b.cpu)
+    ratio = (rate_o[0] / rate_b[0], rate_o[1] / rate_b[1])
     print(f"\n[3] thesis baseline: pure mesh checks, DiscreteMotionValidator fraction {bl.fraction} "
-          f"(= {bl.si.getStateValidityCheckingResolution() * bl.space.getMaximumExtent():.3f} rad), waypoint check only "
-          f"({time.perf_counter() - t_sec:.1f} s)")
-    print(f"  {n} attempts in {wall_b:.2f} s = {rate_b:.1f} attempts/s; {bl.checker.checks} checks "
-          f"({bl.checker.checks / n:.0f}/attempt); {fmt_outcomes(base)}")
+          f"(= {bl.si.getStateValidityCheckingResolution() * bl.space.getMaximumExtent():.3f} rad), waypoint check "
+          f"only, no clearance ({sw_b.wall:.1f} s)")
+    print(f"  {n} attempts in {sw_b.wall:.2f} s (cpu {sw_b.cpu:.2f}) = {rate_b[0]:.1f} attempts/s "
+          f"(cpu {rate_b[1]:.1f}); {bl.checker.checks} checks ({bl.checker.checks / n:.0f}/attempt)")
+    print(f"  outcomes: {fmt_outcomes(base)}")
     if ok_b:
         print(f"  OMPL planning time of {len(ok_b)} successes: median {med_b:.2f} ms")
-    print(f"  throughput ratio ours/baseline: {ratio:.2f}×")
+    print(f"  throughput ratio ours/baseline: {ratio[0]:.2f}× (cpu {ratio[1]:.2f}×)")
 
     # 4. independent dense re-check -----------------------------------------------------------------------------
-    t_sec = time.perf_counter()
+    sec = Stopwatch().__enter__()
     ref = CollisionChecker(cell)
     bad_o, n_o, s_o = dense_mesh_recheck(ours, ref, radii, RECHECK_MM / 1000)
     bad_b, n_b, s_b = dense_mesh_recheck(base, ref, radii, RECHECK_MM / 1000)
+    sec.__exit__()
     print(f"\n[4] independent re-check of successful paths, pure mesh, {RECHECK_MM:g} mm swept-distance spacing "
-          f"({time.perf_counter() - t_sec:.1f} s)")
+          f"({sec.wall:.1f} s)")
     print(f"  ours:     {bad_o} of {len(ok_o)} successful paths in collision ({n_o} states, {s_o:.2f} s)")
     print(f"  baseline: {bad_b} of {len(ok_b)} successful paths in collision ({n_b} states, {s_b:.2f} s)")
-    rows += [(f"{PLANNER} median ms/plan (ours, successes)", f"{med_o:.2f}", f"≤ {TARGET_PLAN_MS:g}",
+    rows += [(f"{PLANNER} median ms/plan (ours, successes)", f"{med_o:.2f}", "", f"≤ {TARGET_PLAN_MS:g}",
               verdict(med_o <= TARGET_PLAN_MS)),
-             (f"{PLANNER} median ms/plan (baseline)", f"{med_b:.2f}", "info", "-"),
-             ("attempts/s ours", f"{rate_o:.1f}", "info", "-"),
-             ("attempts/s baseline", f"{rate_b:.1f}", "info", "-"),
-             ("throughput ratio ours/baseline", f"{ratio:.2f}×", f"≥ {TARGET_RATIO:g}×", verdict(ratio >= TARGET_RATIO)),
-             ("colliding successes ours (2 mm mesh)", f"{bad_o}/{len(ok_o)}", "0", verdict(bad_o == 0)),
-             ("colliding successes baseline (2 mm mesh)", f"{bad_b}/{len(ok_b)}", "info", "-")]
+             (f"{PLANNER} median ms/plan (baseline)", f"{med_b:.2f}", "", "info", "-"),
+             ("attempts/s ours", f"{rate_o[0]:.1f}", f"{rate_o[1]:.1f}", "info", "-"),
+             ("attempts/s baseline", f"{rate_b[0]:.1f}", f"{rate_b[1]:.1f}", "info", "-"),
+             ("throughput ratio ours/baseline", f"{ratio[0]:.2f}×", f"{ratio[1]:.2f}×", f"≥ {TARGET_RATIO:g}×",
+              verdict(ratio[1] >= TARGET_RATIO)),
+             ("colliding successes ours (2 mm mesh)", f"{bad_o}/{len(ok_o)}", "", "0", verdict(bad_o == 0)),
+             ("colliding successes baseline (2 mm mesh)", f"{bad_b}/{len(ok_b)}", "", "info", "-")]
 
     # 5. IK-only reachability -----------------------------------------------------------------------------------
-    t_sec = time.perf_counter()
+    sec = Stopwatch().__enter__()
     poses = gs.poses(range(len(gs)))
     ik_checker = CollisionChecker(cell)
     ik = IKSolver(cell, ik_checker)
-    t = time.perf_counter()
-    res = [ik.solve(T) for T in poses]
-    wall_ik = time.perf_counter() - t
+    with Stopwatch() as sw_ik:
+        res = [ik.solve(T) for T in poses]
     reach = np.mean([bool(r.valid) for r in res])
     in_lim = np.mean([bool(r.branches) for r in res])
     nb = sum(len(r.branches) for r in res)
     nv = sum(len(r.valid) for r in res)
     ik_bare = IKSolver(cell, None)
-    t = time.perf_counter()
-    for T in poses:
-        ik_bare.solve(T, check_collision=False)
-    wall_bare = time.perf_counter() - t
+    with Stopwatch() as sw_bare:
+        for T in poses:
+            ik_bare.solve(T, check_collision=False)
+    sec.__exit__()
     print(f"\n[5] IK-only reachability of all {len(gs)} bin poses, {ik.method} IK, all branches, collision-filtered "
-          f"({time.perf_counter() - t_sec:.1f} s)")
-    print(f"  {wall_ik:.2f} s wall ({wall_ik / len(gs) * 1e6:.0f} µs/pose): IK alone {wall_bare:.2f} s, "
-          f"{ik_checker.checks} collision checks {wall_ik - wall_bare:.2f} s")
+          f"({sec.wall:.1f} s)")
+    print(f"  {sw_ik.wall:.2f} s wall, cpu {sw_ik.cpu:.2f} s ({sw_ik.cpu / len(gs) * 1e6:.0f} µs/pose): IK alone "
+          f"cpu {sw_bare.cpu:.2f} s, {ik_checker.checks} collision checks cpu {sw_ik.cpu - sw_bare.cpu:.2f} s")
     print(f"  {in_lim:.1%} of poses have an IK branch in the limits, {reach:.1%} a collision-free one; "
           f"{nb} branches, {nv} valid")
-    rows += [("IK-only 7560 poses wall s", f"{wall_ik:.2f}", f"≤ {TARGET_IK_S:g}", verdict(wall_ik <= TARGET_IK_S)),
-             ("IK-only reachable %", f"{reach:.1%}", "info", "-")]
+    rows += [(f"IK-only {len(gs)} poses s", f"{sw_ik.wall:.2f}", f"{sw_ik.cpu:.2f}", f"≤ {TARGET_IK_S:g}",
+              verdict(sw_ik.cpu <= TARGET_IK_S)),
+             ("IK-only reachable %", f"{reach:.1%}", "", "info", "-")]
 
     # table -----------------------------------------------------------------------------------------------------
+    total.__exit__()
+    share = total.cpu / total.wall
     w = max(len(r[0]) for r in rows)
-    print(f"\nSummary ({time.perf_counter() - t0:.0f} s total)")
-    print(f"  {'metric':<{w}}  {'measured':>10}  {'target':>8}  result")
-    for name, val, tgt, v in rows:
-        print(f"  {name:<{w}}  {val:>10}  {tgt:>8}  {v}")
-    missed = [r[0] for r in rows if r[3] == "MISS"]
-    print(f"  missed: {', '.join(missed) if missed else 'none'}")
+    print(f"\nSummary ({total.wall:.0f} s wall, {total.cpu:.0f} s cpu: this process had {share:.0%} of a core; "
+          f"load average {load0[0]:.2f} -> {os.getloadavg()[0]:.2f})")
+    print("  PASS/MISS is judged on the cpu column where it has a value (immune to other load on the machine), "
+          "else on wall time" + ("; NOTE: the machine was busy, wall times are inflated" if share < 0.9 else ""))
+    print(f"  {'metric':<{w}}  {'wall':>9}  {'cpu':>7}  {'target':>7}  result")
+    for name, val, cpu, tgt, v in rows:
+        print(f"  {name:<{w}}  {val:>9}  {cpu:>7}  {tgt:>7}  {v}")
+    missed = [r[0] for r in rows if r[4] == "MISS"]
+    print(f"  missed: {'; '.join(missed) if missed else 'none'}")
     return 0
 
 

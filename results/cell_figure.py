@@ -195,15 +195,13 @@ def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=2
     """Draw the cell at ``q`` (default: the first scan configuration; with a ``path`` and no q, its start) and
     write ``out`` (PNG). With ``path`` (n × nq joint waypoints) the TCP trace is drawn and the robot at the path's
     end as a ghost. Returns ``out``."""
-    import matplotlib
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # Agg canvas, no pyplot: no global backend state
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     from binpick_core.grasps import make_grasp_set
 
-    del matplotlib  # only the object-oriented Agg API is used: no global pyplot/backend state is touched
     scan_name = None
     if q is None:
         if path is not None:
@@ -282,10 +280,10 @@ def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=2
     p_tcp = np.linalg.inv(B)[:3, :3] @ (T[:3, 3] - B[:3, 3])
     label(p_tcp + [0.15, -0.10, 0.25], "camera housing +\nL-shaped suction gripper", ha="left")
     label(p_tcp + [0.0, 0.05, 0.0], "TCP", ha="left", va="center")
-    M = cell.model.createData()
     import pinocchio as pin
-    pin.framesForwardKinematics(cell.model, M, q)
-    elbow = M.oMi[3].translation if cell.model.njoints > 3 else M.oMi[-1].translation
+    fk = cell.model.createData()
+    pin.forwardKinematics(cell.model, fk, q)
+    elbow = fk.oMi[min(3, cell.model.njoints - 1)].translation
     ax.text(*(elbow + [0.0, 0.0, 0.08]), "UR5", fontsize=9, fontweight="bold", zorder=10, bbox=box, ha="center")
 
     ax.set_xlim(lo[0], hi[0])
