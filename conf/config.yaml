@@ -56,5 +56,8 @@ hydra:
   output_subdir: null
   run:
     dir: .
+  sweep:                       # -m multirun: Hydra's own bookkeeping only; each sweep still lands in output_root
+    dir: ${output_root}/.multirun
+    subdir: ${hydra.job.num}
   job:
     chdir: false
