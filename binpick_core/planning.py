@@ -98,12 +98,13 @@ class PlanSettings:
     motion_check_mm: float = 0.0  # > 0: swept-distance motion validation instead (slower, see planning.py)
     dense_check_mm: float = 5.0  # re-check of the returned path, finer than the motion validation
     simplify: bool = True  # MoveIt's default
+    simplify_time_cap: float = 30.0  # s; simplification runs to convergence, this only guards pathologies
     min_waypoints: int = 10  # MoveIt's minimum_waypoint_count
     path_clearance: bool = True  # compute min clearance along the path (hull distances, conservative)
     keep_path: bool = False  # return the waypoints
 
     def __post_init__(self):
-        for f, lo in (("time_limit", 0.0), ("resolution", 0.0), ("dense_check_mm", 0.0)):
+        for f, lo in (("time_limit", 0.0), ("resolution", 0.0), ("dense_check_mm", 0.0), ("simplify_time_cap", 0.0)):
             v = getattr(self, f)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > lo):
                 raise BinpickError(f"planning.{f}: must be a positive number, got {v!r}")
@@ -259,8 +260,11 @@ class PathPlanner:
             if not ss.haveExactSolutionPath():
                 att.outcome = "not_found"
                 return att
-            if st.simplify:  # MoveIt simplifies within the time left of the planning budget
-                ss.simplifySolution(max(float(st.time_limit) - att.planning_time, 0.05))
+            if st.simplify:
+                # MoveIt simplifies within the time left of the planning budget, which makes the result depend on
+                # machine load. OMPL's simplifier stops by itself once no step improves the path, so we let it
+                # converge (bounded by a generous cap): the same seed then gives the same path anywhere.
+                ss.simplifySolution(float(st.simplify_time_cap))
                 att.simplify_time = float(ss.getLastSimplificationTime())
             path = ss.getSolutionPath()
             path.interpolate(moveit_waypoint_count(path.length(), self.space.getMaximumExtent(), st.min_waypoints))
