@@ -97,6 +97,8 @@ class PlanSettings:
     resolution: float = 0.03  # rad, longest joint-space segment of OMPL's discrete motion validation
     motion_check_mm: float = 0.0  # > 0: swept-distance motion validation instead (slower, see planning.py)
     dense_check_mm: float = 5.0  # re-check of the returned path, finer than the motion validation
+    repair_check_mm: float = 5.0  # > 0: a path failing the re-check is re-simplified, then if need be re-planned,
+    #                               with swept-distance motion checks at this spacing (0: report path_invalid)
     simplify: bool = True  # MoveIt's default
     simplify_time_cap: float = 30.0  # s; simplification runs to convergence, this only guards pathologies
     min_waypoints: int = 10  # MoveIt's minimum_waypoint_count
@@ -126,6 +128,7 @@ class Attempt:
     min_clearance: float = float("nan")  # m
     goal: np.ndarray | None = None  # joint configuration the path ends in
     path: np.ndarray | None = None  # waypoints (n × nq) when kept
+    repaired: bool = False  # the first path failed the re-check; the re-plan with finer motion checks passed
     message: str = ""
     collision_at: np.ndarray | None = field(default=None, repr=False)
 
@@ -176,8 +179,16 @@ class PathPlanner:
             bounds.setLow(j, float(cell.lower[j]))
             bounds.setHigh(j, float(cell.upper[j]))
         space.setBounds(bounds)
+        self.space, self.nq = space, n
+        st = self.settings
+        self.si = self._space_information(st.resolution, st.motion_check_mm)
+        self.si_repair = self._space_information(st.resolution, st.repair_check_mm) if st.repair_check_mm > 0 else None
+
+    def _space_information(self, resolution: float, swept_mm: float):
+        """SpaceInformation with our exact validity checker, and OMPL's discrete motion validation at
+        ``resolution`` rad, or (``swept_mm`` > 0) motion validation with a Cartesian spacing."""
+        ob, checker, nq, space = self._ob, self.checker, self.nq, self.space
         si = ob.SpaceInformation(space)
-        checker, nq = self.checker, n
 
         class Validity(ob.StateValidityChecker):
             def isValid(self, s):
@@ -186,12 +197,12 @@ class PathPlanner:
             def clearance(self, s):
                 return checker.clearance(s[0:nq])
 
-        radii, step = self.radii, max(self.settings.motion_check_mm, 1e-3) / 1000.0
+        radii, step = self.radii, max(swept_mm, 1e-3) / 1000.0
 
         class SweptMotionValidator(ob.MotionValidator):
-            """Discrete motion check with a Cartesian guarantee: states are spaced so that no robot point moves
-            more than ``motion_check_mm`` between two checks (joint steps weighted by the sweep radii), instead
-            of a fixed joint-space resolution that lets the far-out tool jump through thin bin walls."""
+            """Discrete motion check with a Cartesian spacing: states are placed so that no robot point moves
+            more than ``swept_mm`` between two checks (joint steps weighted by the sweep radii), instead of a
+            fixed joint-space resolution that lets the far-out tool jump through thin bin walls."""
 
             def checkMotion(self, s1, s2, *_):
                 a, b = np.asarray(s1[0:nq]), np.asarray(s2[0:nq])
@@ -203,14 +214,22 @@ class PathPlanner:
                         return False
                 return True
 
-        self._validity = Validity(si)
-        si.setStateValidityChecker(self._validity)
-        si.setStateValidityCheckingResolution(self.settings.resolution / space.getMaximumExtent())
-        if self.settings.motion_check_mm > 0:
-            self._motion = SweptMotionValidator(si)
-            si.setMotionValidator(self._motion)
+        validity = Validity(si)
+        si.setStateValidityChecker(validity)
+        si.setStateValidityCheckingResolution(resolution / space.getMaximumExtent())
+        keep = [validity]  # the C++ side does not own Python objects: keep them alive with si
+        if swept_mm > 0:
+            keep.append(SweptMotionValidator(si))
+            si.setMotionValidator(keep[-1])
         si.setup()
-        self.space, self.si, self.nq = space, si, n
+        self._keep = getattr(self, "_keep", []) + keep
+        return si
+
+    def _waypoints(self, path) -> np.ndarray:
+        """MoveIt-style interpolation of a solution path, as an (n × nq) array."""
+        path.interpolate(moveit_waypoint_count(path.length(), self.space.getMaximumExtent(),
+                                               self.settings.min_waypoints))
+        return np.array([path.getState(i)[0:self.nq] for i in range(path.getStateCount())])
 
     def _state(self, q):
         s = self.si.allocState()
@@ -236,40 +255,65 @@ class PathPlanner:
         a.n_branches = len(ik.branches)
         return a
 
+    def _solve(self, si, goals, planner, objective, seed, start, att):
+        """One seeded OMPL solve + simplification on ``si``: (interpolated waypoints, first colliding state
+        of the dense re-check or None), or None when no exact solution was found. Adds the planner's and the
+        simplifier's times to ``att``."""
+        og, ob, st = _og(), self._ob, self.settings
+        self._ou.RNG.setSeed(_ompl_seed(seed))
+        ss = og.SimpleSetup(si)
+        s0 = self._state(start)
+        ss.setStartState(s0)
+        goal = ob.GoalStates(si)
+        goal_states = [self._state(q) for q in goals]
+        for g in goal_states:
+            goal.addState(g)
+        ss.setGoal(goal)
+        obj = make_objective(objective, si)
+        ss.setOptimizationObjective(obj)
+        ss.setPlanner(PLANNERS[planner](si))
+        ss.solve(float(st.time_limit))
+        att.planning_time = np.nansum([att.planning_time, ss.getLastPlanComputationTime()])
+        if not ss.haveExactSolutionPath():
+            return None
+        raw = og.PathGeometric(ss.getSolutionPath())
+        if st.simplify:
+            # MoveIt simplifies within the time left of the planning budget, which makes the result depend on
+            # machine load. OMPL's simplifier stops by itself once no step improves the path, so we let it
+            # converge (bounded by a generous cap): the same seed then gives the same path anywhere.
+            ss.simplifySolution(float(st.simplify_time_cap))
+            att.simplify_time = np.nansum([att.simplify_time, ss.getLastSimplificationTime()])
+        Q = self._waypoints(ss.getSolutionPath())
+        hit = first_collision(Q, self.checker, self.radii, st.dense_check_mm / 1000.0)
+        if hit is not None and st.simplify and self.si_repair is not None and si is not self.si_repair:
+            # Shortcuts validated at the coarse resolution clip thin walls most often: first redo only the
+            # simplification of the raw solution, with the finer motion checks.
+            og.PathSimplifier(self.si_repair, goal, obj).simplify(raw, float(st.simplify_time_cap))
+            Q2 = self._waypoints(raw)
+            if first_collision(Q2, self.checker, self.radii, st.dense_check_mm / 1000.0) is None:
+                att.repaired = True
+                return Q2, None
+        return Q, hit
+
     def plan_to_configurations(self, goals, planner: str, objective: str, seed: int, start) -> Attempt:
+        """Plan with the fast motion validation. If the dense re-check finds a collision (a thin wall clipped
+        between two checked states) and ``repair_check_mm`` > 0: re-simplify the raw solution with swept-distance
+        motion checks, and if that is not enough, plan once more (same seed) with them. Times add up; the
+        attempt is marked ``repaired``. What still fails the re-check is the thesis's ``path_invalid``."""
         check_planner(planner)
         check_objective(objective)
-        og, ob = _og(), self._ob
         st = self.settings
         att = Attempt("error", seed, len(goals), len(goals))
         try:
-            self._ou.RNG.setSeed(_ompl_seed(seed))
-            ss = og.SimpleSetup(self.si)
-            s0 = self._state(start)
-            ss.setStartState(s0)
-            goal = ob.GoalStates(self.si)
-            goal_states = [self._state(q) for q in goals]
-            for g in goal_states:
-                goal.addState(g)
-            ss.setGoal(goal)
-            obj = make_objective(objective, self.si)
-            ss.setOptimizationObjective(obj)
-            ss.setPlanner(PLANNERS[planner](self.si))
-            ss.solve(float(st.time_limit))
-            att.planning_time = float(ss.getLastPlanComputationTime())
-            if not ss.haveExactSolutionPath():
+            found = self._solve(self.si, goals, planner, objective, seed, start, att)
+            if found is None:
                 att.outcome = "not_found"
                 return att
-            if st.simplify:
-                # MoveIt simplifies within the time left of the planning budget, which makes the result depend on
-                # machine load. OMPL's simplifier stops by itself once no step improves the path, so we let it
-                # converge (bounded by a generous cap): the same seed then gives the same path anywhere.
-                ss.simplifySolution(float(st.simplify_time_cap))
-                att.simplify_time = float(ss.getLastSimplificationTime())
-            path = ss.getSolutionPath()
-            path.interpolate(moveit_waypoint_count(path.length(), self.space.getMaximumExtent(), st.min_waypoints))
-            Q = np.array([path.getState(i)[0:self.nq] for i in range(path.getStateCount())])
-            del ss, goal, goal_states, s0, obj
+            Q, hit = found
+            if hit is not None and self.si_repair is not None:  # the raw solution itself clipped: plan again
+                again = self._solve(self.si_repair, goals, planner, objective, seed, start, att)
+                if again is not None and again[1] is None:
+                    (Q, hit), att.repaired = again, True
         except BinpickError:
             raise
         except Exception as e:
@@ -281,7 +325,6 @@ class PathPlanner:
         att.execution_time = execution_time(Q, self.vmax, self.amax)
         if st.keep_path:
             att.path = Q
-        hit = first_collision(Q, self.checker, self.radii, st.dense_check_mm / 1000.0)
         if hit is not None:
             att.outcome, att.collision_at = "path_invalid", hit
             att.message = "dense re-check: " + ", ".join(f"{a}-{b}" for a, b in self.checker.colliding_pairs(hit))

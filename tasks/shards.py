@@ -26,7 +26,7 @@ SHARD_SCHEMA = pa.schema([
     ("planning_time", pa.float64()), ("simplify_time", pa.float64()), ("path_length", pa.float64()),
     ("waypoints", pa.int32()), ("execution_time", pa.float64()), ("min_clearance", pa.float64()),
     ("seed", pa.int64()), ("goal", pa.list_(pa.float64())), ("path", pa.list_(pa.list_(pa.float64()))),
-    ("message", pa.string()), ("node", pa.string()),
+    ("repaired", pa.bool_()), ("message", pa.string()), ("node", pa.string()),
 ])
 
 _WORKER: dict = {}
@@ -86,6 +86,7 @@ def plan_chunk(spec: SweepSpec, chunk: Chunk) -> pa.Table:
         rows["seed"].append(s)
         rows["goal"].append(None if a.goal is None else a.goal.tolist())
         rows["path"].append(None if a.path is None else a.path.tolist())
+        rows["repaired"].append(a.repaired)
         rows["message"].append(a.message)
         rows["node"].append(node)
     quat = quaternions(gs.rotations[oid])
