@@ -87,7 +87,8 @@ class ThesisBaselinePlanner(PathPlanner):
     is not densely re-checked: only its waypoints are (dense_check_mm huge -> one check per segment end)."""
 
     def __init__(self, cell, settings: PlanSettings, fraction: float = 0.01):
-        settings = dataclasses.replace(settings, motion_check_mm=0.0, dense_check_mm=1e12, path_clearance=False)
+        settings = dataclasses.replace(settings, motion_check_mm=0.0, dense_check_mm=1e12, repair_check_mm=0.0,
+                                       path_clearance=False)
         super().__init__(cell, settings)
         mesh = MeshOnlyChecker(self.checker)
         self.checker = mesh  # waypoint check and messages
