@@ -15,6 +15,7 @@ seed: 0                        # every attempt's OMPL seed is derived from this 
 output_root: outputs           # the sweep lands in <output_root>/<sweep id>/
 scan: null                     # scan configuration to plan from (null: the cell's first)
 store_waypoints: false         # keep every path's waypoints in the shards (replay, drawing, re-checks)
+report: true                   # build <sweep>/report.html at the end (python -m results.report <sweep> does it later)
 
 planning:
   resolution: 0.03             # rad, OMPL discrete motion-validation segment (fraction = resolution / max extent)

@@ -29,6 +29,8 @@ def main() -> int:
         print(f"\nmap:     {out['map']}")
         if out["figures"]:
             print(f"figures: {len(out['figures'])} in {out['root']}/figures/")
+        if out.get("report"):
+            print(f"report:  {out['report']}")
         print(f"wall time {out['wall_time']:.1f} s for {out['attempts']} attempts "
               f"({len(out['computed'])} chunks computed)")
 

@@ -88,4 +88,7 @@ def run_sweep(spec: SweepSpec, progress: bool = True) -> dict:
     with open(os.path.join(spec.root, "run.json"), "w") as f:
         json.dump({"wall_time_s": out["wall_time"], "attempts": n_all, "computed_chunks": len(done),
                    "reused_chunks": len(chunks) - len(todo), "nodes": out["nodes"]}, f, indent=2)
+    if spec.raw.get("report", True):
+        from results.report import build_report
+        out["report"] = build_report(spec.root)
     return out

@@ -19,7 +19,7 @@ from binpick_core.cell import CellSpec
 from binpick_core.grasps import make_grasp_set
 from binpick_core.planning import PlanSettings, check_objective, check_planner
 
-RUNTIME_ONLY = ("ray", "output_root")  # never part of the sweep id
+RUNTIME_ONLY = ("ray", "output_root", "report")  # never part of the sweep id
 SCHEMA_VERSION = 2
 
 
@@ -114,6 +114,7 @@ class SweepSpec:
                 make_grasp_set(r, cell_spec)
             except BinpickError as e:
                 _fail(f"regions.{name}", str(e))
+        spec.raw["_sweep_id"] = spec.sweep_id
         return spec
 
     # ---- views ----------------------------------------------------------------------------------------
@@ -152,15 +153,19 @@ class SweepSpec:
 
     def identity(self) -> dict:
         """What the results depend on (not where they are written or which machines compute them)."""
-        ident = {k: v for k, v in self.raw.items() if k not in RUNTIME_ONLY and k != "hydra"}
+        ident = {k: v for k, v in self.raw.items() if k not in RUNTIME_ONLY and k != "hydra" and not k.startswith("_")}
         ident = copy.deepcopy(ident)
         ident["sweep"].pop("resume", None)
         ident["cell_hash"] = self.cell_spec().content_hash()
         ident["schema_version"] = SCHEMA_VERSION
+        ident["code"] = code_hash()  # results depend on the planning code: a change invalidates old shards
         return ident
 
     @property
     def sweep_id(self) -> str:
+        """Stamped by the driver (``from_dict``) so that every worker writes under the same id."""
+        if "_sweep_id" in self.raw:
+            return self.raw["_sweep_id"]
         return hashlib.sha256(json.dumps(self.identity(), sort_keys=True, default=str).encode()).hexdigest()[:12]
 
     @property
@@ -179,6 +184,20 @@ class SweepSpec:
                         for k, s in enumerate(range(0, n, cs)):
                             out.append(Chunk(p, o, r, rep, k, s, min(s + cs, n)))
         return out
+
+
+def code_hash() -> str:
+    """Hash of the sources that compute an attempt (binpick_core, tasks)."""
+    import binpick_core
+    import tasks
+    h = hashlib.sha256()
+    for pkg in (binpick_core, tasks):
+        d = os.path.dirname(os.path.abspath(pkg.__file__))
+        for name in sorted(os.listdir(d)):
+            if name.endswith(".py"):
+                with open(os.path.join(d, name), "rb") as f:
+                    h.update(name.encode() + b"\0" + f.read())
+    return h.hexdigest()[:16]
 
 
 def attempt_seed(seed: int, planner: str, objective: str, region: str, rep: int, grasp_id: int) -> int:

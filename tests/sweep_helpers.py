@@ -9,7 +9,7 @@ from sweep.config import compose  # noqa: F401  (re-exported for the tests)
 
 def tiny_spec(tmp_path, extra=()):
     from sweep.config import load_spec
-    return load_spec(["sweep=tiny", f"output_root={tmp_path}", *extra])
+    return load_spec(["sweep=tiny", f"output_root={tmp_path}", "report=false", *extra])
 
 
 def shard_files(root: str) -> list[str]:

@@ -1,0 +1,342 @@
+"""One self-contained HTML report of a sweep: every thesis figure and table its data supports.
+
+    python -m results.report <sweep root> [--out report.html] [--ik-seed-study auto|on|off] [--ik-path PLANNER]
+
+Reads ``config.json``, ``run.json``, ``map.parquet`` and the shards of ``<sweep root>``, writes the PNGs to
+``<out dir>/report_assets/`` and embeds them (base64) in ONE page (default ``<sweep root>/report.html``), then
+prints its path. Sections the data cannot support are listed as skipped with the reason (e.g. Table 7.2 needs
+a boxes region with 2 boxes, Fig 7.13 ≥ 2 repetitions); a section that fails is listed as failed with the
+error, and the rest of the report is still written. ``build_report(root, out=None)`` is the same for callers
+(the sweep driver); ``report_assets/report.json`` lists the sections made, skipped and failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import html
+import json
+import os
+import sys
+import time
+import traceback
+
+import numpy as np
+
+from results import thesis as th
+
+
+def _md_table(md: str) -> str:
+    """A markdown pipe table as HTML (the format our tables produce)."""
+    lines = [l.strip() for l in md.strip().splitlines() if l.strip()]
+    if not lines:
+        return ""
+    rows = [[c.strip() for c in l.strip("|").split("|")] for l in lines if not set(l) <= set("|-: ")]
+
+    def cell(c, tag):
+        c = html.escape(c)
+        if c.startswith("**") and c.endswith("**"):
+            c = f"<b>{c[2:-2]}</b>"
+        return f"<{tag}>{c}</{tag}>"
+
+    out = ["<table>", "<tr>" + "".join(cell(c, "th") for c in rows[0]) + "</tr>"]
+    out += ["<tr>" + "".join(cell(c, "td") for c in r) + "</tr>" for r in rows[1:]]
+    return "\n".join(out + ["</table>"])
+
+
+def _img(path: str) -> str:
+    with open(path, "rb") as f:
+        b64 = base64.b64encode(f.read()).decode()
+    return f'<img src="data:image/png;base64,{b64}" alt="{html.escape(os.path.basename(path))}">'
+
+
+def _pre(text: str) -> str:
+    return f"<pre>{html.escape(text)}</pre>"
+
+
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,sans-serif;max-width:1250px;margin:1.5em auto;padding:0 1em;color:#222}
+h1{font-size:1.5em} h2{font-size:1.2em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.8em}
+h3{font-size:1.02em;margin-bottom:.3em} img{max-width:100%;border:1px solid #eee}
+table{border-collapse:collapse;font-size:.85em;margin:.5em 0} td,th{border:1px solid #ccc;padding:.2em .5em;text-align:right}
+th{background:#f3f3f3} td:first-child,th:first-child{text-align:left}
+pre{background:#f7f7f7;padding:.6em;overflow-x:auto;font-size:.8em} .cap{color:#555;font-size:.9em}
+.skip{color:#777} .fail{color:#b00}
+"""
+
+
+class _Report:
+    def __init__(self):
+        self.parts: list[str] = []
+        self.toc: list[tuple[str, str]] = []
+        self.skipped: list[tuple[str, str]] = []
+        self.failed: list[tuple[str, str]] = []
+        self.made: list[str] = []
+
+    def h2(self, title):
+        anchor = f"s{len(self.toc)}"
+        self.toc.append((anchor, title))
+        self.parts.append(f'<h2 id="{anchor}">{html.escape(title)}</h2>')
+
+    def add(self, s):
+        self.parts.append(s)
+
+    def artifact(self, a: th.Artifact, heading=None):
+        self.made.append(a.title)
+        self.parts.append(f"<h3>{html.escape(heading or a.title)}</h3>")
+        if a.caption:
+            self.parts.append(f'<p class="cap">{html.escape(a.caption)}</p>')
+        if a.path:
+            self.parts.append(_img(a.path))
+        if a.markdown:
+            self.parts.append(_md_table(a.markdown))
+
+    def skip(self, title, reason):
+        self.skipped.append((title, reason))
+        self.parts.append(f'<p class="skip"><b>{html.escape(title)}</b>: skipped — {html.escape(reason)}</p>')
+
+    def run(self, title, fn, heading=None):
+        """Call fn() -> Artifact | None; a failure is reported, not raised."""
+        try:
+            a = fn()
+        except Exception as e:  # noqa: BLE001 - the report must still be written
+            msg = f"{type(e).__name__}: {e}"
+            self.failed.append((title, msg))
+            self.parts.append(f'<p class="fail"><b>{html.escape(title)}</b>: failed — {html.escape(msg)}</p>')
+            print(f"report: {title} failed:\n{traceback.format_exc()}", file=sys.stderr)
+            return None
+        if a is not None:
+            self.artifact(a, heading)
+        return a
+
+
+def _region_info(cfg, region):
+    r = (cfg.get("regions") or {}).get(region) or {}
+    return r.get("type"), len(r.get("boxes") or []), r
+
+
+def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_max_grasps: int = 3000,
+                 ik_path_planner: str | None = None, cell_picture: bool = True) -> str:
+    """Write the HTML report of the sweep in ``root``; returns its path. ``ik_seed_study``: ``on``, ``off`` or
+    ``auto`` (on when the first region has ≤ ``ik_max_grasps`` test grasps; otherwise every k-th grasp is used
+    when ``on``). ``ik_path_planner`` adds the IK + Path row of Table 7.1 (plans, slower)."""
+    import pyarrow.parquet as pq
+
+    from results.reduce import load_attempts, summarize
+
+    t0 = time.time()
+    root = os.fspath(root)
+    out = os.path.abspath(out or os.path.join(root, "report.html"))
+    assets = os.path.join(os.path.dirname(out), "report_assets")
+    os.makedirs(assets, exist_ok=True)
+    cfg_path = os.path.join(root, "config.json")
+    cfg = json.load(open(cfg_path)) if os.path.isfile(cfg_path) else {}
+    run_path = os.path.join(root, "run.json")
+    run = json.load(open(run_path)) if os.path.isfile(run_path) else {}
+    m = pq.read_table(os.path.join(root, "map.parquet"))
+    attempts = load_attempts(root)
+    meta = {k.decode(): v.decode() for k, v in (m.schema.metadata or {}).items()}
+    if not cfg and "config" in meta:
+        cfg = json.loads(meta["config"])
+    sw = cfg.get("sweep") or {}
+    reps = sorted(set(attempts["rep"].to_pylist()))
+    R = _Report()
+    A = lambda name: os.path.join(assets, name)  # noqa: E731
+
+    # ---- header, run, summary ------------------------------------------------------------------------
+    R.h2("Sweep")
+    facts = [("sweep id", meta.get("sweep_id", os.path.basename(root.rstrip("/")))), ("root", os.path.abspath(root)),
+             ("planners", ", ".join(sw.get("planners", []))), ("objectives", ", ".join(sw.get("objectives", []))),
+             ("regions", ", ".join(sw.get("regions", []))), ("repetitions", str(len(reps))),
+             ("time limit per attempt [s]", str(sw.get("time_limit", ""))), ("attempts", str(attempts.num_rows)),
+             ("map rows", str(m.num_rows))]
+    if run:
+        facts += [("wall time [s]", f"{run.get('wall_time_s', float('nan')):.1f}"),
+                  ("chunks computed / reused", f"{run.get('computed_chunks')} / {run.get('reused_chunks')}"),
+                  ("nodes", ", ".join(run.get("nodes") or []) or "–")]
+    R.add(_md_table("| item | value |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in facts)))
+    R.h2("Summary")
+    R.add(_pre(summarize(m)))
+
+    all_regions = th.regions(m)
+    path_regions = [r for r in all_regions if th.groups(m, r)]
+    # ---- §8.1 ------------------------------------------------------------------------------------------
+    R.h2("Planners and objectives (ch. 8.1)")
+    best = {}
+    if not path_regions:
+        R.skip("Best planner, Fig 8.1, 8.2, 8.4, 8.8", "the sweep has only the IK pseudo-planner (no paths)")
+    for reg in path_regions:
+        b = R.run(f"Best planner ({reg})", lambda: th.best_planner(m, reg), f"Best planner and objective, region {reg}")
+        if b:
+            best[reg] = (b.data["planner"], b.data["objective"], reg)
+    if path_regions:
+        R.run("Fig 8.1", lambda: th.reachability_bars(m, A("fig8_1_reachability.png")))
+    for reg in path_regions:
+        stats = th.planner_stats(m, reg)
+        if not any(s["reachable"] for s in stats):
+            R.skip(f"Fig 8.2 / 8.4 / 8.8 ({reg})", "no reachable test grasp, so no path metrics")
+            continue
+        R.run(f"Fig 8.2 ({reg})", lambda: th.metric_boxplots(m, A(f"fig8_2_boxplots_{reg}.png"), reg),
+              f"Fig 8.2: box plots, region {reg}")
+        R.run(f"Fig 8.4 ({reg})", lambda: th.exec_vs_length(attempts, A(f"fig8_4_exec_vs_length_{reg}.png"), reg),
+              f"Fig 8.4: execution time vs path length, region {reg}")
+        if reg in best:
+            R.run(f"Fig 8.8 ({reg})", lambda: th.histograms(m, A(f"fig8_8_histograms_{reg}.png"), *best[reg]),
+                  f"Fig 8.8: histograms, {' / '.join(best[reg])}")
+
+    # ---- ch. 7: maps -----------------------------------------------------------------------------------
+    R.h2("Path-reachability maps (ch. 7.3–7.5)")
+    for reg in all_regions:
+        g = best.get(reg)
+        ik_only = [k for k in th.groups(m, reg, include_ik=True) if k[0] == th.IK]
+        if g is None and ik_only:
+            g = ik_only[0]
+        if g is None:
+            continue
+        R.run(f"Fig 7.20 ({reg})", lambda: th.combined_levels(m, os.path.join(assets, f"levels_{reg}"), *g),
+              f"Fig 7.20: path reachability map, {' / '.join(g)}")
+        if g[0] != th.IK:
+            R.run(f"Fig 7.21 ({reg})", lambda: th.ik_vs_path(m, A(f"fig7_21_ik_vs_path_{reg}.png"), *g),
+                  f"Fig 7.21: path map vs IK map, region {reg}")
+        if len(reps) >= 2:
+            R.run(f"Fig 7.13/7.14 ({reg})", lambda: th.nondeterminism(attempts, A(f"fig7_13_nondeterminism_{reg}.png"),
+                                                                        *g), f"Fig 7.13 / 7.14: non-determinism, "
+                                                                               f"{' / '.join(g)}")
+            R.run(f"Fig 7.26 ({reg})", lambda: th.saturation(attempts, A(f"fig7_26_saturation_{reg}.png"), *g,
+                                                              weights=cfg.get("weights")),
+                  f"Fig 7.26: 1 vs {len(reps)} repetitions, {' / '.join(g)}")
+        else:
+            R.skip(f"Fig 7.13/7.14, Fig 7.26 ({reg})", "need ≥ 2 repetitions; the sweep has 1")
+        kind, nbox, _ = _region_info(cfg, reg)
+        if kind == "boxes" and nbox == 2:
+            R.run(f"Table 7.2 ({reg})", lambda: th.level_table(m, attempts, *g))
+        else:
+            R.skip(f"Table 7.2 ({reg})", f"needs a boxes region with 2 boxes (voxels); {reg} is "
+                                         f"{kind}{f' with {nbox} box(es)' if kind == 'boxes' else ''}")
+        R.run(f"Table 7.3 ({reg})", lambda: th.orientation_table(m, attempts, *g),
+              f"Table 7.3 / B.1: approach directions, {' / '.join(g)}")
+
+    # ---- §7.4 placement --------------------------------------------------------------------------------
+    R.h2("Bin placement (§7.4, Eq 8.1–8.3)")
+    from binpick_core import BinpickError
+    for reg in all_regions:
+        kind, _, _ = _region_info(cfg, reg)
+        if kind != "boxes":
+            R.skip(f"Placement ({reg})", "needs a boxes region that maps more than the bin (a bin region maps only "
+                                         "the bin's own area)")
+            continue
+        g = best.get(reg)
+        if g is None:
+            R.skip(f"Placement ({reg})", "no path-planner map for the region")
+            continue
+        try:
+            a = th.placement_study(m, A(f"placement_{reg}.png"), *g)
+        except BinpickError as e:
+            R.skip(f"Placement ({reg})", str(e))
+            continue
+        except Exception as e:  # noqa: BLE001
+            R.failed.append((f"Placement ({reg})", f"{type(e).__name__}: {e}"))
+            R.add(f'<p class="fail">Placement ({html.escape(reg)}) failed: {html.escape(str(e))}</p>')
+            continue
+        R.artifact(a, f"Bin placement on {' / '.join(g)}")
+        d = a.data
+        R.add("<p>Region config (<code>regions.&lt;name&gt;</code>) and <code>cell.bin</code> override:</p>")
+        R.add(_pre(json.dumps({"region": d["region_config"], "cell.bin": d["cell_bin"]}, indent=1)))
+        R.add("<p>Command-line overrides:</p>" + _pre(" ".join(d["overrides"])))
+        T = np.asarray(d["transform"]["T"])
+        R.add(f"<p>Transform current → new bin (Eq 8.2: T = T1·T2, α = {d['transform']['alpha_deg']:.2f}°, "
+              f"corner residual {d['transform']['corner_residual']:.2e} m):</p>"
+              + _pre(np.array2string(T, precision=4, suppress_small=True)))
+        lv = d["levels"]
+        R.add(_md_table("| level z [m] | average [%] |\n|---|---|\n" +
+                        "\n".join(f"| {r['z']:+.3f} | {r['mean']:.2f} |" for r in lv)))
+
+    # ---- Table 7.1 -------------------------------------------------------------------------------------
+    R.h2("IK seed study (Table 7.1)")
+    names = sw.get("regions") or all_regions
+    if not cfg or not names:
+        R.skip("Table 7.1", "no config.json in the sweep root")
+    else:
+        from binpick_core.grasps import make_grasp_set
+        from binpick_core.cell import CellSpec
+        try:
+            n = len(make_grasp_set(cfg["regions"][names[0]], CellSpec.from_dict(cfg.get("cell") or {})))
+        except Exception:  # noqa: BLE001
+            n = None
+        if ik_seed_study == "off":
+            R.skip("Table 7.1", "disabled (--ik-seed-study off)")
+        elif ik_seed_study == "auto" and (n is None or n > ik_max_grasps):
+            R.skip("Table 7.1", f"region {names[0]} has {n} test grasps > {ik_max_grasps}; pass --ik-seed-study on "
+                                f"(uses every k-th grasp)")
+        else:
+            from results.ik_seed_study import ik_seed_study_for_sweep
+            R.run("Table 7.1", lambda: ik_seed_study_for_sweep(cfg, names[0], max_grasps=ik_max_grasps,
+                                                               planner=ik_path_planner,
+                                                               time_limit=float(sw.get("time_limit", 1.0))))
+
+    # ---- cell, config, versions ------------------------------------------------------------------------
+    R.h2("Cell")
+    if cell_picture:
+        def cell_fig():
+            from binpick_core.cell import CellSpec, build_cell
+            from results.cell_figure import render_cell
+            cell = build_cell(CellSpec.from_dict(cfg.get("cell") or {}))
+            p = render_cell(cell, q=cell.scan(cfg.get("scan")), out=A("cell.png"), dpi=80)
+            return th.Artifact(title="The cell at its scan configuration", path=p,
+                               caption=f"{cell.spec.name}, cell hash {cell.hash}, drawn from the collision model.")
+        R.run("Cell picture", cell_fig)
+    else:
+        R.skip("Cell picture", "disabled")
+    R.h2("Configuration")
+    R.add(_pre(json.dumps(cfg, indent=1, sort_keys=True, default=str)))
+    R.h2("Package versions")
+    try:
+        vers = json.loads(meta.get("versions", "{}"))
+    except ValueError:
+        vers = {}
+    R.add(_md_table("| package | version |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in sorted(vers.items())))
+          if vers else "<p>(not recorded in the map)</p>")
+    if run:
+        R.h2("run.json")
+        R.add(_pre(json.dumps(run, indent=1)))
+    if R.skipped or R.failed:
+        R.h2("Skipped and failed sections")
+        R.add(_md_table("| section | status | reason |\n|---|---|---|\n" +
+                        "\n".join(f"| {t} | skipped | {r.replace('|', '/')} |" for t, r in R.skipped) +
+                        ("\n" if R.skipped and R.failed else "") +
+                        "\n".join(f"| {t} | failed | {r.replace('|', '/')} |" for t, r in R.failed)))
+
+    title = f"binpick sweep {meta.get('sweep_id', '')}"
+    toc = "<ul>" + "".join(f'<li><a href="#{a}">{html.escape(t)}</a></li>' for a, t in R.toc) + "</ul>"
+    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{CSS}</style></head><body><h1>{html.escape(title)}</h1>"
+            f"<p class='cap'>Report generated {time.strftime('%Y-%m-%d %H:%M:%S')} in {time.time() - t0:.1f} s "
+            f"from {html.escape(os.path.abspath(root))}. Figure and table numbers refer to the seed thesis "
+            f"(Gravdahl 2019, ch. 7–8).</p>{toc}{''.join(R.parts)}</body></html>")
+    tmp = out + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(page)
+    os.replace(tmp, out)
+    with open(os.path.join(assets, "report.json"), "w") as f:  # what the page holds, for machines and tests
+        json.dump({"path": out, "made": R.made, "skipped": R.skipped, "failed": R.failed}, f, indent=1)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m results.report", description=__doc__.splitlines()[0])
+    ap.add_argument("root", help="sweep folder (<output_root>/<sweep id>)")
+    ap.add_argument("--out", default=None, help="HTML file (default <root>/report.html)")
+    ap.add_argument("--ik-seed-study", choices=("auto", "on", "off"), default="auto")
+    ap.add_argument("--ik-max-grasps", type=int, default=3000)
+    ap.add_argument("--ik-path", default=None, metavar="PLANNER", help="add the IK + Path row of Table 7.1")
+    ap.add_argument("--no-cell", action="store_true", help="leave out the cell picture")
+    a = ap.parse_args(argv)
+    if not os.path.isfile(os.path.join(a.root, "map.parquet")):
+        print(f"error: {a.root}: no map.parquet; give a sweep folder (<output_root>/<sweep id>)", file=sys.stderr)
+        return 2
+    print(build_report(a.root, a.out, a.ik_seed_study, a.ik_max_grasps, a.ik_path, not a.no_cell))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
