@@ -201,7 +201,7 @@ class CollisionChecker:
         # tolerance 1e-6) miss penetrations of up to mm near contact (e.g. box vs cylinder) and make the answer
         # depend on the query history. Cold starts and a tight tolerance make every answer exact and a function of q.
         for gd in (self.hull_data, self.mesh_data):
-            for req in gd.collisionRequests:
+            for req in list(gd.collisionRequests) + list(gd.distanceRequests):  # distances likewise (clearance)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", DeprecationWarning)
                     req.enable_cached_gjk_guess = False
@@ -252,8 +252,22 @@ class CollisionChecker:
 
     def clearance(self, q, exact: bool = False) -> float:
         """Minimum distance over active pairs [m] (≤ 0 in collision). Hull distances (default) are a lower
-        bound of the mesh distances, so the value is conservative; ``exact=True`` uses the meshes."""
+        bound of the mesh distances, so the value is conservative. ``exact=True`` gives the mesh value: pairs
+        are refined on the meshes in increasing hull distance until the next hull distance cannot beat the best
+        mesh distance found (hull ≤ mesh per pair), usually after one or two pairs."""
         pin = self._pin
-        gm, gd = (self.cell.mesh_model, self.mesh_data) if exact else (self.cell.hull_model, self.hull_data)
-        k = pin.computeDistances(self.model, self.data, gm, gd, np.asarray(q, dtype=float))
-        return float(gd.distanceResults[k].min_distance) if len(self.pairs) else float("inf")
+        if not self.pairs:
+            return float("inf")
+        q = np.asarray(q, dtype=float)
+        k = pin.computeDistances(self.model, self.data, self.cell.hull_model, self.hull_data, q)
+        if not exact:
+            return float(self.hull_data.distanceResults[k].min_distance)
+        d = np.fromiter((r.min_distance for r in self.hull_data.distanceResults), float, len(self.pairs))
+        pin.updateGeometryPlacements(self.model, self.data, self.cell.mesh_model, self.mesh_data)
+        best = np.inf
+        for k in np.argsort(d):
+            if d[k] >= best:
+                break
+            pin.computeDistance(self.cell.mesh_model, self.mesh_data, int(k))
+            best = min(best, self.mesh_data.distanceResults[int(k)].min_distance)
+        return float(best)
