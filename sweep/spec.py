@@ -20,7 +20,7 @@ from binpick_core.grasps import make_grasp_set
 from binpick_core.planning import PlanSettings, check_objective, check_planner
 
 RUNTIME_ONLY = ("ray", "output_root", "report")  # never part of the sweep id
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 
 
 @dataclass(frozen=True)

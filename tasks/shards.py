@@ -11,6 +11,7 @@ import json
 import os
 import socket
 import tempfile
+import time
 
 import numpy as np
 import pyarrow as pa
@@ -26,7 +27,7 @@ SHARD_SCHEMA = pa.schema([
     ("planning_time", pa.float64()), ("simplify_time", pa.float64()), ("path_length", pa.float64()),
     ("waypoints", pa.int32()), ("execution_time", pa.float64()), ("min_clearance", pa.float64()),
     ("seed", pa.int64()), ("goal", pa.list_(pa.float64())), ("path", pa.list_(pa.list_(pa.float64()))),
-    ("repaired", pa.bool_()), ("message", pa.string()), ("node", pa.string()),
+    ("repaired", pa.bool_()), ("attempt_time", pa.float64()), ("message", pa.string()), ("node", pa.string()),
 ])
 
 _WORKER: dict = {}
@@ -76,7 +77,9 @@ def plan_chunk(spec: SweepSpec, chunk: Chunk) -> pa.Table:
     node = node_name()
     for g in ids:
         s = attempt_seed(seed0, chunk.planner, chunk.objective, chunk.region, chunk.rep, int(g))
+        t0 = time.perf_counter()
         a = planner.plan(gs.pose(g), chunk.planner, chunk.objective, seed=s, start=start)
+        rows["attempt_time"].append(time.perf_counter() - t0)
         rows["outcome"].append(a.outcome)
         rows["n_branches"].append(a.n_branches)
         rows["n_valid_branches"].append(a.n_valid_branches)
