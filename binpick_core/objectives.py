@@ -26,11 +26,14 @@ def _make_classes():
 
     class MaximizeMinClearanceObjective(ob.OptimizationObjective):
         """OMPL MinimaxObjective + MaximizeMinClearanceObjective: a path's cost is its worst (smallest)
-        state clearance, checked at the motion-validation resolution; larger is better."""
+        state clearance along the discretized motion; larger is better. OMPL discretizes at the space's valid
+        segment count; we use the segment MoveIt used in the thesis (0.01 × the maximum extent) rather than our
+        5× finer collision resolution, which would make every cost evaluation 5× dearer for the same objective."""
 
         def __init__(self, si):
             super().__init__(si)
             self._si = si
+            self._segment = 0.01 * si.getStateSpace().getMaximumExtent()
             self.setCostThreshold(ob.Cost(math.inf))
 
         def stateCost(self, s):
@@ -51,7 +54,7 @@ def _make_classes():
         def motionCost(self, s1, s2):
             space = self._si.getStateSpace()
             worst = self.stateCost(s1)
-            nd = space.validSegmentCount(s1, s2)
+            nd = int(math.ceil(space.distance(s1, s2) / self._segment))
             if nd > 1:
                 test = self._si.allocState()
                 for j in range(1, nd):
