@@ -28,7 +28,18 @@ def level_grid(m, planner, objective, region, iz, value="reachable"):
     return grid
 
 
-def draw_heatmap(ax, grid, title, annotate=True):
+def axis_coords(m, sel, index_col, coord_col, n):
+    """Mean base-frame coordinate of each grid index (NaN where the index has no point)."""
+    idx, val = m[index_col].to_numpy(zero_copy_only=False)[sel], m[coord_col].to_numpy(zero_copy_only=False)[sel]
+    out = np.full(n, np.nan)
+    for k in range(n):
+        if np.any(idx == k):
+            out[k] = val[idx == k].mean()
+    return out
+
+
+def draw_heatmap(ax, grid, title, annotate=True, row_coords=None, col_coords=None):
+    """Fig 7.20 style; with coordinates, ticks show base-frame x (rows) and y (columns) in metres."""
     im = ax.imshow(grid, cmap="RdYlGn", vmin=0, vmax=100, origin="upper")
     if annotate:
         fs = max(4, min(9, int(60 / max(grid.shape))))
@@ -36,8 +47,14 @@ def draw_heatmap(ax, grid, title, annotate=True):
             if np.isfinite(v):
                 ax.text(j, i, f"{v:.2g}" if v < 10 else f"{v:.0f}", ha="center", va="center", fontsize=fs)
     ax.set_title(title, fontsize=9)
-    ax.set_xlabel("iy")
-    ax.set_ylabel("ix")
+    if row_coords is not None and col_coords is not None:
+        ax.set_xticks(range(len(col_coords)), [f"{c:.2f}" for c in col_coords], rotation=90, fontsize=7)
+        ax.set_yticks(range(len(row_coords)), [f"{c:.2f}" for c in row_coords], fontsize=7)
+        ax.set_xlabel("y [m]")
+        ax.set_ylabel("x [m]")
+    else:
+        ax.set_xlabel("iy")
+        ax.set_ylabel("ix")
     return im
 
 
@@ -55,8 +72,11 @@ def level_heatmaps(m, out_dir: str, value: str = "reachable") -> list[str]:
             z = float(np.mean(cols["z"][sel & (cols["iz"] == iz)]))
             g = level_grid(m, *key, iz, value)
             grids.append((z, g))
-            fig, ax = plt.subplots(figsize=(max(4, 0.45 * g.shape[1] + 1.5), max(3, 0.45 * g.shape[0] + 1)))
-            im = draw_heatmap(ax, g, f"{key[0]} / {key[1]} / {key[2]}: z = {z:+.3f} m, % reachable orientations")
+            rows = axis_coords(m, sel, "ix", "x", g.shape[0])
+            cols = axis_coords(m, sel, "iy", "y", g.shape[1])
+            fig, ax = plt.subplots(figsize=(max(4, 0.45 * g.shape[1] + 1.5), max(3, 0.45 * g.shape[0] + 1.2)))
+            im = draw_heatmap(ax, g, f"{key[0]} / {key[1]} / {key[2]}: z = {z:+.3f} m, % reachable orientations",
+                              row_coords=rows, col_coords=cols)
             fig.colorbar(im, ax=ax, shrink=0.8)
             p = os.path.join(out_dir, f"heatmap_{key[0]}_{key[1]}_{key[2]}_iz{iz:02d}.png")
             fig.tight_layout()
