@@ -27,3 +27,13 @@ def rng():
 def angdiff(a, b):
     """Elementwise difference wrapped to [-π, π)."""
     return (np.asarray(a, float) - np.asarray(b, float) + np.pi) % (2 * np.pi) - np.pi
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """A local Ray with 2 CPUs for one test module (the multi-node test starts its own cluster)."""
+    import ray
+    ray.shutdown()
+    ray.init(num_cpus=2, include_dashboard=False, configure_logging=False)
+    yield ray
+    ray.shutdown()

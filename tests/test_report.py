@@ -21,15 +21,6 @@ MINI = ("{type:boxes,boxes:[{lo:[0.3,-0.4,-0.2],hi:[0.9,0.0,0.0],counts:[2,2,2],
         "orientations:{tilt_deg:30,tilts:1,spins_deg:[0,120,240]}}")
 
 
-@pytest.fixture(scope="module")
-def local_ray():
-    import ray
-    ray.shutdown()
-    ray.init(num_cpus=2, include_dashboard=False, configure_logging=False)
-    yield ray
-    ray.shutdown()
-
-
 def _run(overrides):
     from results.reduce import load_attempts
     from sweep.config import load_spec

@@ -19,15 +19,6 @@ DETERMINISTIC = ["grasp_id", "reachable", "success_count", "repetitions", "path_
 
 
 @pytest.fixture(scope="module")
-def local_ray():
-    import ray
-    ray.shutdown()
-    ray.init(num_cpus=2, include_dashboard=False, configure_logging=False)
-    yield ray
-    ray.shutdown()
-
-
-@pytest.fixture(scope="module")
 def tiny_run(local_ray, tmp_path_factory):
     from sweep.run import run_sweep
     spec = tiny_spec(tmp_path_factory.mktemp("sweep"))
