@@ -16,6 +16,7 @@ import time
 import numpy as np
 import pyarrow as pa
 
+from binpick_core.map import matrix_to_quat
 from sweep.spec import Chunk, SweepSpec, attempt_seed, package_versions
 
 SHARD_SCHEMA = pa.schema([
@@ -45,13 +46,6 @@ def _worker_state(spec: SweepSpec):
         _WORKER[key] = (cell, planner, {})
     cell, planner, sets = _WORKER[key]
     return cell, planner, sets
-
-
-def quaternions(R: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) rotation matrices -> (n, 4) quaternions (x, y, z, w), w ≥ 0."""
-    import pinocchio as pin
-    q = np.array([pin.Quaternion(r).coeffs() for r in R])
-    return q * np.where(q[:, 3:4] < 0, -1.0, 1.0)
 
 
 def node_name() -> str:
@@ -92,7 +86,7 @@ def plan_chunk(spec: SweepSpec, chunk: Chunk) -> pa.Table:
         rows["repaired"].append(a.repaired)
         rows["message"].append(a.message)
         rows["node"].append(node)
-    quat = quaternions(gs.rotations[oid])
+    quat = matrix_to_quat(gs.rotations[oid])
     xyz = gs.points.xyz[pid]
     idx = gs.points.index[pid]
     cols = {"grasp_id": ids, "point_id": pid, "orientation_id": oid, "ix": idx[:, 0], "iy": idx[:, 1],
