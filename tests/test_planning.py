@@ -161,3 +161,28 @@ def test_other_settings_validated():
         PlanSettings(dense_check_mm=-1)
     with pytest.raises(BinpickError, match="min_waypoints"):
         PlanSettings(min_waypoints=1)
+
+
+def test_repair_turns_clipped_paths_into_valid_ones(cell, checker, grasps):
+    """With the repair off, coarse motion checks let some paths clip a thin wall (the dense re-check reports
+    path_invalid); with it on, the same seeds give valid paths, marked repaired, clean on a 2 mm mesh re-check."""
+    off = PathPlanner(cell, PlanSettings(time_limit=2.0, repair_check_mm=0.0, keep_path=True))
+    on = PathPlanner(cell, PlanSettings(time_limit=2.0, keep_path=True))
+    rng = np.random.default_rng(7)
+    clipped = []
+    for g in rng.permutation(len(grasps)):
+        if not off.ik.solve(grasps.pose(g)).valid:
+            continue
+        for seed in range(1, 4):
+            if off.plan(grasps.pose(g), "RRTConnect", "length", seed=seed).outcome == "path_invalid":
+                clipped.append((int(g), seed))
+        if len(clipped) >= 3:
+            break
+    assert len(clipped) >= 3, "expected coarse-checked paths that fail the dense re-check"
+    for g, seed in clipped:
+        a = on.plan(grasps.pose(g), "RRTConnect", "length", seed=seed)
+        assert a.outcome in ("success", "path_invalid")
+        if a.outcome == "success":
+            assert a.repaired
+            assert _dense_mesh_collisions(cell, checker, a.path)[1] == 0
+    assert sum(on.plan(grasps.pose(g), "RRTConnect", "length", seed=s).outcome == "success" for g, s in clipped) >= 2

@@ -121,3 +121,12 @@ def test_unknown_planner_group_is_rejected_by_hydra(tmp_path):
     r = subprocess.run([sys.executable, "-m", "sweep", "planner=Nope", f"output_root={tmp_path}/o"], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode != 0 and "planner" in r.stderr and "RRTConnect" in r.stderr
+
+
+def test_sweep_id_changes_with_the_planning_code(tmp_path, monkeypatch):
+    import sweep.spec as spec_mod
+    a = tiny_spec(tmp_path)
+    monkeypatch.setattr(spec_mod, "code_hash", lambda: "another-version")
+    b = tiny_spec(tmp_path)
+    assert a.sweep_id != b.sweep_id
+    assert spec_mod.SweepSpec(a.raw).sweep_id == a.sweep_id  # workers use the id the driver stamped
