@@ -314,7 +314,7 @@ def exec_vs_length(source, out: str, region=None, planner=None, objective=None, 
     vmax, amax = limits or _robot_limits(source)
     planners = sorted({g[0] for g in gs})
     objs = sorted({g[1] for g in gs}, key=_obj_key)
-    fig, axes = plt.subplots(len(planners), len(objs), figsize=(4.2 * len(objs), 3.6 * len(planners)),
+    fig, axes = plt.subplots(len(planners), len(objs), figsize=(max(6.0, 4.2 * len(objs)), 3.6 * len(planners)),
                              squeeze=False)
     fits = {}
     for i, p in enumerate(planners):
