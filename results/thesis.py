@@ -428,6 +428,8 @@ def nondeterminism(attempts, out: str, planner=None, objective=None, region=None
     a1.hist(counts, bins=np.arange(lo - 0.5, hi + 1.5, max(1, int(math.ceil((hi - lo + 1) / 40)))),
             color="tab:blue", edgecolor="white")
     from matplotlib.ticker import MaxNLocator
+    if hi - lo < 6:  # (nearly) identical repetitions: show the bar as a bar, not as the whole axis
+        a1.set_xlim(lo - 5, hi + 5)
     a1.xaxis.set_major_locator(MaxNLocator(integer=True))
     a1.yaxis.set_major_locator(MaxNLocator(integer=True))
     a1.set_xlabel(f"paths found in one repetition (of {per_rep} test grasps)")
