@@ -59,14 +59,12 @@ PLANNERS = {
     "PRM": _plain("PRM"),
     "PRMstar": _plain("PRMstar"),
 }
-# PRM/PRM* grow their roadmap in a second thread; with a Python validity checker that thread needs the GIL
-# the solving thread holds, and the ompl 2.0.1 bindings do not release it: they deadlock. Refuse clearly.
-UNSUPPORTED = {
-    "PRM": "PRM grows its roadmap in a second C++ thread that deadlocks on the Python validity checker "
-           "(ompl 2.0.1 bindings hold the GIL in solve)",
-    "PRMstar": "PRM* grows its roadmap in a second C++ thread that deadlocks on the Python validity checker "
-               "(ompl 2.0.1 bindings hold the GIL in solve)",
-}
+# PRM/PRM* grow their roadmap in a second C++ thread. With our Python validity checker they never return from
+# solve() on this cell (observed: no answer 60 s after a 2 s time limit; a 2-D toy problem does return), most
+# likely the two threads contending for the GIL. Refuse them with that reason instead of hanging a sweep.
+_PRM_WHY = ("hangs in solve() with a Python validity checker in the ompl 2.0.1 bindings (it grows its roadmap in a "
+            "second C++ thread); use another planner")
+UNSUPPORTED = {"PRM": _PRM_WHY, "PRMstar": _PRM_WHY}
 
 
 IK_ONLY = "IK"  # pseudo-planner: the thesis's IK map (Alg. 2); success iff a collision-free IK branch exists
@@ -83,7 +81,7 @@ def check_planner(name: str) -> None:
     if name not in PLANNERS:
         raise BinpickError(f"planner: unknown planner {name!r}; choose one of {sorted(set(PLANNERS) - set(UNSUPPORTED))}")
     if name in UNSUPPORTED:
-        raise BinpickError(f"planner: {name} is not usable here: {UNSUPPORTED[name]}; choose another planner")
+        raise BinpickError(f"planner: {name} is not usable here: it {UNSUPPORTED[name]}")
 
 
 def check_objective(name: str) -> None:
