@@ -18,12 +18,19 @@ def main() -> int:
         from sweep.config import to_plain
         from sweep.run import run_sweep
         from sweep.spec import SweepSpec
+        spec = None
         try:
             spec = SweepSpec.from_dict(to_plain(cfg))
             out = run_sweep(spec)
         except BinpickError as e:
             print(f"error: {e}", file=sys.stderr)
             status["code"] = 2
+            return
+        except KeyboardInterrupt:  # shards are atomic: what finished is kept, a rerun computes the rest
+            where = spec.root if spec else "the output root"
+            print(f"\ninterrupted: complete shards are kept in {where}; rerun the same command to resume",
+                  file=sys.stderr)
+            status["code"] = 130
             return
         print(out["summary"])
         print(f"\nmap:     {out['map']}")
