@@ -213,7 +213,37 @@ class CollisionChecker:
                                                                               self.hull_data)
         self._mesh_bp = pin.BroadPhaseManager_NaiveCollisionManager(cell.model, cell.mesh_model,
                                                                               self.mesh_data)
+        self._init_environment_bounds(cell)
         self.checks = 0
+
+    def _init_environment_bounds(self, cell):
+        """Robot–obstacle pairs, each robot geometry's bounding sphere (in its own frame) and each obstacle's
+        world AABB, for the pruning in :meth:`clearance`."""
+        gos = cell.mesh_model.geometryObjects
+        robot = _robot_geoms(cell)
+        env = [(k, (a if a in robot else b), (b if a in robot else a)) for k, (a, b) in enumerate(self.pairs)
+               if (a in robot) != (b in robot)]
+        moving = sorted({r for _, r, _ in env})
+        spheres, radius = [], {}
+        for g in moving:
+            geom = gos[g].geometry
+            geom.computeLocalAABB()
+            spheres.append((g, np.asarray(geom.aabb_center, float)))
+            radius[g] = geom.aabb_radius
+        boxes = {}
+        for o in {o for _, _, o in env}:
+            geom, M = gos[o].geometry, gos[o].placement
+            geom.computeLocalAABB()
+            lo, hi = np.asarray(geom.aabb_local.min_), np.asarray(geom.aabb_local.max_)
+            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+            w = corners @ M.rotation.T + M.translation
+            boxes[o] = (w.min(0), w.max(0))
+        self._spheres = spheres
+        self._env = [k for k, _, _ in env]
+        self._env_sphere = np.array([moving.index(r) for _, r, _ in env], int)
+        self._env_radius = np.array([radius[r] for _, r, _ in env])
+        self._env_lo = np.array([boxes[o][0] for _, _, o in env]).reshape(-1, 3)
+        self._env_hi = np.array([boxes[o][1] for _, _, o in env]).reshape(-1, 3)
 
     def in_collision(self, q) -> bool:
         """Exact (= pure mesh) answer: hulls first, meshes only when some hulls touch."""
@@ -251,23 +281,44 @@ class CollisionChecker:
                                                 np.asarray(q, dtype=float), True))
 
     def clearance(self, q, exact: bool = False) -> float:
-        """Minimum distance over active pairs [m] (≤ 0 in collision). Hull distances (default) are a lower
-        bound of the mesh distances, so the value is conservative. ``exact=True`` gives the mesh value: pairs
-        are refined on the meshes in increasing hull distance until the next hull distance cannot beat the best
-        mesh distance found (hull ≤ mesh per pair), usually after one or two pairs."""
+        """Distance [m] from the robot to the environment (the obstacles; ≤ 0 in contact): the minimum over the
+        active robot–obstacle pairs. Self pairs are left out as MoveIt's distance to the world leaves them out:
+        on the UR5 the forearm and wrist-2 hulls sit ~1.4 cm apart in every pose and would make any clearance
+        objective constant. Hull distances (default) are a lower bound of the mesh distances, so the value is
+        conservative; ``exact=True`` gives the mesh value.
+
+        Exact but lazy: each robot geometry lies in its bounding sphere and each obstacle in its world AABB, so
+        ``|centre − AABB| − radius`` bounds a pair's distance from below. Pairs are computed in increasing
+        bound until the next bound cannot beat the best distance found — usually two or three of the ~100."""
         pin = self._pin
-        if not self.pairs:
+        if not self._env:
             return float("inf")
         q = np.asarray(q, dtype=float)
-        k = pin.computeDistances(self.model, self.data, self.cell.hull_model, self.hull_data, q)
-        if not exact:
-            return float(self.hull_data.distanceResults[k].min_distance)
-        d = np.fromiter((r.min_distance for r in self.hull_data.distanceResults), float, len(self.pairs))
-        pin.updateGeometryPlacements(self.model, self.data, self.cell.mesh_model, self.mesh_data)
+        pin.updateGeometryPlacements(self.model, self.data, self.cell.hull_model, self.hull_data, q)
+        if exact:
+            pin.updateGeometryPlacements(self.model, self.data, self.cell.mesh_model, self.mesh_data)
+        centres = np.array([self.hull_data.oMg[g].act(c) for g, c in self._spheres])
+        c = centres[self._env_sphere]
+        gap = np.maximum(np.maximum(self._env_lo - c, c - self._env_hi), 0.0)
+        bound = np.sqrt(np.einsum("ij,ij->i", gap, gap)) - self._env_radius
         best = np.inf
-        for k in np.argsort(d):
-            if d[k] >= best:
+        for i in np.argsort(bound):
+            if bound[i] >= best and bound[i] > 0.0:  # (penetration depths are not bounded: go on while ≤ 0)
                 break
-            pin.computeDistance(self.cell.mesh_model, self.mesh_data, int(k))
-            best = min(best, self.mesh_data.distanceResults[int(k)].min_distance)
+            k = self._env[i]
+            pin.computeDistance(self.cell.hull_model, self.hull_data, k)
+            d = self.hull_data.distanceResults[k].min_distance
+            if exact and d < best:  # hull ≤ mesh: only pairs whose hull beats the best need the mesh
+                pin.computeDistance(self.cell.mesh_model, self.mesh_data, k)
+                d = self.mesh_data.distanceResults[k].min_distance
+            best = min(best, d)
         return float(best)
+
+    def _clearance_all(self, q, exact: bool = False) -> float:
+        """Reference for tests: the same minimum from every robot–obstacle pair, no pruning."""
+        pin = self._pin
+        q = np.asarray(q, dtype=float)
+        model = self.cell.mesh_model if exact else self.cell.hull_model
+        gd = self.mesh_data if exact else self.hull_data
+        pin.computeDistances(self.model, self.data, model, gd, q)
+        return float(min((gd.distanceResults[k].min_distance for k in self._env), default=np.inf))

@@ -238,16 +238,24 @@ def test_active_pairs_cover_every_robot_obstacle_pair(cell):
 
 # -- clearance --------------------------------------------------------------------------------------------
 
+def _environment_pairs(cell):
+    obstacles = {o.name for o in cell.spec.obstacles} | {s.name for s in cell.spec.bin.shapes()}
+    links = cell.geom_links
+    return [(p.first, p.second) for p in cell.mesh_model.collisionPairs
+            if (links[p.first] in obstacles) != (links[p.second] in obstacles)]
+
+
 def test_clearance_against_fcl_distance(cell, checker, fcl_scene):
+    """Clearance = robot-to-environment distance on the meshes, as python-fcl computes it over the same pairs."""
     rng = np.random.default_rng(5)
     gm = cell.mesh_model
     data, gd = cell.model.createData(), pin.GeometryData(gm)
-    pairs = [(p.first, p.second) for p in gm.collisionPairs]
+    pairs = _environment_pairs(cell)
+    assert 60 < len(pairs) < len(gm.collisionPairs)  # self pairs are not part of it
     n = 0
     while n < 40:
         q = np.clip(cell.scan() + rng.normal(0, 0.4, cell.nq), cell.lower, cell.upper)
         if checker.in_collision(q):
-            assert checker.clearance(q) <= 1e-9  # hull distance of a colliding pair
             continue
         n += 1
         _place(cell, fcl_scene, q, data, gd)
@@ -258,3 +266,23 @@ def test_clearance_against_fcl_distance(cell, checker, fcl_scene):
         assert exact > 0
         assert exact == pytest.approx(d_fcl, abs=2e-5)
         assert hull <= exact + 1e-9  # hull distances are a lower bound
+
+
+def test_clearance_pruning_is_exact(cell, checker):
+    """The bounding-sphere/AABB pruning returns exactly the minimum over all pairs, also in contact (≤ 0) and
+    for poses whose nearest pair is far down the bound order; and it ignores the robot's own links."""
+    rng = np.random.default_rng(11)
+    contact = 0
+    for i in range(600):
+        q = np.clip(cell.scan() + rng.normal(0, (0.2, 0.6, 1.2)[i % 3], cell.nq), cell.lower, cell.upper)
+        exact = i % 4 == 0
+        got, ref = checker.clearance(q, exact=exact), checker._clearance_all(q, exact=exact)
+        assert got == ref, (q, exact)
+        contact += ref <= 0
+    assert contact > 10  # the contact branch was exercised
+    # a self-collision alone (wrist folded onto the upper arm, far from the scene) leaves the clearance positive
+    q = next(q for q in (np.clip(rng.uniform(cell.lower, cell.upper), cell.lower, cell.upper) for _ in range(20000))
+             if checker.in_collision(q) and checker.clearance(q, exact=True) > 0.0)
+    obstacles = {o.name for o in cell.spec.obstacles} | {s.name for s in cell.spec.bin.shapes()}
+    hits = checker.colliding_pairs(q)
+    assert hits and not any(a in obstacles or b in obstacles for a, b in hits)
