@@ -213,8 +213,49 @@ class CollisionChecker:
                                                                               self.hull_data)
         self._mesh_bp = pin.BroadPhaseManager_NaiveCollisionManager(cell.model, cell.mesh_model,
                                                                               self.mesh_data)
+        self._init_chain_fk()
         self._init_environment_bounds(cell)
         self.checks = 0
+
+    def _init_chain_fk(self):
+        """Joint placements and axes for :meth:`_fk` (a chain of revolute joints; other robots use pinocchio)."""
+        model, self._chain = self.model, None
+        parents, iq, PR, Pt, K = [], [], [], [], []
+        for j in range(1, model.njoints):
+            jm = model.joints[j]
+            jd = jm.createData()
+            jm.calc(jd, self._pin.neutral(model))
+            S = np.asarray(jd.S).ravel()
+            if jm.nq != 1 or np.any(S[:3]) or not np.isclose(np.linalg.norm(S[3:]), 1.0):
+                return
+            w = S[3:]
+            parents.append(model.parents[j])
+            iq.append(jm.idx_q)
+            PR.append(model.jointPlacements[j].rotation)
+            Pt.append(model.jointPlacements[j].translation)
+            K.append([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+        K = np.array(K, float)
+        self._chain = parents, iq, np.array(PR), np.array(Pt), K, K @ K
+
+    def _fk(self, Q):
+        """World rotations and origins of every joint for a batch of configurations (n × njoints × ...; index 0
+        is the world): one vectorized pass instead of a pinocchio call and reads per joint and state."""
+        n, nj = len(Q), self.model.njoints
+        R, t = np.empty((n, nj, 3, 3)), np.empty((n, nj, 3))
+        R[:, 0], t[:, 0] = np.eye(3), 0.0
+        if self._chain is None or n < 8:  # (numpy's per-call overhead loses below ~8 states)
+            for i, q in enumerate(Q):
+                self._pin.forwardKinematics(self.model, self.data, q)
+                for j in range(1, nj):
+                    R[i, j], t[i, j] = self.data.oMi[j].rotation, self.data.oMi[j].translation
+            return R, t
+        parents, iq, PR, Pt, K, KK = self._chain
+        a = Q[:, iq, None, None]
+        local = PR @ (np.eye(3) + np.sin(a) * K + (1.0 - np.cos(a)) * KK)  # Rodrigues, in the parent's frame
+        for j, p in enumerate(parents, start=1):
+            t[:, j] = t[:, p] + R[:, p] @ Pt[j - 1]
+            R[:, j] = R[:, p] @ local[:, j - 1]
+        return R, t
 
     def _init_environment_bounds(self, cell):
         """Robot–obstacle pairs, each robot geometry's bounding sphere (in its own frame) and each obstacle's
@@ -238,7 +279,8 @@ class CollisionChecker:
             corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
             w = corners @ M.rotation.T + M.translation
             boxes[o] = (w.min(0), w.max(0))
-        self._spheres = spheres
+        self._sphere_joint = np.array([gos[g].parentJoint for g, _ in spheres], int)
+        self._sphere_centre = np.array([gos[g].placement.act(c) for g, c in spheres]).reshape(-1, 3)  # joint frame
         self._env = [k for k, _, _ in env]
         self._env_sphere = np.array([moving.index(r) for _, r, _ in env], int)
         self._env_radius = np.array([radius[r] for _, r, _ in env])
@@ -285,27 +327,39 @@ class CollisionChecker:
         active robot–obstacle pairs. Self pairs are left out as MoveIt's distance to the world leaves them out:
         on the UR5 the forearm and wrist-2 hulls sit ~1.4 cm apart in every pose and would make any clearance
         objective constant. Hull distances (default) are a lower bound of the mesh distances, so the value is
-        conservative; ``exact=True`` gives the mesh value.
+        conservative; ``exact=True`` gives the mesh value."""
+        return self.clearance_along(np.asarray(q, dtype=float)[None], exact)
+
+    def clearance_along(self, Q, exact: bool = False) -> float:
+        """The smallest :meth:`clearance` over the states ``Q`` (n × nq), e.g. along a motion.
 
         Exact but lazy: each robot geometry lies in its bounding sphere and each obstacle in its world AABB, so
-        ``|centre − AABB| − radius`` bounds a pair's distance from below. Pairs are computed in increasing
-        bound until the next bound cannot beat the best distance found — usually two or three of the ~100."""
+        ``|centre − AABB| − radius`` bounds a (state, pair) distance from below. All bounds of all states come
+        from one vectorized step; (state, pair) distances are then computed in increasing bound until the next
+        bound cannot beat the best found — usually two or three GJK calls for a whole motion instead of ~100 per
+        state."""
         pin = self._pin
-        if not self._env:
+        Q = np.asarray(Q, dtype=float).reshape(-1, self.model.nq)
+        if not self._env or not len(Q):
             return float("inf")
-        q = np.asarray(q, dtype=float)
-        pin.updateGeometryPlacements(self.model, self.data, self.cell.hull_model, self.hull_data, q)
-        if exact:
-            pin.updateGeometryPlacements(self.model, self.data, self.cell.mesh_model, self.mesh_data)
-        centres = np.array([self.hull_data.oMg[g].act(c) for g, c in self._spheres])
-        c = centres[self._env_sphere]
+        R, t = self._fk(Q)  # n × joints × 3 × 3, n × joints × 3
+        centres = (np.einsum("nsij,sj->nsi", R[:, self._sphere_joint], self._sphere_centre)
+                   + t[:, self._sphere_joint])
+        c = centres[:, self._env_sphere]  # n × pairs × 3
         gap = np.maximum(np.maximum(self._env_lo - c, c - self._env_hi), 0.0)
-        bound = np.sqrt(np.einsum("ij,ij->i", gap, gap)) - self._env_radius
-        best = np.inf
-        for i in np.argsort(bound):
-            if bound[i] >= best and bound[i] > 0.0:  # (penetration depths are not bounded: go on while ≤ 0)
+        # (1e-9: the vectorized FK may differ from pinocchio's in the last bits)
+        bound = (np.sqrt(np.einsum("npi,npi->np", gap, gap)) - self._env_radius).ravel() - 1e-9
+        best, placed = np.inf, -1
+        for f in np.argsort(bound, kind="stable"):
+            if bound[f] >= best and bound[f] > 0.0:  # (penetration depths are not bounded: go on while ≤ 0)
                 break
-            k = self._env[i]
+            i, k = divmod(int(f), len(self._env))
+            k = self._env[k]
+            if i != placed:
+                pin.updateGeometryPlacements(self.model, self.data, self.cell.hull_model, self.hull_data, Q[i])
+                if exact:
+                    pin.updateGeometryPlacements(self.model, self.data, self.cell.mesh_model, self.mesh_data)
+                placed = i
             pin.computeDistance(self.cell.hull_model, self.hull_data, k)
             d = self.hull_data.distanceResults[k].min_distance
             if exact and d < best:  # hull ≤ mesh: only pairs whose hull beats the best need the mesh

@@ -117,12 +117,5 @@ def first_collision(Q, checker, radii, max_move: float, exact_mesh: bool = False
 
 
 def min_clearance(Q, checker) -> float:
-    """Smallest exact (mesh) clearance [m] over the waypoints: hull clearances (lower bounds) for all, mesh
-    refinement in increasing hull order until no remaining waypoint can be closer."""
-    hull = np.array([checker.clearance(q) for q in Q])
-    best = np.inf
-    for i in np.argsort(hull):
-        if hull[i] >= best:
-            break
-        best = min(best, checker.clearance(Q[i], exact=True))
-    return float(best)
+    """Smallest exact (mesh) robot-to-environment clearance [m] over the waypoints."""
+    return checker.clearance_along(np.asarray(Q, float), exact=True)

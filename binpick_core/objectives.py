@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from . import BinpickError
 
 MECHANICAL_WORK_PATH_LENGTH_WEIGHT = 0.00001  # OMPL's default pathLengthWeight
@@ -53,8 +55,15 @@ def _make_classes():
 
         def motionCost(self, s1, s2):
             space = self._si.getStateSpace()
-            worst = self.stateCost(s1)
             nd = int(math.ceil(space.distance(s1, s2) / self._segment))
+            along = getattr(self._si.getStateValidityChecker(), "clearance_along", None)
+            if along is not None:  # our checker: the whole motion in one batched call, same value
+                n = space.getDimension()
+                a, b = np.array(s1[0:n]), np.array(s2[0:n])
+                t = np.arange(nd + 1)[1:-1] / nd if nd > 1 else np.zeros(0)
+                Q = np.vstack([a, a + t[:, None] * (b - a), b])  # = RealVectorStateSpace.interpolate
+                return ob.Cost(along(Q))
+            worst = self.stateCost(s1)
             if nd > 1:
                 test = self._si.allocState()
                 for j in range(1, nd):

@@ -195,6 +195,9 @@ class PathPlanner:
             def clearance(self, s):
                 return checker.clearance(s[0:nq])
 
+            def clearance_along(self, Q):  # batched, for the clearance objective
+                return checker.clearance_along(Q)
+
         radii, step = self.radii, max(swept_mm, 1e-3) / 1000.0
 
         class SweptMotionValidator(ob.MotionValidator):

@@ -286,3 +286,23 @@ def test_clearance_pruning_is_exact(cell, checker):
     obstacles = {o.name for o in cell.spec.obstacles} | {s.name for s in cell.spec.bin.shapes()}
     hits = checker.colliding_pairs(q)
     assert hits and not any(a in obstacles or b in obstacles for a, b in hits)
+
+
+def test_clearance_along_a_motion_is_the_minimum_over_its_states(cell, checker):
+    """The batched minimum (one vectorized FK and bound step for all states, used by the clearance objective)
+    equals the unpruned per-state minimum; its FK equals pinocchio's."""
+    rng = np.random.default_rng(12)
+    for i in range(80):
+        a, b = (np.clip(cell.scan() + rng.normal(0, 0.6, cell.nq), cell.lower, cell.upper) for _ in range(2))
+        Q = a + np.linspace(0.0, 1.0, 2 + i % 20)[:, None] * (b - a)  # 2..21 states: both FK paths
+        exact = i % 4 == 0
+        ref = min(checker._clearance_all(q, exact=exact) for q in Q)
+        assert checker.clearance_along(Q, exact=exact) == pytest.approx(ref, rel=1e-12, abs=1e-15)
+    Q = rng.uniform(cell.lower, cell.upper, (20, cell.nq))
+    R, t = checker._fk(Q)
+    data = cell.model.createData()
+    for q, Rq, tq in zip(Q, R, t):
+        pin.forwardKinematics(cell.model, data, q)
+        for j in range(1, cell.model.njoints):
+            assert np.allclose(Rq[j], data.oMi[j].rotation, atol=1e-12)
+            assert np.allclose(tq[j], data.oMi[j].translation, atol=1e-12)
