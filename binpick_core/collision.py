@@ -350,7 +350,7 @@ class CollisionChecker:
         # (1e-9: the vectorized FK may differ from pinocchio's in the last bits)
         bound = (np.sqrt(np.einsum("npi,npi->np", gap, gap)) - self._env_radius).ravel() - 1e-9
         best, placed = np.inf, -1
-        for f in np.argsort(bound, kind="stable"):
+        for f in np.argsort(bound):
             if bound[f] >= best and bound[f] > 0.0:  # (penetration depths are not bounded: go on while ≤ 0)
                 break
             i, k = divmod(int(f), len(self._env))
