@@ -33,6 +33,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 import time
 from dataclasses import asdict
 
@@ -73,6 +74,26 @@ def git_head() -> str:
 
 def _hash(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+def cached_json(path: str, compute, fresh: bool = False, what: str = "result"):
+    """``compute()``'s JSON-able result, reused from ``path`` when it is there (and readable) unless ``fresh``;
+    written atomically, so an interrupted run leaves no half-written cache behind."""
+    if os.path.isfile(path) and not fresh:
+        try:
+            with open(path) as f:
+                out = json.load(f)
+            _log(f"{what}: reusing {path}")
+            return out
+        except (OSError, ValueError):
+            _log(f"{what}: {path} is unreadable, recomputing")
+    out = compute()
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path) or ".", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(out, f)
+    os.replace(tmp, path)
+    return out
 
 
 # ---- the planning workers -------------------------------------------------------------------------------------
@@ -561,12 +582,8 @@ def run(args) -> dict:
                          "tries": args.max_tries, "settings": asdict(ranker.settings), "plan": asdict(ps),
                          "cell": cell.hash, "pl": [rmap.planner, rmap.objective], "cam": cam.round(6).tolist(),
                          "code": src})
-            cpath = os.path.join(out, "cache", f"gt_{key}.json")
-            if os.path.isfile(cpath) and not args.fresh:
-                with open(cpath) as f:
-                    episodes = json.load(f)
-                _log(f"ground truth: reusing {cpath}")
-            else:
+            def ground_truth():
+                nonlocal pool
                 tasks = []
                 for s in range(args.gt_scenes):
                     for q in QUADRANTS:
@@ -586,8 +603,10 @@ def run(args) -> dict:
                     if (k + 1) % 20 == 0:
                         _log(f"  {k + 1}/{len(tasks)} episodes, {time.time() - t0:.0f} s")
                 episodes.sort(key=lambda e: (e["key"][0], QUADRANTS.index(e["key"][1])))
-                with open(cpath, "w") as f:
-                    json.dump(episodes, f)
+                return episodes
+
+            episodes = cached_json(os.path.join(out, "cache", f"gt_{key}.json"), ground_truth, args.fresh,
+                                   "ground truth")
             res["ground_truth"] = summarize_gt(episodes, args.max_tries, args.seed)
             res["ground_truth"]["diagnostics"] = gt_diagnostics(episodes, ranks, rmap)
             figs["ground_truth"] = os.path.join(out, "ground_truth.png")
@@ -601,12 +620,8 @@ def run(args) -> dict:
             T = random_bin_poses(b, args.validation, derived_seed(args.seed, "validation"))
             key = _hash({"n": args.validation, "seed": args.seed, "plan": asdict(ps), "cell": cell.hash,
                          "pl": [rmap.planner, rmap.objective], "bin": b.to_dict(), "code": src})
-            cpath = os.path.join(out, "cache", f"validation_{key}.json")
-            if os.path.isfile(cpath) and not args.fresh:
-                with open(cpath) as f:
-                    recs = json.load(f)
-                _log(f"validation: reusing {cpath}")
-            else:
+            def validation():
+                nonlocal pool
                 seeds = [derived_seed(args.seed, "validation", i) for i in range(len(T))]
                 chunks = [[(i, T[i], seeds[i]) for i in range(k, min(k + 25, len(T)))] for k in range(0, len(T), 25)]
                 _log(f"validation: planning {len(T)} poses on {args.workers} workers")
@@ -617,8 +632,10 @@ def run(args) -> dict:
                         recs[i] = r
                     if (k + 1) % 8 == 0:
                         _log(f"  {min((k + 1) * 25, len(T))}/{len(T)} poses, {time.time() - t0:.0f} s")
-                with open(cpath, "w") as f:
-                    json.dump(recs, f)
+                return recs
+
+            recs = cached_json(os.path.join(out, "cache", f"validation_{key}.json"), validation, args.fresh,
+                               "validation")
             truth = np.array([r["outcome"] == "success" for r in recs])
             maps = [(map_label(rmap), rmap)]
             for mp in args.compare_maps:

@@ -530,3 +530,27 @@ def test_joint_match_equals_a_brute_force_search(rng, chi, psi):
         score = chi * phi1 / fmax + psi * phi2 / np.pi
         cand = [(score[r], phi1[r], phi2[r], m.grasp_id[r]) for r in np.flatnonzero(ok)]
         assert got.grasp_id[j] == min(cand)[3]
+
+
+def test_evaluation_cache_is_reused_recomputed_when_damaged_and_never_half_written(tmp_path):
+    from results.evaluate import cached_json
+    path = str(tmp_path / "cache" / "gt.json")
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return [{"outcome": "success", "n": len(calls)}]
+
+    assert cached_json(path, compute) == [{"outcome": "success", "n": 1}]
+    assert cached_json(path, compute) == [{"outcome": "success", "n": 1}] and len(calls) == 1  # reused
+    assert cached_json(path, compute, fresh=True)[0]["n"] == 2  # --fresh recomputes
+    with open(path, "w") as f:
+        f.write('[{"outcome": "succ')  # an interrupted writer of an older version
+    assert cached_json(path, compute)[0]["n"] == 3
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        cached_json(str(tmp_path / "cache" / "validation.json"), interrupted)
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == ["gt.json"]  # nothing half-written

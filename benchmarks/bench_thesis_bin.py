@@ -1,0 +1,130 @@
+"""What one `thesis_bin` attempt costs, per planner × objective, and what that means for the full preset.
+
+    python benchmarks/bench_thesis_bin.py [--grasps N] [--seed K] [--cores C] [--skip-naive]
+
+One process, one core. A fixed random sample of the preset's 7560 bin grasps (14 × 20 points × 27
+orientations) is planned once per combination of the preset (LBKPIECE1, RRTConnect, SBL × length, clearance,
+work, statecost; 5 s, default PlanSettings), with the attempt seed the grasp id. Reported per combination: the
+outcomes, CPU ms per attempt (all outcomes), and for the successes the OMPL planning and simplification times.
+The full preset (7560 grasps × 12 × 5 repetitions = 453,600 attempts) is then extrapolated to ``--cores``
+workers at the measured 2-worker efficiency of bench_sweep (1.83 / 2).
+
+Section 2 measures the clearance the `clearance` objective evaluates on every state of every candidate motion:
+per state without pruning (all robot–obstacle pairs, one GJK each), per state pruned (bounding spheres vs
+obstacle AABBs), and a whole motion in one batched call, on the same states, with the values compared. Unless
+``--skip-naive``, the clearance combinations are also planned with the per-state unpruned clearance, i.e. what
+the objective cost before the batching and pruning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from binpick_core.cell import build_cell  # noqa: E402
+from binpick_core.grasps import make_grasp_set  # noqa: E402
+from binpick_core.planning import OUTCOMES, PathPlanner, PlanSettings  # noqa: E402
+
+PLANNERS = ("LBKPIECE1", "RRTConnect", "SBL")
+OBJECTIVES = ("length", "clearance", "work", "statecost")
+FULL_ATTEMPTS = 7560 * 12 * 5
+TWO_WORKER_EFFICIENCY = 1.83 / 2  # bench_sweep: 2 workers vs 1
+BIN = {"type": "bin", "counts": [14, 20], "height": 0.035,
+       "orientations": {"tilt_deg": 30, "tilts": 3, "spins_deg": [0, 120, 240]}}
+
+
+def plan_combo(pp, gs, ids, planner, objective):
+    cpu, plan, simp, outcomes = [], [], [], Counter()
+    for g in ids:
+        t = time.process_time()
+        a = pp.plan(gs.pose(int(g)), planner, objective, seed=int(g))
+        cpu.append(time.process_time() - t)
+        outcomes[a.outcome] += 1
+        if a.outcome == "success":
+            plan.append(a.planning_time)
+            simp.append(a.simplify_time)
+    return np.array(cpu), plan, simp, outcomes
+
+
+def naive_clearance(pp):
+    """Make the planner's clearance per state and unpruned, as a straightforward implementation computes it
+    (instance attributes shadow the methods; the returned function removes them)."""
+    ch = pp.checker
+    ch.clearance = lambda q, exact=False: ch._clearance_all(q, exact)
+    ch.clearance_along = lambda Q, exact=False: min(ch._clearance_all(q, exact) for q in Q)
+
+    def restore():
+        del ch.clearance, ch.clearance_along
+    return restore
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--grasps", type=int, default=40)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--cores", type=int, default=2)
+    ap.add_argument("--skip-naive", action="store_true")
+    args = ap.parse_args(argv)
+
+    cell = build_cell()
+    gs = make_grasp_set(BIN, cell.spec)
+    ids = np.random.default_rng(args.seed).choice(len(gs), args.grasps, replace=False)
+    pp = PathPlanner(cell, PlanSettings(time_limit=5.0))
+    print(f"# 1. attempt cost: {args.grasps} of the {len(gs)} bin grasps, one attempt per combination, one core")
+    print(f"{'planner':11s} {'objective':10s} {'CPU ms/attempt':>14s} {'plan ms':>8s} {'simplify ms':>11s}  outcomes")
+    total = {}
+    for p in PLANNERS:
+        for o in OBJECTIVES:
+            cpu, plan, simp, out = plan_combo(pp, gs, ids, p, o)
+            total[(p, o)] = cpu.mean()
+            print(f"{p:11s} {o:10s} {cpu.mean() * 1e3:14.1f} {np.mean(plan) * 1e3 if plan else np.nan:8.1f} "
+                  f"{np.mean(simp) * 1e3 if simp else np.nan:11.1f}  "
+                  + ", ".join(f"{k} {out[k]}" for k in OUTCOMES if out[k]), flush=True)
+    mean = float(np.mean(list(total.values())))
+    share = sum(v for (p, o), v in total.items() if o == "clearance") / sum(total.values())
+    wall = FULL_ATTEMPTS * mean / (args.cores * TWO_WORKER_EFFICIENCY)
+    print(f"mean {mean * 1e3:.1f} CPU ms per attempt; the clearance objective is {share:.0%} of it")
+    print(f"full thesis_bin ({FULL_ATTEMPTS:,} attempts) on {args.cores} workers: ~{wall / 3600:.1f} h "
+          f"(target 2 h: needs {mean * 1e3 / (7200 * args.cores * TWO_WORKER_EFFICIENCY / FULL_ATTEMPTS * 1e3):.1f}x "
+          f"less per attempt)")
+
+    print("\n# 2. clearance along motions (the clearance objective's inner loop)")
+    rng = np.random.default_rng(args.seed)
+    scan, ch = cell.scan(), pp.checker
+    motions = []
+    while len(motions) < 200:
+        a, b = (np.clip(scan + rng.normal(0, 0.4, cell.nq), cell.lower, cell.upper) for _ in range(2))
+        Q = a + np.linspace(0, 1, 14)[:, None] * (b - a)  # 14 states: a typical minimax discretization
+        if not any(ch.in_collision(q) for q in Q):
+            motions.append(Q)
+    results = {}
+    for name, fn in (("per state, all pairs", lambda Q: min(ch._clearance_all(q) for q in Q)),
+                     ("per state, pruned", lambda Q: min(ch.clearance(q) for q in Q)),
+                     ("batched motion", ch.clearance_along)):
+        t = time.process_time()
+        vals = [fn(Q) for Q in motions]
+        results[name] = ((time.process_time() - t) / len(motions), vals)
+    ref = results["per state, all pairs"]
+    for name, (t, vals) in results.items():
+        same = np.allclose(vals, ref[1], rtol=1e-12, atol=1e-15)
+        print(f"{name:22s} {t * 1e6:8.0f} µs per 14-state motion  ({ref[0] / t:4.1f}x)  same values: {same}")
+
+    if not args.skip_naive:
+        print("\n# 3. clearance objective attempts: per-state unpruned clearance vs ours")
+        restore = naive_clearance(pp)
+        naive = {p: plan_combo(pp, gs, ids, p, "clearance")[0].mean() for p in PLANNERS}
+        restore()
+        for p in PLANNERS:
+            print(f"{p:11s} naive {naive[p] * 1e3:7.1f} ms  ours {total[(p, 'clearance')] * 1e3:7.1f} ms  "
+                  f"({naive[p] / total[(p, 'clearance')]:.1f}x)")
+
+
+if __name__ == "__main__":
+    main()
