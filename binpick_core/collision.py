@@ -4,6 +4,10 @@ Exactness: every link mesh is wrapped by its convex hull (hull ⊇ mesh), so "hu
 The checker tests all active pairs on hulls in one C++ call and re-tests only the pairs whose hulls touch on
 the meshes. Its answers therefore equal a pure mesh check, at close to hull speed.
 
+Clearance is the robot's distance to the environment (obstacles and bin, not its own links), exact and lazy:
+bounding spheres of the robot's geometries against the obstacles' AABBs bound every pair from below, and GJK
+runs only on the pairs (and, along a motion, the states) whose bound can still beat the best distance found.
+
 The allowed-collision matrix (ACM) is computed by sampling as MoveIt's setup assistant does — adjacent
 links, pairs in collision at the default pose, pairs always in collision, pairs never in collision in N random
 configurations — written and read as SRDF ``<disable_collisions link1 link2 reason/>`` and cached on disk
