@@ -6,7 +6,10 @@ One process, one core. A fixed random sample of the preset's 7560 bin grasps (14
 orientations) is planned once per combination of the preset (LBKPIECE1, RRTConnect, SBL × length, clearance,
 work, statecost; 5 s, default PlanSettings), with the attempt seed the grasp id. Reported per combination: the
 outcomes, CPU ms per attempt (all outcomes), and for the successes the OMPL planning and simplification times.
-The full preset (7560 grasps × 12 × 5 repetitions = 453,600 attempts) is then extrapolated to ``--cores``
+Phases are CPU time: IK, the dense re-check and the path's exact clearance are timed where planning.py calls
+them; OMPL (solve, simplification, repairs: C++ calling our Python checker) is the rest, and its planning share
+comes from the attempts' own wall times. The full preset (7560 grasps × 12 × 5
+repetitions = 453,600 attempts) is then extrapolated to ``--cores``
 workers at the measured 2-worker efficiency of bench_sweep (1.83 / 2).
 
 Section 2 measures the clearance the `clearance` objective evaluates on every state of every candidate motion:
@@ -30,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from binpick_core.cell import build_cell  # noqa: E402
 from binpick_core.grasps import make_grasp_set  # noqa: E402
+import binpick_core.planning as planning  # noqa: E402
 from binpick_core.planning import OUTCOMES, PathPlanner, PlanSettings  # noqa: E402
 
 PLANNERS = ("LBKPIECE1", "RRTConnect", "SBL")
@@ -40,17 +44,54 @@ BIN = {"type": "bin", "counts": [14, 20], "height": 0.035,
        "orientations": {"tilt_deg": 30, "tilts": 3, "spins_deg": [0, 120, 240]}}
 
 
+class PhaseTimer:
+    """CPU time spent in the planner's Python-side phases (IK, the dense re-check, the path's exact clearance),
+    by wrapping the functions planning.py calls; OMPL's solve + simplification is the rest of an attempt."""
+
+    PHASES = ("ik", "recheck", "clearance")
+
+    def __init__(self, pp):
+        self.t = dict.fromkeys(self.PHASES, 0.0)
+        self._undo = []
+        self._wrap(pp.ik, "solve", "ik")
+        self._wrap(planning, "first_collision", "recheck")
+        self._wrap(planning, "min_clearance", "clearance")
+
+    def _wrap(self, owner, name, phase):
+        fn = getattr(owner, name)
+
+        def timed(*a, **k):
+            t = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                self.t[phase] += time.process_time() - t
+        setattr(owner, name, timed)
+        self._undo.append((owner, name, fn))
+
+    def close(self):
+        for owner, name, fn in self._undo:
+            setattr(owner, name, fn)
+
+
 def plan_combo(pp, gs, ids, planner, objective):
-    cpu, plan, simp, outcomes = [], [], [], Counter()
-    for g in ids:
-        t = time.process_time()
-        a = pp.plan(gs.pose(int(g)), planner, objective, seed=int(g))
-        cpu.append(time.process_time() - t)
-        outcomes[a.outcome] += 1
-        if a.outcome == "success":
-            plan.append(a.planning_time)
-            simp.append(a.simplify_time)
-    return np.array(cpu), plan, simp, outcomes
+    """CPU s per attempt, CPU s per phase (summed), the OMPL planning : simplification wall-time ratio, and the
+    collision checks made."""
+    cpu, plan, simp, outcomes = [], 0.0, 0.0, Counter()
+    checks, timer = pp.checker.checks, PhaseTimer(pp)
+    try:
+        for g in ids:
+            t = time.process_time()
+            a = pp.plan(gs.pose(int(g)), planner, objective, seed=int(g))
+            cpu.append(time.process_time() - t)
+            outcomes[a.outcome] += 1
+            plan += np.nan_to_num(a.planning_time)
+            simp += np.nan_to_num(a.simplify_time)
+    finally:
+        timer.close()
+    cpu = np.array(cpu)
+    phases = dict(timer.t, ompl=cpu.sum() - sum(timer.t.values()))
+    return cpu, phases, plan / max(plan + simp, 1e-12), pp.checker.checks - checks, outcomes
 
 
 def naive_clearance(pp):
@@ -78,15 +119,23 @@ def main(argv=None):
     ids = np.random.default_rng(args.seed).choice(len(gs), args.grasps, replace=False)
     pp = PathPlanner(cell, PlanSettings(time_limit=5.0))
     print(f"# 1. attempt cost: {args.grasps} of the {len(gs)} bin grasps, one attempt per combination, one core")
-    print(f"{'planner':11s} {'objective':10s} {'CPU ms/attempt':>14s} {'plan ms':>8s} {'simplify ms':>11s}  outcomes")
-    total = {}
+    cols = ("ompl", "recheck", "clearance", "ik")
+    print(f"{'planner':11s} {'objective':10s} {'CPU ms/attempt':>14s}  % OMPL (of it planning) / re-check / "
+          f"clearance / IK   checks/attempt  outcomes")
+    total, split = {}, dict.fromkeys(cols, 0.0)
     for p in PLANNERS:
         for o in OBJECTIVES:
-            cpu, plan, simp, out = plan_combo(pp, gs, ids, p, o)
+            cpu, ph, plan_share, checks, out = plan_combo(pp, gs, ids, p, o)
             total[(p, o)] = cpu.mean()
-            print(f"{p:11s} {o:10s} {cpu.mean() * 1e3:14.1f} {np.mean(plan) * 1e3 if plan else np.nan:8.1f} "
-                  f"{np.mean(simp) * 1e3 if simp else np.nan:11.1f}  "
+            for c in cols:
+                split[c] += ph[c]
+            pct = {c: 100 * ph[c] / cpu.sum() for c in cols}
+            print(f"{p:11s} {o:10s} {cpu.mean() * 1e3:14.1f}  {pct['ompl']:3.0f} ({100 * plan_share:3.0f} %) / "
+                  f"{pct['recheck']:3.0f} / {pct['clearance']:3.0f} / {pct['ik']:3.0f}   {checks / len(ids):14.0f}  "
                   + ", ".join(f"{k} {out[k]}" for k in OUTCOMES if out[k]), flush=True)
+    tot = sum(split.values())
+    print("all combinations: " + ", ".join(f"{c} {split[c] / tot:.0%}" for c in cols)
+          + " (OMPL = solve + simplification + repairs, C++ calling our Python checker)")
     mean = float(np.mean(list(total.values())))
     share = sum(v for (p, o), v in total.items() if o == "clearance") / sum(total.values())
     wall = FULL_ATTEMPTS * mean / (args.cores * TWO_WORKER_EFFICIENCY)
