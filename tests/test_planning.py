@@ -186,3 +186,26 @@ def test_repair_turns_clipped_paths_into_valid_ones(cell, checker, grasps):
             assert a.repaired
             assert _dense_mesh_collisions(cell, checker, a.path)[1] == 0
     assert sum(on.plan(grasps.pose(g), "RRTConnect", "length", seed=s).outcome == "success" for g, s in clipped) >= 2
+
+
+def test_clearance_objective_motion_cost_is_the_minimum_over_the_interpolated_states(cell, planner):
+    """The batched motion cost the clearance objective hands to OMPL equals OMPL's own discretization evaluated
+    state by state (space.interpolate at j/nd, our checker's clearance at each state)."""
+    from binpick_core.objectives import make_objective
+    si, space = planner.si, planner.si.getStateSpace()
+    obj = make_objective("clearance", si)
+    seg = 0.01 * space.getMaximumExtent()
+    rng = np.random.default_rng(4)
+    test, sizes = si.allocState(), []
+    for i in range(30):
+        a, b = (np.clip(cell.scan() + rng.normal(0, (0.2, 0.8)[i % 2], cell.nq), cell.lower, cell.upper)
+                for _ in range(2))
+        s1, s2 = planner._state(a), planner._state(b)
+        nd = int(np.ceil(space.distance(s1, s2) / seg))
+        ref = []
+        for j in range(nd + 1):
+            space.interpolate(s1, s2, j / nd, test)
+            ref.append(planner.checker.clearance(np.array(test[0:cell.nq])))
+        sizes.append(len(ref))
+        assert obj.motionCost(s1, s2).value() == pytest.approx(min(ref), rel=1e-12, abs=1e-15)
+    assert min(sizes) < 8 <= max(sizes)  # both forward-kinematics paths of clearance_along were used
