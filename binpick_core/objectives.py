@@ -60,7 +60,7 @@ def _make_classes():
             if along is not None:  # our checker: the whole motion in one batched call, same value
                 n = space.getDimension()
                 a, b = np.array(s1[0:n]), np.array(s2[0:n])
-                t = np.arange(nd + 1)[1:-1] / nd if nd > 1 else np.zeros(0)
+                t = np.arange(1, nd) / max(nd, 1)
                 Q = np.vstack([a, a + t[:, None] * (b - a), b])  # = RealVectorStateSpace.interpolate
                 return ob.Cost(along(Q))
             worst = self.stateCost(s1)
