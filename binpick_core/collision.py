@@ -340,8 +340,8 @@ class CollisionChecker:
         Exact but lazy: each robot geometry lies in its bounding sphere and each obstacle in its world AABB, so
         ``|centre − AABB| − radius`` bounds a (state, pair) distance from below. All bounds of all states come
         from one vectorized step; (state, pair) distances are then computed in increasing bound until the next
-        bound cannot beat the best found — usually two or three GJK calls for a whole motion instead of ~100 per
-        state."""
+        bound cannot beat the best found: ~25 GJK calls for a 14-state motion of the clearance objective instead
+        of ~1400 (benchmarks/bench_thesis_bin.py: 234 µs vs 2737 µs)."""
         pin = self._pin
         Q = np.asarray(Q, dtype=float).reshape(-1, self.model.nq)
         if not self._env or not len(Q):
@@ -373,7 +373,7 @@ class CollisionChecker:
         return float(best)
 
     def _clearance_all(self, q, exact: bool = False) -> float:
-        """Reference for tests: the same minimum from every robot–obstacle pair, no pruning."""
+        """Reference for tests and benchmarks: the same minimum from every robot–obstacle pair, no pruning."""
         pin = self._pin
         q = np.asarray(q, dtype=float)
         model = self.cell.mesh_model if exact else self.cell.hull_model
