@@ -40,6 +40,7 @@ from dataclasses import asdict
 import numpy as np
 
 from binpick_core import BinpickError
+from results.cli import run_checked
 
 N_FIRST = 10  # Fig 8.10: the first 10 grasps
 
@@ -789,11 +790,9 @@ def phi2_table(val: dict, md: bool) -> str:
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
-    try:
-        res = run(args)
-    except BinpickError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    res, code = run_checked(run, args)
+    if code:
+        return code
     print(summary_md(res))
     print(f"-> {os.path.join(res['out'], 'index.html')}", file=sys.stderr)
     return 0

@@ -24,6 +24,7 @@ import math
 import sys
 
 from binpick_core import BinpickError
+from results.cli import run_checked
 
 
 def _vec(s: str, n: int, name: str):
@@ -98,11 +99,9 @@ def run(args) -> dict:
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
-    try:
-        info = run(args)
-    except BinpickError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    info, code = run_checked(run, args)
+    if code:
+        return code
     print(f"re-ranked {info['ranked']} of {info['grasps']} grasps with map {info['map']}: "
           f"{info['unreachable']} unreachable (last), {info['untrusted']} untrusted"
           + (f", {info['dropped']} dropped" if info["dropped"] else "") + f" -> {info['out']}", file=sys.stderr)
