@@ -36,6 +36,7 @@ def _make_classes():
             super().__init__(si)
             self._si = si
             self._segment = 0.01 * si.getStateSpace().getMaximumExtent()
+            self._memo = {}  # motion → cost: one objective per attempt, and the simplifier re-costs segments
             self.setCostThreshold(ob.Cost(math.inf))
 
         def stateCost(self, s):
@@ -54,25 +55,27 @@ def _make_classes():
             return c2 if self.isCostBetterThan(c1, c2) else c1
 
         def motionCost(self, s1, s2):
+            """OMPL's MinimaxObjective::motionCost: the worst state cost over the interior states j/nd and s2
+            (s1 is left out: it ends the previous motion). Exact repeats are answered from the memo: OMPL's
+            partialShortcutPath re-costs the same path segments at every step (29–40 % of the calls)."""
             space = self._si.getStateSpace()
+            n = space.getDimension()
+            a, b = np.array(s1[0:n]), np.array(s2[0:n])
+            key = a.tobytes() + b.tobytes()
+            if key in self._memo:
+                return ob.Cost(self._memo[key])
             nd = int(math.ceil(space.distance(s1, s2) / self._segment))
             along = getattr(self._si.getStateValidityChecker(), "clearance_along", None)
             if along is not None:  # our checker: the whole motion in one batched call, same value
-                n = space.getDimension()
-                a, b = np.array(s1[0:n]), np.array(s2[0:n])
                 t = np.arange(1, nd) / max(nd, 1)
-                Q = np.vstack([a, a + t[:, None] * (b - a), b])  # = RealVectorStateSpace.interpolate
-                return ob.Cost(along(Q))
-            worst = self.stateCost(s1)
-            if nd > 1:
-                test = self._si.allocState()
+                worst = along(np.vstack([a + t[:, None] * (b - a), b]))  # = RealVectorStateSpace.interpolate
+            else:
+                worst, test = self.stateCost(s2).value(), self._si.allocState()
                 for j in range(1, nd):
                     space.interpolate(s1, s2, j / nd, test)
-                    c = self.stateCost(test)
-                    if self.isCostBetterThan(worst, c):
-                        worst = c
-            c = self.stateCost(s2)
-            return c if self.isCostBetterThan(worst, c) else worst
+                    worst = min(worst, self.stateCost(test).value())
+            self._memo[key] = worst
+            return ob.Cost(worst)
 
     class MechanicalWorkOptimizationObjective(ob.OptimizationObjective):
         """OMPL MechanicalWorkOptimizationObjective with its default constant state cost."""

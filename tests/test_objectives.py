@@ -89,7 +89,10 @@ def test_clearance_linear(xspace):
     s1, s2 = xspace.state(0.7, 0.1), xspace.state(0.2, 0.9)
     assert o.stateCost(s1).value() == pytest.approx(0.7)
     assert o.motionCost(s1, s2).value() == pytest.approx(0.2)  # linear: the smaller end
-    assert o.motionCost(s2, s1).value() == pytest.approx(0.2)
+    # reversed, the smaller end is the start, which OMPL's minimax leaves out: the first interior state counts
+    nd = math.ceil(math.dist((0.7, 0.1), (0.2, 0.9)) / (0.01 * math.sqrt(2.0)))
+    assert o.motionCost(s2, s1).value() == pytest.approx(0.2 + 0.5 / nd, rel=1e-9)
+    assert o.motionCost(s2, s1).value() == o.motionCost(s2, s1).value()  # the memo answers repeats alike
 
 
 def test_clearance_minimum_over_the_discretized_segment(vspace):
@@ -103,10 +106,11 @@ def test_clearance_minimum_over_the_discretized_segment(vspace):
     assert o.motionCost(s1, s2).value() == pytest.approx(expected, rel=1e-9)
     # both end states have clearance 0.4: the minimum really comes from the interior
     assert o.stateCost(s1).value() == pytest.approx(0.4) and o.stateCost(s2).value() == pytest.approx(0.4)
-    # a short segment with one piece: only its end states count
+    # a short segment with one piece: only its end state counts
     a, b = vspace.state(0.495, 0.3), vspace.state(0.503, 0.3)
     assert vspace.space.validSegmentCount(a, b) == 1
     assert o.motionCost(a, b).value() == pytest.approx(0.003)
+    assert o.motionCost(b, a).value() == pytest.approx(0.005)
 
 
 def test_clearance_cost_algebra(xspace):

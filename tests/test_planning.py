@@ -203,7 +203,7 @@ def test_clearance_objective_motion_cost_is_the_minimum_over_the_interpolated_st
         s1, s2 = planner._state(a), planner._state(b)
         nd = int(np.ceil(space.distance(s1, s2) / seg))
         ref = []
-        for j in range(nd + 1):
+        for j in range(1, nd + 1):  # OMPL's minimax: interior states and s2, not s1
             space.interpolate(s1, s2, j / nd, test)
             ref.append(planner.checker.clearance(np.array(test[0:cell.nq])))
         sizes.append(len(ref))
