@@ -1,6 +1,6 @@
 """What one `thesis_bin` attempt costs, per planner × objective, and what that means for the full preset.
 
-    python benchmarks/bench_thesis_bin.py [--grasps N] [--seed K] [--cores C] [--skip-naive]
+    python benchmarks/bench_thesis_bin.py [--grasps N] [--seed K] [--cores C] [--skip-naive] [--memo-only]
 
 One process, one core. A fixed random sample of the preset's 7560 bin grasps (14 × 20 points × 27
 orientations) is planned once per combination of the preset (LBKPIECE1, RRTConnect, SBL × length, clearance,
@@ -17,6 +17,9 @@ per state without pruning (all robot–obstacle pairs, one GJK each), per state 
 obstacle AABBs), and a whole motion in one batched call, on the same states, with the values compared. Unless
 ``--skip-naive``, the clearance combinations are also planned with the per-state unpruned clearance, i.e. what
 the objective cost before the batching and pruning.
+
+Section 4 (alone with ``--memo-only``) plans the clearance combinations with and without the objective's memo of
+motion costs, attempt by attempt interleaved, and checks that the paths are the same.
 """
 
 from __future__ import annotations
@@ -106,18 +109,56 @@ def naive_clearance(pp):
     return restore
 
 
+class _NoMemo(dict):
+    """A memo that never remembers: the clearance objective without its memo."""
+
+    def __contains__(self, key):
+        return False
+
+    def __setitem__(self, key, value):
+        pass
+
+
+def memo_study(pp, gs, ids):
+    """Section 4: CPU ms per clearance attempt with and without the memo, and whether the paths agree."""
+    make = planning.make_objective
+
+    def unmemoized(name, si):
+        obj = make(name, si)
+        obj._memo = _NoMemo()
+        return obj
+    print("\n# 4. the clearance objective's memo of motion costs (attempts interleaved)")
+    for p in PLANNERS:
+        t, same = [0.0, 0.0], 0
+        for g in ids:
+            paths = []
+            for i, objective_factory in enumerate((unmemoized, make)):
+                planning.make_objective = objective_factory
+                c = time.process_time()
+                a = pp.plan(gs.pose(int(g)), p, "clearance", seed=int(g))
+                t[i] += time.process_time() - c
+                paths.append((a.outcome, np.nan_to_num(a.path_length)))
+            planning.make_objective = make
+            same += paths[0] == paths[1]
+        print(f"{p:11s} without {t[0] / len(ids) * 1e3:7.1f} ms  with {t[1] / len(ids) * 1e3:7.1f} ms  "
+              f"({t[0] / t[1]:.2f}x)  same outcome and path length: {same} of {len(ids)}", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--grasps", type=int, default=40)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--cores", type=int, default=2)
     ap.add_argument("--skip-naive", action="store_true")
+    ap.add_argument("--memo-only", action="store_true")
     args = ap.parse_args(argv)
 
     cell = build_cell()
     gs = make_grasp_set(BIN, cell.spec)
     ids = np.random.default_rng(args.seed).choice(len(gs), args.grasps, replace=False)
     pp = PathPlanner(cell, PlanSettings(time_limit=5.0))
+    if args.memo_only:
+        return memo_study(pp, gs, ids)
     print(f"# 1. attempt cost: {args.grasps} of the {len(gs)} bin grasps, one attempt per combination, one core")
     cols = ("ompl", "recheck", "clearance", "ik")
     print(f"{'planner':11s} {'objective':10s} {'CPU ms/attempt':>14s}  % OMPL (of it planning) / re-check / "
@@ -173,6 +214,7 @@ def main(argv=None):
         for p in PLANNERS:
             print(f"{p:11s} naive {naive[p] * 1e3:7.1f} ms  ours {total[(p, 'clearance')] * 1e3:7.1f} ms  "
                   f"({naive[p] / total[(p, 'clearance')]:.1f}x)")
+    memo_study(pp, gs, ids)
 
 
 if __name__ == "__main__":
