@@ -92,7 +92,20 @@ def test_clearance_linear(xspace):
     # reversed, the smaller end is the start, which OMPL's minimax leaves out: the first interior state counts
     nd = math.ceil(math.dist((0.7, 0.1), (0.2, 0.9)) / (0.01 * math.sqrt(2.0)))
     assert o.motionCost(s2, s1).value() == pytest.approx(0.2 + 0.5 / nd, rel=1e-9)
-    assert o.motionCost(s2, s1).value() == o.motionCost(s2, s1).value()  # the memo answers repeats alike
+
+
+def test_clearance_memo_answers_repeats_without_evaluating_again():
+    calls = []
+    space = _Space(lambda x, y: calls.append(x) or x)
+    o = make_objective("clearance", space.si)
+    s1, s2 = space.state(0.7, 0.1), space.state(0.2, 0.9)
+    first = o.motionCost(s1, s2).value()
+    n = len(calls)
+    assert n > 10  # the segment's states were evaluated
+    assert o.motionCost(s1, s2).value() == first and len(calls) == n  # the repeat came from the memo
+    o.motionCost(s2, s1)  # the reverse motion is another motion (its start is left out, not its end)
+    assert len(calls) > n
+    assert make_objective("clearance", space.si).motionCost(s1, s2).value() == first  # a fresh objective agrees
 
 
 def test_clearance_minimum_over_the_discretized_segment(vspace):
