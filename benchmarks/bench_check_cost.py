@@ -30,10 +30,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from binpick_core.cell import build_cell  # noqa: E402
-from binpick_core.grasps import make_grasp_set  # noqa: E402
 from binpick_core.planning import PathPlanner, PlanSettings, _bisection_order  # noqa: E402
-from bench_thesis_bin import BIN  # noqa: E402
+from bench_thesis_bin import sample_grasps  # noqa: E402
 
 
 def cpu_us(f, X):
@@ -82,9 +80,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--resolutions", default="0.03,0.05,0.077,0.154")
     args = ap.parse_args(argv)
-    cell = build_cell()
-    gs = make_grasp_set(BIN, cell.spec)
-    ids = np.random.default_rng(args.seed).choice(len(gs), args.grasps, replace=False)
+    cell, gs, ids = sample_grasps(args.grasps, args.seed)
     pp = PathPlanner(cell, PlanSettings(time_limit=5.0))
     ch = pp.checker
 

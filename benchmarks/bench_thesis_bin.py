@@ -47,6 +47,13 @@ BIN = {"type": "bin", "counts": [14, 20], "height": 0.035,
        "orientations": {"tilt_deg": 30, "tilts": 3, "spins_deg": [0, 120, 240]}}
 
 
+def sample_grasps(n, seed):
+    """The default cell, the preset's bin grasp set and a fixed random sample of ``n`` of its grasp ids."""
+    cell = build_cell()
+    gs = make_grasp_set(BIN, cell.spec)
+    return cell, gs, np.random.default_rng(seed).choice(len(gs), n, replace=False)
+
+
 class PhaseTimer:
     """CPU time spent in the planner's Python-side phases (IK, the dense re-check, the path's exact clearance),
     by wrapping the functions planning.py calls; OMPL's solve + simplification is the rest of an attempt."""
@@ -153,9 +160,7 @@ def main(argv=None):
     ap.add_argument("--memo-only", action="store_true")
     args = ap.parse_args(argv)
 
-    cell = build_cell()
-    gs = make_grasp_set(BIN, cell.spec)
-    ids = np.random.default_rng(args.seed).choice(len(gs), args.grasps, replace=False)
+    cell, gs, ids = sample_grasps(args.grasps, args.seed)
     pp = PathPlanner(cell, PlanSettings(time_limit=5.0))
     if args.memo_only:
         return memo_study(pp, gs, ids)
