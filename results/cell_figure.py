@@ -182,6 +182,21 @@ def _grid_marker_faces(points, radius=0.0055, n=10):
     return [p + disc for p in points]
 
 
+def _padded(faces):
+    """Faces of mixed vertex counts as one masked (n, k, 3) array. matplotlib >= 3.10 pads a ragged list with
+    ``np.empty`` and autoscales over the padding, so uninitialised memory can set the axis limits (NaN/inf, seen on CI);
+    padding with each face's first vertex keeps the limits right and the mask keeps it out of the depth sort."""
+    n = np.fromiter(map(len, faces), dtype=int, count=len(faces))
+    data = np.empty((len(faces), n.max(), 3))
+    for m in np.unique(n):
+        rows = np.flatnonzero(n == m)
+        block = np.stack([faces[i] for i in rows])
+        data[rows, :m] = block
+        data[rows, m:] = block[:, :1]
+    pad = np.arange(data.shape[1]) >= n[:, None]
+    return np.ma.MaskedArray(data, mask=np.broadcast_to(pad[..., None], data.shape))
+
+
 def _tcp_trace(cell, path, step=0.005):
     from binpick_core.metrics import dense_states, joint_sweep_radii
     data = cell.model.createData()
@@ -235,7 +250,7 @@ def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=2
     ax.set_position([0.02, 0.035, 0.96, 0.9])
     edge = colors.copy()
     edge[:, 3] = np.where(edge[:, 3] < 1.0, 0.0, 1.0)  # hide tile seams; no edges on see-through faces
-    pc = Poly3DCollection(faces, facecolors=colors, edgecolors=edge, linewidths=0.15, zsort="average")
+    pc = Poly3DCollection(_padded(faces), facecolors=colors, edgecolors=edge, linewidths=0.15, zsort="average")
     pc.set_zorder(1)
     ax.add_collection3d(pc)
 
