@@ -212,7 +212,8 @@ class CollisionChecker:
                 req.gjk_tolerance = 1e-9
         self.pairs = [(p.first, p.second) for p in cell.mesh_model.collisionPairs]
         # Broad phase (AABB overlap test per active pair before the narrow phase): most pairs are far apart at
-        # any q. The naive manager measured fastest here for ~130 pairs (7 µs vs 12 µs for the AABB tree).
+        # any q. The naive manager measured fastest here for ~130 pairs (8 µs vs 13 µs for the AABB tree,
+        # benchmarks/results/bench_check_cost.txt).
         self._hull_bp = pin.BroadPhaseManager_NaiveCollisionManager(cell.model, cell.hull_model,
                                                                               self.hull_data)
         self._mesh_bp = pin.BroadPhaseManager_NaiveCollisionManager(cell.model, cell.mesh_model,
