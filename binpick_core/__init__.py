@@ -4,9 +4,30 @@ Pure Python on numpy / pinocchio (coal) / OMPL. It imports no Ray, Hydra or Omeg
 configs are turned into plain dicts/dataclasses at the edge (``sweep/``).
 """
 
+import math
+import numbers
+
 
 class BinpickError(ValueError):
     """Bad input: the message names the offending field and how to fix it."""
 
 
-__all__ = ["BinpickError"]
+def checked_number(value, field: str, *, integer: bool = False, minimum=None, above=None):
+    """``value`` as a finite float (an int with ``integer``), ≥ ``minimum`` and > ``above`` when given; anything
+    else is one :class:`BinpickError` naming ``field``. Booleans are refused: YAML reads ``yes`` as True."""
+    ok = (isinstance(value, numbers.Integral if integer else numbers.Real) and not isinstance(value, bool)
+          and math.isfinite(value) and (minimum is None or value >= minimum) and (above is None or value > above))
+    if not ok:
+        bound = "".join(f" {op} {b}" for op, b in (("≥", minimum), (">", above)) if b is not None)
+        raise BinpickError(f"{field}: must be {'an integer' if integer else 'a number'}{bound}, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def check_keys(d: dict, known, field: str) -> None:
+    """Refuse keys a section does not have (a typo would otherwise silently keep the default)."""
+    unknown = sorted(set(d) - set(known), key=str)
+    if unknown:
+        raise BinpickError(f"{field}.{unknown[0]}: unknown field; known fields are {sorted(known)}")
+
+
+__all__ = ["BinpickError", "checked_number", "check_keys"]

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from . import BinpickError
+from . import BinpickError, check_keys, checked_number
 
 
 def robot_data_share() -> str:
@@ -111,6 +111,9 @@ def pose_matrix(xyz=(0, 0, 0), rpy=(0, 0, 0)) -> np.ndarray:
     return T
 
 
+_SHAPE_DIMS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",)}
+
+
 @dataclass(frozen=True)
 class Shape:
     """A primitive: box (size xyz), cylinder (radius, length along local z) or sphere (radius)."""
@@ -128,6 +131,8 @@ class Shape:
         if not name or not isinstance(name, str):
             raise BinpickError(f"{where}.name: every shape needs a non-empty name")
         kind = d.get("type")
+        if kind in _SHAPE_DIMS:
+            check_keys(d, ("name", "type", "xyz", "rpy") + _SHAPE_DIMS[kind], where)
         if kind == "box":
             dims = tuple(_vec(d.get("size"), 3, f"{where}.size"))
         elif kind == "cylinder":
@@ -177,20 +182,19 @@ class BinSpec:
     floor_thickness: float = 0.01
 
     @staticmethod
-    def from_dict(d: dict) -> "BinSpec":
+    def from_dict(d: dict, where: str = "bin") -> "BinSpec":
         d = dict(d or {})
-        b = BinSpec(enabled=bool(d.get("enabled", True)),
-                    center=tuple(_vec(d.get("center", BinSpec.center), 3, "bin.center")),
-                    yaw=float(_vec([d.get("yaw", 0.0)], 1, "bin.yaw")[0]),
-                    inner=tuple(_vec(d.get("inner", BinSpec.inner), 2, "bin.inner")),
-                    wall_height=float(d.get("wall_height", 0.10)),
-                    wall_thickness=float(d.get("wall_thickness", 0.01)),
-                    floor_thickness=float(d.get("floor_thickness", 0.01)))
-        for f in ("wall_height", "wall_thickness", "floor_thickness"):
-            if not getattr(b, f) > 0:
-                raise BinpickError(f"bin.{f}: must be > 0, got {getattr(b, f)}")
+        check_keys(d, BinSpec.__dataclass_fields__, where)
+        if not isinstance(d.get("enabled", True), bool):
+            raise BinpickError(f"{where}.enabled: must be true or false, got {d['enabled']!r}")
+        b = BinSpec(enabled=d.get("enabled", True),
+                    center=tuple(float(x) for x in _vec(d.get("center", BinSpec.center), 3, f"{where}.center")),
+                    yaw=checked_number(d.get("yaw", 0.0), f"{where}.yaw"),
+                    inner=tuple(float(x) for x in _vec(d.get("inner", BinSpec.inner), 2, f"{where}.inner")),
+                    **{f: checked_number(d.get(f, getattr(BinSpec, f)), f"{where}.{f}", above=0)
+                       for f in ("wall_height", "wall_thickness", "floor_thickness")})
         if min(b.inner) <= 0:
-            raise BinpickError(f"bin.inner: both sides must be > 0, got {b.inner}")
+            raise BinpickError(f"{where}.inner: both sides must be > 0, got {list(b.inner)}")
         return b
 
     @property
@@ -250,7 +254,8 @@ class CellSpec:
 
     @staticmethod
     def from_dict(d: dict | None) -> "CellSpec":
-        """Merge ``d`` over the defaults (top-level sections replace, ``robot``/``bin``/``acm`` merge keys)."""
+        """Merge ``d`` over the defaults (top-level sections replace, ``robot``/``tool``/``bin``/``acm`` merge
+        keys; unknown keys are refused)."""
         base = copy.deepcopy(DEFAULT_SPEC)
         d = copy.deepcopy(dict(d or {}))
         unknown = set(d) - set(base)
@@ -259,19 +264,17 @@ class CellSpec:
         for k in ("robot", "bin", "acm", "tool"):
             if k in d and d[k] is not None and not isinstance(d[k], dict):
                 raise BinpickError(f"cell.{k}: expected a mapping, got {d[k]!r}")
+            check_keys(d.get(k) or {}, DEFAULT_SPEC[k], f"cell.{k}")
             base[k].update(d.pop(k, None) or {})
         base.update(d)
         r = base["robot"]
-        unknown = set(r) - set(DEFAULT_SPEC["robot"])
-        if unknown:
-            raise BinpickError(f"cell.robot.{sorted(unknown)[0]}: unknown field")
         if r["ik"] not in ("auto", "analytic", "numeric"):
             raise BinpickError(f"cell.robot.ik: {r['ik']!r} is not one of auto, analytic, numeric")
         for f in ("max_velocity", "max_acceleration"):
-            if not float(r[f]) > 0:
-                raise BinpickError(f"cell.robot.{f}: must be > 0, got {r[f]}")
+            checked_number(r[f], f"cell.robot.{f}", above=0)
         parts = tuple(Shape.from_dict(p, f"cell.tool.parts[{i}]") for i, p in enumerate(base["tool"]["parts"] or []))
         tcp = base["tool"].get("tcp") or {}
+        check_keys(tcp, ("xyz", "rpy"), "cell.tool.tcp")
         tcp = (tuple(_vec(tcp.get("xyz", [0, 0, 0]), 3, "cell.tool.tcp.xyz")),
                tuple(_vec(tcp.get("rpy", [0, 0, 0]), 3, "cell.tool.tcp.rpy")))
         obstacles = tuple(Shape.from_dict(o, f"cell.obstacles[{i}]") for i, o in enumerate(base["obstacles"] or []))
@@ -292,9 +295,8 @@ class CellSpec:
                 raise BinpickError(f"cell.scan_configurations.{k}: joint values must be finite")
             scan.append((str(k), tuple(float(x) for x in qa)))
         acm = base["acm"]
-        samples = int(acm.get("samples", 10000))
-        if samples < 100:
-            raise BinpickError(f"cell.acm.samples: need at least 100 samples, got {samples}")
+        samples = checked_number(acm.get("samples", 10000), "cell.acm.samples", integer=True, minimum=100)
+        acm_seed = checked_number(acm.get("seed", 0), "cell.acm.seed", integer=True, minimum=0)
         for f in ("urdf", "srdf"):
             if r[f] is not None and not isinstance(r[f], str):
                 raise BinpickError(f"cell.robot.{f}: expected a file path, got {r[f]!r}")
@@ -302,8 +304,8 @@ class CellSpec:
                         package_dirs=tuple(str(p) for p in r["package_dirs"] or ()),
                         base_frame=str(r["base_frame"]), tip_frame=str(r["tip_frame"]), ik=r["ik"],
                         max_velocity=float(r["max_velocity"]), max_acceleration=float(r["max_acceleration"]),
-                        tool_parts=parts, tcp=tcp, obstacles=obstacles, bin=BinSpec.from_dict(base["bin"]),
-                        scan_configurations=tuple(scan), acm_samples=samples, acm_seed=int(acm.get("seed", 0)))
+                        tool_parts=parts, tcp=tcp, obstacles=obstacles, bin=BinSpec.from_dict(base["bin"], "cell.bin"),
+                        scan_configurations=tuple(scan), acm_samples=samples, acm_seed=acm_seed)
 
     @staticmethod
     def from_yaml(path: str | os.PathLike) -> "CellSpec":

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import BinpickError
+from . import BinpickError, check_keys, checked_number
 
 DOWN = np.diag([1.0, -1.0, -1.0])
 
@@ -39,9 +39,9 @@ def rot_z(a):
 def orientation_set(tilt_deg: float = 30.0, tilts: int = 3, spins_deg=(0.0, 120.0, 240.0)) -> np.ndarray:
     """(n, 3, 3) rotations: tilts × tilts approach directions × spins, in that nesting order."""
     if tilts < 1 or tilts % 2 == 0:
-        raise BinpickError(f"orientations.tilts: must be an odd count ≥ 1 (so 0° is included), got {tilts}")
+        raise BinpickError(f"region.orientations.tilts: must be an odd count ≥ 1 (so 0° is included), got {tilts}")
     if len(spins_deg) < 1:
-        raise BinpickError("orientations.spins_deg: give at least one spin angle")
+        raise BinpickError("region.orientations.spins_deg: give at least one spin angle")
     angles = np.deg2rad(np.linspace(-tilt_deg, tilt_deg, tilts)) if tilts > 1 else np.zeros(1)
     out = []
     for a in angles:  # about base x
@@ -117,39 +117,63 @@ class GraspSet:
         return np.array([self.pose(g) for g in grasp_ids])
 
 
+_REGION_KEYS = {"bin": ("type", "counts", "height", "center", "yaw", "inner", "orientations"),
+                "boxes": ("type", "boxes", "orientations")}
+
+
+def _numbers(v, n, field, **kw) -> list:
+    if not isinstance(v, (list, tuple, np.ndarray)) or len(v) != n:
+        raise BinpickError(f"{field}: give {n} {'integers' if kw.get('integer') else 'numbers'}, got {v!r}")
+    return [checked_number(x, f"{field}[{i}]", **kw) for i, x in enumerate(v)]
+
+
 def make_grasp_set(region: dict, cell_spec=None) -> GraspSet:
-    """Build from a plain region description::
+    """Build from a plain region description (every field checked, unknown ones refused)::
 
         {type: bin, counts: [14, 20], height: 0.035, [center, yaw, inner]}   # defaults from the cell's bin
-        {type: boxes, boxes: [{lo: [...], hi: [...], counts: [6, 6, 11]}, ...]}
+        {type: boxes, boxes: [{lo: [...], hi: [...], counts: [6, 6, 11], [index_offset: [0, 0, 0]]}, ...]}
         orientations: {tilt_deg: 30, tilts: 3, spins_deg: [0, 120, 240]}
     """
     region = dict(region or {})
-    o = dict(region.get("orientations") or {})
-    rots = orientation_set(float(o.get("tilt_deg", 30.0)), int(o.get("tilts", 3)),
-                           tuple(o.get("spins_deg", (0.0, 120.0, 240.0))))
     kind = region.get("type")
+    if kind not in _REGION_KEYS:
+        raise BinpickError(f"region.type: {kind!r} is not one of bin, boxes")
+    check_keys(region, _REGION_KEYS[kind], "region")
+    o = region.get("orientations") or {}
+    if not isinstance(o, dict):
+        raise BinpickError(f"region.orientations: expected a mapping (tilt_deg, tilts, spins_deg), got {o!r}")
+    check_keys(o, ("tilt_deg", "tilts", "spins_deg"), "region.orientations")
+    spins = o.get("spins_deg", (0.0, 120.0, 240.0))
+    if not isinstance(spins, (list, tuple)) or not spins:
+        raise BinpickError(f"region.orientations.spins_deg: give a non-empty list of angles, got {spins!r}")
+    tilt = checked_number(o.get("tilt_deg", 30.0), "region.orientations.tilt_deg", minimum=0)
+    if tilt >= 90:
+        raise BinpickError(f"region.orientations.tilt_deg: must be < 90 (the approach must point down), got {tilt}")
+    rots = orientation_set(tilt, checked_number(o.get("tilts", 3), "region.orientations.tilts", integer=True),
+                           tuple(_numbers(spins, len(spins), "region.orientations.spins_deg")))
     if kind == "bin":
         from .cell import BinSpec
         b = cell_spec.bin if cell_spec is not None else BinSpec()
-        b = BinSpec.from_dict({**b.to_dict(), **{k: region[k] for k in ("center", "yaw", "inner") if k in region}})
-        counts = region.get("counts", (14, 20))
-        if len(counts) != 2:
-            raise BinpickError(f"region.counts: a bin grid takes 2 counts (short, long side), got {list(counts)}")
-        xyz, idx = bin_grid(b.pose, b.inner, counts, float(region.get("height", 0.035)))
+        b = BinSpec.from_dict({**b.to_dict(), **{k: region[k] for k in ("center", "yaw", "inner") if k in region}},
+                              "region")
+        counts = _numbers(region.get("counts", (14, 20)), 2, "region.counts", integer=True, minimum=1)
+        height = checked_number(region.get("height", 0.035), "region.height")
+        xyz, idx = bin_grid(b.pose, b.inner, counts, height)
         pts = Points(xyz, idx, np.zeros(len(xyz), int))
-    elif kind == "boxes":
+    else:
         boxes = region.get("boxes") or []
-        if not boxes:
-            raise BinpickError("region.boxes: give at least one box (lo, hi, counts)")
+        if not isinstance(boxes, (list, tuple)) or not boxes:
+            raise BinpickError("region.boxes: give a list of at least one box (lo, hi, counts)")
         xs, ids, which = [], [], []
         for k, bx in enumerate(boxes):
-            xyz, idx = box_grid(bx.get("lo"), bx.get("hi"), bx.get("counts"))
-            off = np.asarray(bx.get("index_offset", (0, 0, 0)), int)  # places the box in a global grid
+            f = f"region.boxes[{k}]"
+            if not isinstance(bx, dict):
+                raise BinpickError(f"{f}: expected a mapping (lo, hi, counts), got {bx!r}")
+            check_keys(bx, ("lo", "hi", "counts", "index_offset"), f)
+            lo, hi = (_numbers(bx.get(a), 3, f"{f}.{a}") for a in ("lo", "hi"))
+            xyz, idx = box_grid(lo, hi, _numbers(bx.get("counts"), 3, f"{f}.counts", integer=True, minimum=1))
+            # index_offset places the box in a global grid
+            off = np.asarray(_numbers(bx.get("index_offset", (0, 0, 0)), 3, f"{f}.index_offset", integer=True), int)
             xs.append(xyz), ids.append(idx + off), which.append(np.full(len(xyz), k))
         pts = Points(np.concatenate(xs), np.concatenate(ids), np.concatenate(which))
-    else:
-        raise BinpickError(f"region.type: {kind!r} is not one of bin, boxes")
-    if len(pts.xyz) == 0 or len(rots) == 0:
-        raise BinpickError("region: the region holds no test grasp; check counts and orientations")
     return GraspSet(pts, rots)

@@ -11,12 +11,11 @@ re-check of the returned path found a collision) and ``error`` (with the message
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import BinpickError
+from . import BinpickError, checked_number
 from .collision import CollisionChecker
 from .ik import IKSolver
 from .metrics import (execution_time, first_collision, joint_sweep_radii, min_clearance, moveit_waypoint_count,
@@ -79,7 +78,8 @@ def check_planner(name: str) -> None:
     if name == IK_ONLY:
         return
     if name not in PLANNERS:
-        raise BinpickError(f"planner: unknown planner {name!r}; choose one of {sorted(set(PLANNERS) - set(UNSUPPORTED))}")
+        raise BinpickError(f"planner: unknown planner {name!r}; choose one of "
+                           f"{sorted(set(PLANNERS) - set(UNSUPPORTED)) + [IK_ONLY]} ({IK_ONLY}: the IK-only map)")
     if name in UNSUPPORTED:
         raise BinpickError(f"planner: {name} is not usable here: it {UNSUPPORTED[name]}")
 
@@ -93,23 +93,25 @@ def check_objective(name: str) -> None:
 class PlanSettings:
     time_limit: float = 5.0  # s, the thesis's
     resolution: float = 0.03  # rad, longest joint-space segment of OMPL's discrete motion validation
-    motion_check_mm: float = 0.0  # > 0: swept-distance motion validation instead (slower, see planning.py)
+    motion_check_mm: float = 0.0  # > 0: swept-distance motion validation instead (slower, SweptMotionValidator)
     dense_check_mm: float = 5.0  # re-check of the returned path, finer than the motion validation
     repair_check_mm: float = 5.0  # > 0: a path failing the re-check is re-simplified, then if need be re-planned,
     #                               with swept-distance motion checks at this spacing (0: report path_invalid)
     simplify: bool = True  # MoveIt's default
     simplify_time_cap: float = 30.0  # s; simplification runs to convergence, this only guards pathologies
     min_waypoints: int = 10  # MoveIt's minimum_waypoint_count
-    path_clearance: bool = True  # compute min clearance along the path (hull distances, conservative)
+    path_clearance: bool = True  # compute the min robot-to-environment clearance along the path (exact meshes)
     keep_path: bool = False  # return the waypoints
 
     def __post_init__(self):
-        for f, lo in (("time_limit", 0.0), ("resolution", 0.0), ("dense_check_mm", 0.0), ("simplify_time_cap", 0.0)):
-            v = getattr(self, f)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > lo):
-                raise BinpickError(f"planning.{f}: must be a positive number, got {v!r}")
-        if int(self.min_waypoints) < 2:
-            raise BinpickError(f"planning.min_waypoints: must be ≥ 2, got {self.min_waypoints}")
+        for f in ("time_limit", "resolution", "dense_check_mm", "simplify_time_cap"):
+            checked_number(getattr(self, f), f"planning.{f}", above=0)
+        for f in ("motion_check_mm", "repair_check_mm"):  # 0 switches them off
+            checked_number(getattr(self, f), f"planning.{f}", minimum=0)
+        checked_number(self.min_waypoints, "planning.min_waypoints", integer=True, minimum=2)
+        for f in ("simplify", "path_clearance", "keep_path"):
+            if not isinstance(getattr(self, f), bool):
+                raise BinpickError(f"planning.{f}: must be true or false, got {getattr(self, f)!r}")
 
 
 @dataclass
@@ -126,7 +128,8 @@ class Attempt:
     min_clearance: float = float("nan")  # m
     goal: np.ndarray | None = None  # joint configuration the path ends in
     path: np.ndarray | None = None  # waypoints (n × nq) when kept
-    repaired: bool = False  # the first path failed the re-check; the re-plan with finer motion checks passed
+    repaired: bool = False  # the first path failed the re-check; re-simplifying (or else re-planning) with the
+    #                         finer motion checks gave one that passes
     message: str = ""
     collision_at: np.ndarray | None = field(default=None, repr=False)
 

@@ -9,17 +9,17 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import math
 import os
 from dataclasses import dataclass
 from importlib import metadata
 
-from binpick_core import BinpickError
+from binpick_core import BinpickError, check_keys, checked_number
 from binpick_core.cell import CellSpec
 from binpick_core.grasps import make_grasp_set
 from binpick_core.planning import PlanSettings, check_objective, check_planner
 
 RUNTIME_ONLY = ("ray", "output_root", "report")  # never part of the sweep id
+RAY_KEYS = ("address", "num_cpus", "max_retries", "max_in_flight")
 SCHEMA_VERSION = 3
 
 
@@ -44,6 +44,16 @@ class Chunk:
 
 def _fail(field: str, msg: str):
     raise BinpickError(f"{field}: {msg}")
+
+
+def _check_ray(r: dict) -> None:
+    check_keys(r, RAY_KEYS, "ray")
+    if r.get("address") is not None and not isinstance(r["address"], str):
+        _fail("ray.address", f'give null (start Ray here), "auto" or "ray://host:10001", got {r["address"]!r}')
+    for k in ("num_cpus", "max_in_flight"):  # null: all cores / 2 x cluster CPUs
+        if r.get(k) is not None:
+            checked_number(r[k], f"ray.{k}", integer=True, minimum=1)
+    checked_number(r.get("max_retries", 3), "ray.max_retries", integer=True, minimum=0)
 
 
 @dataclass(frozen=True)
@@ -71,18 +81,11 @@ class SweepSpec:
                 check_objective(o)
             except BinpickError as e:
                 _fail("sweep.objectives", str(e).split(": ", 1)[1])
-        reps = sw.get("repetitions")
-        if not isinstance(reps, int) or isinstance(reps, bool) or reps < 1:
-            _fail("sweep.repetitions", f"must be an integer ≥ 1, got {reps!r}")
-        cs = sw.get("chunk_size")
-        if not isinstance(cs, int) or isinstance(cs, bool) or cs < 1:
-            _fail("sweep.chunk_size", f"must be an integer ≥ 1, got {cs!r}")
-        tl = sw.get("time_limit")
-        if not isinstance(tl, (int, float)) or isinstance(tl, bool) or not math.isfinite(tl) or tl <= 0:
-            _fail("sweep.time_limit", f"must be a positive number of seconds, got {tl!r}")
-        seed = cfg.get("seed")
-        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-            _fail("seed", f"must be an integer ≥ 0, got {seed!r}")
+        checked_number(sw.get("repetitions"), "sweep.repetitions", integer=True, minimum=1)
+        checked_number(sw.get("chunk_size"), "sweep.chunk_size", integer=True, minimum=1)
+        checked_number(sw.get("time_limit"), "sweep.time_limit", above=0)
+        checked_number(cfg.get("seed"), "seed", integer=True, minimum=0)
+        _check_ray(cfg.get("ray") or {})
         regions = cfg.get("regions") or {}
         overrides = sw.get("region_overrides") or {}
         for name in list(overrides):
@@ -99,10 +102,9 @@ class SweepSpec:
         cfg["regions"] = resolved
         sw.pop("region_overrides", None)
         w = cfg.get("weights") or {}
+        check_keys(w, ("alpha", "beta", "delta"), "weights")
         for k in ("alpha", "beta", "delta"):
-            v = w.get(k)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
-                _fail(f"weights.{k}", f"must be a number ≥ 0, got {v!r}")
+            checked_number(w.get(k), f"weights.{k}", minimum=0)
         spec = SweepSpec(cfg)
         spec.plan_settings()  # validates planning.*
         cell_spec = spec.cell_spec()  # validates cell.*
@@ -112,8 +114,10 @@ class SweepSpec:
         for name, r in resolved.items():
             try:
                 make_grasp_set(r, cell_spec)
-            except BinpickError as e:
-                _fail(f"regions.{name}", str(e))
+            except BinpickError as e:  # "region.counts: ..." -> "regions.bin.counts: ..."
+                where = f" (as set by sweep.region_overrides.{name})" if overrides.get(name) else ""
+                field, msg = str(e).split(": ", 1)
+                _fail(f"regions.{name}{field.removeprefix('region')}", msg + where)
         spec.raw["_sweep_id"] = spec.sweep_id
         return spec
 

@@ -24,6 +24,20 @@ def test_binpick_error_is_value_error():
     assert issubclass(BinpickError, ValueError)
 
 
+@pytest.mark.parametrize("value,kw,ok", [
+    (3, {}, True), (2.5, {"above": 0}, True), (np.float64(1), {}, True), (np.int64(4), {"integer": True}, True),
+    (0, {"above": 0}, False), (-1, {"minimum": 0}, False), (float("inf"), {}, False), (float("nan"), {}, False),
+    (True, {}, False), ("3", {}, False), (None, {}, False), (3.0, {"integer": True}, False),
+])
+def test_checked_number(value, kw, ok):
+    from binpick_core import checked_number
+    if ok:
+        assert checked_number(value, "a.b", **kw) == value
+    else:
+        with pytest.raises(BinpickError, match=r"^a\.b: must be"):
+            checked_number(value, "a.b", **kw)
+
+
 def test_default_cell(cell):
     assert cell.nq == 6
     assert cell.joint_names[0] == "shoulder_pan_joint"
@@ -165,9 +179,17 @@ def test_scan_configuration_bad_values(tmp_path):
     ({"obstacles": [{"type": "box", "size": [1, 1, 1]}]}, r"cell.obstacles[0].name"),
     ({"obstacles": [{"name": "x", "type": "cylinder", "radius": 0.1}]}, r"cell.obstacles[0].length"),
     ({"tool": {"tcp": {"xyz": [0, 0]}}}, "cell.tool.tcp.xyz"),
-    ({"bin": {"inner": [0.2, -0.1]}}, "bin.inner"),
-    ({"bin": {"wall_height": 0}}, "bin.wall_height"),
-    ({"bin": {"center": [0, 0]}}, "bin.center"),
+    ({"bin": {"inner": [0.2, -0.1]}}, "cell.bin.inner"),
+    ({"bin": {"wall_height": 0}}, "cell.bin.wall_height"),
+    ({"bin": {"center": [0, 0]}}, "cell.bin.center"),
+    # unknown keys and non-numbers: a typo must not silently keep the default
+    ({"bin": {"heigth": 0.2}}, "cell.bin.heigth"),
+    ({"bin": {"wall_height": "tall"}}, "cell.bin.wall_height"),
+    ({"bin": {"enabled": "no"}}, "cell.bin.enabled"),
+    ({"acm": {"sample": 500}}, "cell.acm.sample"),
+    ({"tool": {"tcp": {"xzy": [0, 0, 0]}}}, "cell.tool.tcp.xzy"),
+    ({"robot": {"max_velocity": "fast"}}, "cell.robot.max_velocity"),
+    ({"obstacles": [{"name": "a", "type": "box", "size": [1, 1, 1], "radius": 2}]}, "cell.obstacles[0].radius"),
 ])
 def test_spec_validation_names_the_field(d, field):
     with pytest.raises(BinpickError) as e:

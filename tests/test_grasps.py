@@ -103,6 +103,26 @@ def test_bad_regions(cell):
         make_grasp_set({"type": "boxes", "boxes": []}, cell.spec)
 
 
+@pytest.mark.parametrize("region,field", [
+    ({"type": "bin", "counts": 14}, "region.counts"),
+    ({"type": "bin", "counts": [14.5, 20]}, r"region.counts\[0\]"),
+    ({"type": "bin", "counts": [True, 20]}, r"region.counts\[0\]"),  # YAML's yes is not a count
+    ({"type": "bin", "height": "low"}, "region.height"),
+    ({"type": "bin", "yaw": [0.1]}, "region.yaw"),
+    ({"type": "bin", "count": [3, 3]}, "region.count"),
+    ({"type": "bin", "orientations": {"tilt_deg": 90}}, "region.orientations.tilt_deg"),
+    ({"type": "bin", "orientations": {"tilt": 20}}, "region.orientations.tilt"),
+    ({"type": "bin", "orientations": {"spins_deg": ["a"]}}, r"region.orientations.spins_deg\[0\]"),
+    ({"type": "boxes", "boxes": [{"lo": [0, 0, 0], "hi": [1, 1, 1], "counts": [2, 2]}]}, r"region.boxes\[0\].counts"),
+    ({"type": "boxes", "boxes": [{"lo": [0, 0], "hi": [1, 1, 1], "counts": [2, 2, 2]}]}, r"region.boxes\[0\].lo"),
+    ({"type": "boxes", "boxes": [{"lo": [0, 0, 0], "hi": [1, 1, 1], "counts": [2, 2, 2], "offset": [1, 0, 0]}]},
+     r"region.boxes\[0\].offset"),
+])
+def test_every_region_field_is_checked(cell, region, field):
+    with pytest.raises(BinpickError, match=f"^{field}: "):
+        make_grasp_set(region, cell.spec)
+
+
 def test_box_grid_includes_corners(cell):
     gs = make_grasp_set({"type": "boxes", "boxes": [{"lo": [0, 0, 0], "hi": [1, 2, 3], "counts": [2, 3, 4]}],
                          "orientations": {"tilts": 1, "spins_deg": [0]}}, cell.spec)

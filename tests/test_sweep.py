@@ -106,6 +106,16 @@ def test_group_overrides_select_one_axis_value():
     ("sweep.region_overrides.bin.counts=[0,3]", "regions.bin"),
     ("sweep.repetitions=0", "sweep.repetitions"),
     ("+cell.scan_configurations.north=[0,0,0,0,0,9]", "cell.scan_configurations.north"),
+    ("sweep.region_overrides.bin.counts=5", "regions.bin.counts"),  # was a TypeError traceback
+    ("++sweep.region_overrides.bin.orientations.tilt_deg=x", "regions.bin.orientations.tilt_deg"),
+    ("++regions.bin.count=[3,3]", "regions.bin.count"),  # a typo no longer falls back to the default grid
+    ("ray.max_in_flight=-1", "ray.max_in_flight"),  # was accepted, then Ray hung in ray.wait([])
+    ("ray.max_retries=-1", "ray.max_retries"),
+    ("ray.num_cpus=0", "ray.num_cpus"),  # was silently "all cores"
+    ("++cell.bin.heigth=0.2", "cell.bin.heigth"),
+    ("++cell.robot.max_velocity=fast", "cell.robot.max_velocity"),  # was a ValueError traceback
+    ("planning.repair_check_mm=-1", "planning.repair_check_mm"),  # was silently "off"
+    ("planning.simplify=maybe", "planning.simplify"),
 ])
 def test_bad_config_fails_before_any_work(tmp_path, override, field):
     out = tmp_path / "out"
