@@ -18,7 +18,9 @@ from binpick_core.cell import CellSpec
 from binpick_core.grasps import make_grasp_set
 from binpick_core.planning import PlanSettings, check_objective, check_planner
 
-RUNTIME_ONLY = ("ray", "output_root", "report")  # never part of the sweep id
+# Never part of the sweep id: where and how it runs, and the reducer's cost weights (re-weighting re-reduces the
+# shards; it does not re-plan them).
+RUNTIME_ONLY = ("ray", "output_root", "report", "weights")
 RAY_KEYS = ("address", "num_cpus", "max_retries", "max_in_flight")
 SCHEMA_VERSION = 3
 

@@ -90,6 +90,21 @@ def test_same_config_same_sweep_id_and_runtime_keys_do_not_matter(tmp_path):
     assert a.sweep_id == b.sweep_id != c.sweep_id
 
 
+def test_reweighting_re_reduces_without_re_planning(tiny_run, local_ray):
+    from sweep.run import run_sweep
+    spec, out = tiny_run
+    other = tiny_spec(os.path.dirname(spec.root), ["weights.alpha=2", "weights.beta=0"])
+    assert other.sweep_id == spec.sweep_id  # the weights only enter the reducer
+    again = run_sweep(other, progress=False)
+    assert again["computed"] == []
+    m = pq.read_table(again["map"]).to_pydict()
+    reach = np.asarray(m["reachable"], bool)
+    assert reach.any()
+    np.testing.assert_allclose(np.asarray(m["cost"])[reach],
+                               2 * np.asarray(m["phi3"])[reach] + np.asarray(m["phi5"])[reach], rtol=1e-12)
+    assert run_sweep(spec, progress=False)["computed"] == []  # and back: the original weights' map
+
+
 def test_group_overrides_select_one_axis_value():
     d = compose(["sweep=thesis_bin", "planner=RRTConnect", "objective=clearance"])
     assert d["sweep"]["planners"] == ["RRTConnect"] and d["sweep"]["objectives"] == ["clearance"]
