@@ -23,7 +23,10 @@ import traceback
 
 import numpy as np
 
+from binpick_core import BinpickError, checked_number
+from binpick_core.planning import check_planner
 from results import thesis as th
+from results.cli import run_checked
 
 
 def _md_table(md: str) -> str:
@@ -331,11 +334,22 @@ def main(argv=None) -> int:
     ap.add_argument("--ik-path", default=None, metavar="PLANNER", help="add the IK + Path row of Table 7.1")
     ap.add_argument("--no-cell", action="store_true", help="leave out the cell picture")
     a = ap.parse_args(argv)
-    if not os.path.isfile(os.path.join(a.root, "map.parquet")):
-        print(f"error: {a.root}: no map.parquet; give a sweep folder (<output_root>/<sweep id>)", file=sys.stderr)
-        return 2
-    print(build_report(a.root, a.out, a.ik_seed_study, a.ik_max_grasps, a.ik_path, not a.no_cell))
-    return 0
+
+    def run(a):
+        if not os.path.isfile(os.path.join(a.root, "map.parquet")):
+            raise BinpickError(f"root: {a.root} has no map.parquet; give a sweep folder (<output_root>/<sweep id>)")
+        checked_number(a.ik_max_grasps, "--ik-max-grasps", integer=True, minimum=1)
+        if a.ik_path is not None:
+            try:
+                check_planner(a.ik_path)
+            except BinpickError as e:
+                raise BinpickError(f"--ik-path: {str(e).split(': ', 1)[1]}") from None
+        return build_report(a.root, a.out, a.ik_seed_study, a.ik_max_grasps, a.ik_path, not a.no_cell)
+
+    path, code = run_checked(run, a)
+    if path:
+        print(path)
+    return code
 
 
 if __name__ == "__main__":

@@ -285,6 +285,12 @@ def test_report_of_the_boxes_sweep_via_the_cli(boxes_sweep, tmp_path):
     r = subprocess.run([sys.executable, "-m", "results.report", str(tmp_path / "nothing")], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "map.parquet" in r.stderr
+    before = sorted(os.listdir(boxes_sweep["root"]))
+    r = subprocess.run([sys.executable, "-m", "results.report", boxes_sweep["root"], "--ik-path", "RRTconnect"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    err = [l for l in r.stderr.splitlines() if l.startswith("error:")]
+    assert r.returncode == 2 and len(err) == 1 and "--ik-path" in err[0] and "RRTConnect" in err[0], r.stderr
+    assert sorted(os.listdir(boxes_sweep["root"])) == before  # nothing written
 
 
 def test_report_skips_what_the_data_cannot_support(tmp_path):
