@@ -72,7 +72,7 @@ def run_sweep(spec: SweepSpec, progress: bool = True) -> dict:
 
     t0 = time.time()
     resume = bool(spec.sweep.get("resume", True))
-    build_cell(spec.cell_spec())  # fail on a bad cell before any work; warms the ACM cache for the workers
+    build_cell(spec.cell_spec())  # fail on a bad cell before any work; warms this machine's ACM cache (local workers)
     os.makedirs(spec.root, exist_ok=True)
     with open(os.path.join(spec.root, "config.json"), "w") as f:
         json.dump(spec.raw, f, indent=2, sort_keys=True, default=str)
