@@ -6,7 +6,8 @@ exact meshes and their convex hulls (hull ⊇ mesh, used as a fast exact pre-fil
 
 Frames: every pose in a spec (obstacles, bin, grasps, regions) is given in the robot's *base frame*
 (``robot.base_frame``, by default ``base_link``, z up; not the UR controller's ``base`` = Rz(π)·``base_link``,
-which would put the bin on the ±π pan limits — README, Design), as the thesis gives its poses. The tool parts and the TCP are given in ``robot.tip_frame`` (``tool0``).
+which would put the bin on the ±π pan limits — README, Design), as the thesis gives its poses. The tool parts
+and the TCP are given in ``robot.tip_frame`` (``tool0``).
 """
 
 from __future__ import annotations
