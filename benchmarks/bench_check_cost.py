@@ -78,7 +78,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--grasps", type=int, default=30)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--resolutions", default="0.03,0.05,0.077,0.154")
+    ap.add_argument("--resolutions", default="0.03,0.077,0.154")
     args = ap.parse_args(argv)
     cell, gs, ids = sample_grasps(args.grasps, args.seed)
     pp = PathPlanner(cell, PlanSettings(time_limit=5.0))

@@ -153,7 +153,7 @@ def memo_study(pp, gs, ids):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--grasps", type=int, default=40)
+    ap.add_argument("--grasps", type=int, default=30)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--cores", type=int, default=2)
     ap.add_argument("--skip-naive", action="store_true")

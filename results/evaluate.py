@@ -2,7 +2,7 @@
 
     python -m results.evaluate --map outputs/<id>/map.parquet [--compare-maps other/map.parquet ...]
            [--out DIR] [--scenes 40] [--gt-scenes 40] [--validation 1000] [--max-tries 10] [--workers 2]
-           [--seed 0] [--fresh] [--no-plan] [ranking options as results.rank: --chi --psi --tolerance ...]
+           [--seed 0] [--fresh] [--no-plan] [--chi --psi --tolerance --alpha --beta --delta --untrusted]
 
 1. **Fig 8.10** (seed §8.2.3): synthetic scenes (``binpick_core.detector``, seeds 0..scenes−1); per quadrant, the
    mean cost and its φ3/φ4/φ5 parts of the detector's first 10 grasps and of the re-ranked first 10, with the count
