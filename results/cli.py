@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import re
 import sys
 
 from binpick_core import BinpickError
+
+
+def as_flags(message: str) -> str:
+    """The library names its fields (``ranking.phi1_max``, ``planner=...``); on the command line the user typed
+    flags (``--phi1-max``, ``--planner``)."""
+    message = re.sub(r"^ranking\.(\w+):", lambda m: f"--{m.group(1).replace('_', '-')}:", message)
+    return re.sub(r"\((planner|objective|region)=\.\.\.\)", r"(--\1 ...)", message)
 
 
 def run_checked(run, args):
@@ -12,5 +20,5 @@ def run_checked(run, args):
     try:
         return run(args), 0
     except BinpickError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {as_flags(str(e))}", file=sys.stderr)
         return None, 2

@@ -487,9 +487,13 @@ def test_cli_errors_exit_2_and_write_nothing(tmp_path, capsys):
     assert rank_main(["--map", str(tmp_path / "nomap.parquet"), "--grasps", g, "--out", str(out)]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert rank_main(["--map", mp, "--grasps", write_csv(tmp_path / "ok.csv", GOOD), "--out", str(tmp_path / "o.txt")]) == 2
+    assert capsys.readouterr().err.startswith("error: --out: ")
     assert rank_main(["--map", mp, "--grasps", write_csv(tmp_path / "ok.csv", GOOD), "--out", str(out),
                       "--tolerance", "-1"]) == 2
-    assert "ranking.tolerance" in capsys.readouterr().err and not out.exists()
+    assert capsys.readouterr().err.startswith("error: --tolerance: must be > 0") and not out.exists()
+    assert rank_main(["--map", mp, "--grasps", write_csv(tmp_path / "ok.csv", GOOD), "--out", str(out),
+                      "--phi1-max", "0"]) == 2
+    assert capsys.readouterr().err.startswith("error: --phi1-max: ") and not out.exists()
 
 
 def test_one_call_rank_and_load_map(tmp_path):
