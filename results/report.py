@@ -154,7 +154,10 @@ def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_m
              ("time limit per attempt [s]", str(sw.get("time_limit", ""))), ("attempts", str(attempts.num_rows)),
              ("map rows", str(m.num_rows))]
     if run:
-        facts += [("wall time [s]", f"{run.get('wall_time_s', float('nan')):.1f}"),
+        runs = run.get("invocations") or [run]
+        facts += [("wall time [s]", f"{run.get('wall_time_s', float('nan')):.1f}" +
+                   (f" (last invocation); {run.get('total_wall_time_s', float('nan')):.1f} over all {len(runs)}"
+                    if len(runs) > 1 else "")),
                   ("chunks computed / reused", f"{run.get('computed_chunks')} / {run.get('reused_chunks')}"),
                   ("nodes", ", ".join(run.get("nodes") or []) or "–")]
     R.add(_md_table("| item | value |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in facts)))

@@ -39,7 +39,9 @@ def main() -> int:
         if out.get("report"):
             print(f"report:  {out['report']}")
         print(f"wall time {out['wall_time']:.1f} s for {out['attempts']} attempts "
-              f"({len(out['computed'])} chunks computed)")
+              f"({len(out['computed'])} chunks computed)"
+              + (f"; {out['total_wall_time']:.1f} s over the sweep's {out['invocations']} invocations (run.json)"
+                 if out["invocations"] > 1 else ""))
 
     _run()
     return status["code"]

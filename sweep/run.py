@@ -37,8 +37,38 @@ def pending_chunks(spec: SweepSpec, resume: bool):
     return chunks, todo
 
 
-def execute(spec: SweepSpec, todo, progress: bool = True) -> list[dict]:
-    """Run the chunks on Ray; returns the workers' summaries (chunk, rows, success, node)."""
+class RunLog:
+    """``<root>/run.json``: this invocation's numbers at the top level, plus every invocation of the sweep (the
+    segments of a resumed sweep) and their total. Rewritten atomically after every chunk, so a killed run still
+    leaves the time it spent."""
+
+    def __init__(self, root: str, attempts: int, reused: int, t0: float):
+        self.path = os.path.join(root, "run.json")
+        try:
+            with open(self.path) as f:
+                self.earlier = list(json.load(f).get("invocations") or [])
+        except (OSError, ValueError, AttributeError):
+            self.earlier = []
+        self.t0 = t0
+        self.entry = {"started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(self.t0)), "wall_time_s": 0.0,
+                      "attempts": attempts, "computed_chunks": 0, "reused_chunks": reused, "nodes": []}
+
+    def update(self, **fields) -> None:
+        self.entry.update(fields, wall_time_s=round(time.time() - self.t0, 3))
+        data = {**self.entry, "invocations": self.earlier + [self.entry], "total_wall_time_s": round(self.total, 3)}
+        tmp = f"{self.path}.{os.getpid()}.tmp"
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=2)
+        os.replace(tmp, self.path)
+
+    @property
+    def total(self) -> float:
+        return sum(r["wall_time_s"] for r in self.earlier + [self.entry])
+
+
+def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None) -> list[dict]:
+    """Run the chunks on Ray; returns the workers' summaries (chunk, rows, success, node). ``on_chunk(done)``
+    is called after every finished chunk."""
     from tqdm import tqdm
     ray_cfg = spec.raw.get("ray") or {}
     ray = _init_ray(ray_cfg)
@@ -59,6 +89,8 @@ def execute(spec: SweepSpec, todo, progress: bool = True) -> list[dict]:
                 done.append(r)
                 bar.update(r["rows"])
                 bar.set_postfix(success=f"{sum(d['success'] for d in done) / max(1, sum(d['rows'] for d in done)):.0%}")
+                if on_chunk is not None:
+                    on_chunk(done)
     finally:
         bar.close()
         for ref in pending:  # interrupted: cancel the rest; written shards stay valid for a rerun
@@ -80,14 +112,19 @@ def run_sweep(spec: SweepSpec, progress: bool = True) -> dict:
     n_all = sum(len(c) for c in chunks)
     print(f"sweep {spec.sweep_id}: {len(chunks)} chunks, {n_all} attempts; {len(chunks) - len(todo)} chunks "
           f"reused, {len(todo)} to compute -> {spec.root}", file=sys.stderr)
-    done = execute(spec, todo, progress) if todo else []
+    log = RunLog(spec.root, n_all, len(chunks) - len(todo), t0)
+    log.update()
+
+    def nodes(done):
+        return sorted({d["node"] for d in done})
+
+    done = execute(spec, todo, progress, lambda d: log.update(computed_chunks=len(d), nodes=nodes(d))) if todo else []
     t_plan = time.time() - t0
     out = reduce_sweep(spec)
-    out.update(computed=[d["chunk"] for d in done], nodes=sorted({d["node"] for d in done}),
-               wall_time=time.time() - t0, planning_wall_time=t_plan, attempts=n_all)
-    with open(os.path.join(spec.root, "run.json"), "w") as f:
-        json.dump({"wall_time_s": out["wall_time"], "attempts": n_all, "computed_chunks": len(done),
-                   "reused_chunks": len(chunks) - len(todo), "nodes": out["nodes"]}, f, indent=2)
+    out.update(computed=[d["chunk"] for d in done], nodes=nodes(done), wall_time=time.time() - t0,
+               planning_wall_time=t_plan, attempts=n_all)
+    log.update(computed_chunks=len(done), nodes=out["nodes"])
+    out.update(total_wall_time=log.total, invocations=len(log.earlier) + 1)
     if spec.raw.get("report", True):
         from results.report import build_report
         out["report"] = build_report(spec.root)

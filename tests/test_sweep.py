@@ -81,6 +81,31 @@ def test_resume_recomputes_only_damaged_shards(tiny_run, local_ray):
         assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), c
     untouched = run_sweep(spec, progress=False)
     assert untouched["computed"] == []
+    import json
+    log = json.load(open(os.path.join(spec.root, "run.json")))
+    runs = log["invocations"][-3:]  # the fixture's run, the repair, the no-op
+    assert [r["computed_chunks"] for r in runs] == [len(spec.chunks()), 2, 0]
+    assert [r["reused_chunks"] for r in runs] == [0, len(spec.chunks()) - 2, len(spec.chunks())]
+    assert log["total_wall_time_s"] == pytest.approx(sum(r["wall_time_s"] for r in log["invocations"]), abs=1e-3)
+    assert untouched["invocations"] == len(log["invocations"]) and log["wall_time_s"] == runs[-1]["wall_time_s"]
+
+
+def test_run_log_keeps_the_time_of_a_killed_invocation(tmp_path):
+    import json
+    import time
+
+    from sweep.run import RunLog
+    a = RunLog(str(tmp_path), attempts=100, reused=0, t0=time.time() - 5.0)
+    a.update(computed_chunks=3, nodes=["n1"])  # after a chunk; then the process is killed
+    b = RunLog(str(tmp_path), attempts=100, reused=3, t0=time.time() - 2.0)
+    b.update(computed_chunks=7)
+    log = json.load(open(tmp_path / "run.json"))
+    assert [r["computed_chunks"] for r in log["invocations"]] == [3, 7]
+    assert log["invocations"][0]["wall_time_s"] == pytest.approx(5.0, abs=0.5)
+    assert log["total_wall_time_s"] == pytest.approx(7.0, abs=1.0) and log["reused_chunks"] == 3
+    (tmp_path / "run.json").write_text("{not json")  # a damaged log starts over rather than failing the sweep
+    RunLog(str(tmp_path), 100, 10, time.time()).update()
+    assert len(json.load(open(tmp_path / "run.json"))["invocations"]) == 1
 
 
 def test_same_config_same_sweep_id_and_runtime_keys_do_not_matter(tmp_path):
