@@ -18,7 +18,6 @@ by the cell hash. Robot-vs-obstacle pairs are only ever disabled when they are *
 from __future__ import annotations
 
 import os
-import tempfile
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from . import BinpickError
+from .files import write_text_atomic
 
 
 @dataclass
@@ -167,11 +167,7 @@ def load_or_compute_acm(cell, cache_dir=None) -> AllowedCollisionMatrix:
         except BinpickError:
             pass  # a damaged cache is recomputed, not trusted
     acm = compute_acm(cell)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(acm.to_srdf(cell.spec.name))
-    os.replace(tmp, path)
+    write_text_atomic(path, acm.to_srdf(cell.spec.name))
     return acm
 
 

@@ -33,13 +33,13 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 from dataclasses import asdict
 
 import numpy as np
 
 from binpick_core import BinpickError
+from binpick_core.files import write_text_atomic
 from results.cli import run_checked
 
 N_FIRST = 10  # Fig 8.10: the first 10 grasps
@@ -89,11 +89,7 @@ def cached_json(path: str, compute, fresh: bool = False, what: str = "result"):
         except (OSError, ValueError):
             _log(f"{what}: {path} is unreadable, recomputing")
     out = compute()
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path) or ".", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(out, f)
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(out))
     return out
 
 
@@ -104,7 +100,7 @@ _W: dict = {}
 def _init_worker(raw: dict):
     from binpick_core.cell import build_cell
     from binpick_core.planning import PathPlanner
-    from sweep.spec import SweepSpec
+    from tasks.spec import SweepSpec
     spec = SweepSpec(raw)
     cell = build_cell(spec.cell_spec())
     _W["planner"] = PathPlanner(cell, spec.plan_settings())
@@ -524,7 +520,7 @@ def run(args) -> dict:
     from binpick_core.detector import detect, make_scene
     from binpick_core.map import load_map
     from binpick_core.ranking import QUADRANTS, Ranker, RankSettings
-    from sweep.spec import SweepSpec
+    from tasks.spec import SweepSpec
 
     t_start = time.time()
     rmap = load_map(args.map, args.planner, args.objective, args.region)

@@ -24,6 +24,7 @@ import traceback
 import numpy as np
 
 from binpick_core import BinpickError, checked_number
+from binpick_core.files import write_text_atomic
 from binpick_core.planning import check_planner
 from results import thesis as th
 from results.cli import run_checked
@@ -319,10 +320,7 @@ def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_m
             f"<p class='cap'>Report generated {time.strftime('%Y-%m-%d %H:%M:%S')} in {time.time() - t0:.1f} s "
             f"from {html.escape(os.path.abspath(root))}. Figure and table numbers refer to the seed thesis "
             f"(Gravdahl 2019, ch. 7–8).</p>{toc}{''.join(R.parts)}</body></html>")
-    tmp = out + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(page)
-    os.replace(tmp, out)
+    write_text_atomic(out, page)
     with open(os.path.join(assets, "report.json"), "w") as f:  # what the page holds, for machines and tests
         json.dump({"path": out, "made": R.made, "skipped": R.skipped, "failed": R.failed}, f, indent=1)
     return out

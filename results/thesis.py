@@ -461,7 +461,7 @@ def saturation(attempts, out: str, planner=None, objective=None, region=None, fi
     import pyarrow.compute as pc
 
     from binpick_core.placement import best_level
-    from results.reduce import build_map
+    from binpick_core.reduce import build_map
     plt = _plt()
     if planner is None or objective is None or region is None:
         p, o, r = _default_group(m, region) if m is not None else groups(attempts, region)[0]
@@ -502,7 +502,7 @@ def level_table(m, attempts, planner=None, objective=None, region=None) -> Artif
     and of the total merged map (shared grasps once — so the total is not the mean of left and right)."""
     import pyarrow.compute as pc
 
-    from results.reduce import saturate
+    from binpick_core.reduce import saturate
     if planner is None or objective is None or region is None:
         p, o, r = _default_group(m, region)
         planner, objective, region = planner or p, objective or o, region or r
@@ -599,7 +599,7 @@ def orientation_table(m, attempts=None, planner=None, objective=None, region=Non
     import pyarrow.compute as pc
 
     from binpick_core import placement
-    from results.reduce import saturate
+    from binpick_core.reduce import saturate
     if planner is None or objective is None or region is None:
         p, o, r = _default_group(m, region)
         planner, objective, region = planner or p, objective or o, region or r

@@ -17,7 +17,7 @@ def main() -> int:
     def _run(cfg: DictConfig) -> None:
         from sweep.config import to_plain
         from sweep.run import run_sweep
-        from sweep.spec import SweepSpec
+        from tasks.spec import SweepSpec
         spec = None
         try:
             spec = SweepSpec.from_dict(to_plain(cfg))

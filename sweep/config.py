@@ -23,5 +23,5 @@ def compose(overrides=()) -> dict:
 
 
 def load_spec(overrides=()):
-    from sweep.spec import SweepSpec
+    from tasks.spec import SweepSpec
     return SweepSpec.from_dict(compose(overrides))

@@ -9,7 +9,8 @@ import sys
 import time
 from pathlib import Path
 
-from sweep.spec import SweepSpec
+from binpick_core.files import write_text_atomic
+from tasks.spec import SweepSpec
 from tasks.shards import run_chunk, shard_complete
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -56,10 +57,7 @@ class RunLog:
     def update(self, **fields) -> None:
         self.entry.update(fields, wall_time_s=round(time.time() - self.t0, 3))
         data = {**self.entry, "invocations": self.earlier + [self.entry], "total_wall_time_s": round(self.total, 3)}
-        tmp = f"{self.path}.{os.getpid()}.tmp"
-        with open(tmp, "w") as f:
-            json.dump(data, f, indent=2)
-        os.replace(tmp, self.path)
+        write_text_atomic(self.path, json.dumps(data, indent=2))
 
     @property
     def total(self) -> float:
@@ -106,8 +104,7 @@ def run_sweep(spec: SweepSpec, progress: bool = True) -> dict:
     resume = bool(spec.sweep.get("resume", True))
     build_cell(spec.cell_spec())  # fail on a bad cell before any work; warms this machine's ACM cache (local workers)
     os.makedirs(spec.root, exist_ok=True)
-    with open(os.path.join(spec.root, "config.json"), "w") as f:
-        json.dump(spec.raw, f, indent=2, sort_keys=True, default=str)
+    write_text_atomic(os.path.join(spec.root, "config.json"), json.dumps(spec.raw, indent=2, sort_keys=True, default=str))
     chunks, todo = pending_chunks(spec, resume)
     n_all = sum(len(c) for c in chunks)
     print(f"sweep {spec.sweep_id}: {len(chunks)} chunks, {n_all} attempts; {len(chunks) - len(todo)} chunks "

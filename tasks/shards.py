@@ -10,14 +10,14 @@ from __future__ import annotations
 import json
 import os
 import socket
-import tempfile
 import time
 
 import numpy as np
 import pyarrow as pa
 
+from binpick_core.files import write_atomic
 from binpick_core.map import matrix_to_quat
-from sweep.spec import Chunk, SweepSpec, attempt_seed, package_versions
+from tasks.spec import Chunk, SweepSpec, attempt_seed, package_versions
 
 SHARD_SCHEMA = pa.schema([
     ("grasp_id", pa.int64()), ("point_id", pa.int64()), ("orientation_id", pa.int32()),
@@ -30,6 +30,10 @@ SHARD_SCHEMA = pa.schema([
     ("seed", pa.int64()), ("goal", pa.list_(pa.float64())), ("path", pa.list_(pa.list_(pa.float64()))),
     ("repaired", pa.bool_()), ("attempt_time", pa.float64()), ("message", pa.string()), ("node", pa.string()),
 ])
+
+# The hive partitions of a shard's path (``Chunk.relpath``), read back as columns.
+PARTITIONING = pa.schema([("planner", pa.string()), ("objective", pa.string()), ("region", pa.string()),
+                          ("rep", pa.int32())])
 
 _WORKER: dict = {}
 
@@ -102,20 +106,11 @@ def shard_metadata(spec: SweepSpec, cell_hash: str, chunk: Chunk) -> dict:
             "chunk": json.dumps(chunk.__dict__), "versions": json.dumps(package_versions())}
 
 
-def write_atomic(table: pa.Table, path: str) -> None:
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".part-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            with pa.ipc.new_file(f, table.schema) as w:
-                w.write_table(table)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def write_shard(table: pa.Table, path: str) -> None:
+    def write(f):
+        with pa.ipc.new_file(f, table.schema) as w:
+            w.write_table(table)
+    write_atomic(path, write)
 
 
 def shard_complete(path: str, spec: SweepSpec, chunk: Chunk) -> bool:
@@ -135,7 +130,7 @@ def run_chunk(raw: dict, chunk: Chunk) -> dict:
     spec = SweepSpec(raw)
     path = os.path.join(spec.root, "shards", chunk.relpath)
     table = plan_chunk(spec, chunk)
-    write_atomic(table, path)
+    write_shard(table, path)
     outcomes = table.column("outcome").to_pylist()
     return {"chunk": chunk, "rows": table.num_rows, "success": outcomes.count("success"),
             "node": table.column("node")[0].as_py() if table.num_rows else ""}

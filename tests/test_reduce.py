@@ -7,8 +7,9 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from results.reduce import build_map, load_attempts, log_minmax
-from tasks.shards import SHARD_SCHEMA, write_atomic
+from binpick_core.reduce import build_map, log_minmax
+from results.reduce import load_attempts
+from tasks.shards import SHARD_SCHEMA, write_shard
 
 
 def row(gid, outcome, length=1.0, ptime=0.1, etime=1.0, xyz=None, oid=0, box=0, ix=0, iy=0, iz=0):
@@ -28,7 +29,7 @@ def write_shards(root, reps: dict, planner="P", objective="O", region="R"):
     for rep, rows in reps.items():
         t = pa.table({f.name: pa.array([r[f.name] for r in rows], type=f.type) for f in SHARD_SCHEMA},
                      schema=SHARD_SCHEMA)
-        write_atomic(t, os.path.join(root, "shards", f"planner={planner}/objective={objective}/region={region}/"
+        write_shard(t, os.path.join(root, "shards", f"planner={planner}/objective={objective}/region={region}/"
                                      f"rep={rep}/part-00000.arrow"))
 
 

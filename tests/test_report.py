@@ -296,7 +296,8 @@ def test_report_of_the_boxes_sweep_via_the_cli(boxes_sweep, tmp_path):
 def test_report_skips_what_the_data_cannot_support(tmp_path):
     """A hand-built one-repetition sweep without config.json (no Ray): the report is still written, and says
     which sections it skipped and why."""
-    from results.reduce import build_map, load_attempts, write_parquet_atomic
+    from binpick_core.reduce import build_map
+    from results.reduce import load_attempts, write_parquet_atomic
     from results.report import build_report
     from test_reduce import row, write_shards
     rows = [row(g, "success" if g % 3 else "not_found", length=1.0 + g, ptime=0.01 * (g + 1), etime=0.5 + 0.3 * g,

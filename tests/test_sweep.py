@@ -29,7 +29,7 @@ def test_tiny_sweep_matches_serial_core_computation(tiny_run):
     from binpick_core.cell import build_cell
     from binpick_core.planning import PathPlanner
     from results.reduce import load_attempts
-    from sweep.spec import attempt_seed
+    from tasks.spec import attempt_seed
 
     spec, out = tiny_run
     attempts = load_attempts(spec.root, exclude=()).to_pylist()
@@ -174,7 +174,7 @@ def test_unknown_planner_group_is_rejected_by_hydra(tmp_path):
 
 
 def test_sweep_id_changes_with_the_planning_code(tmp_path, monkeypatch):
-    import sweep.spec as spec_mod
+    import tasks.spec as spec_mod
     a = tiny_spec(tmp_path)
     monkeypatch.setattr(spec_mod, "code_hash", lambda: "another-version")
     b = tiny_spec(tmp_path)
