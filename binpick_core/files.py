@@ -1,15 +1,32 @@
-"""The one atomic writer: a file is either whole under its final name or absent.
+"""The one atomic writer: a file is either whole under its final name or absent — on any file system.
 
-Written to a temporary name in the target folder, flushed to disk, then renamed (``os.replace`` is atomic on
-POSIX), so a crash, Ctrl-C or full disk never leaves a half-written shard, map, cache or log under the real name.
-The file follows the umask like any other (``mkstemp`` alone would make it 0600).
+Local files are written to a temporary name in the target folder, flushed to disk, then renamed (``os.replace``
+is atomic on POSIX), so a crash, Ctrl-C or full disk never leaves a half-written shard, map, cache or log under
+the real name. The file follows the umask like any other (``mkstemp`` alone would make it 0600).
+
+Other file systems (``s3://``, ``gs://``, whatever ``pyarrow.fs.FileSystem.from_uri`` accepts) have no atomic
+rename: the content is built in memory and uploaded in one go, and an object store makes an object visible only
+when its upload completes (write-once). Readers still check completeness from the content's own metadata.
+:class:`Storage` is a folder on either kind.
 """
 
 from __future__ import annotations
 
+import errno
+import io
 import os
+import re
 import tempfile
-from typing import Callable, IO
+from typing import IO, Callable
+
+from . import BinpickError
+
+TMP_PREFIX = ".part-"  # temporary files of the local writer: ``.part-XXXX.tmp``
+_URI = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
+_SYSTEM_DIRS = ("/proc", "/sys", "/dev")
+# OS errors that a retry cannot fix: the same write fails again
+DETERMINISTIC_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR,
+                        errno.EISDIR, errno.EEXIST}
 
 
 def _umask() -> int:
@@ -23,7 +40,7 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO], None], *, text: 
     path = os.fspath(path)
     folder = os.path.dirname(path) or "."
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".part-", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=TMP_PREFIX, suffix=".tmp")
     try:
         os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "w" if text else "wb", **({"encoding": "utf-8"} if text else {})) as f:
@@ -40,3 +57,148 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO], None], *, text: 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> str:
     return write_atomic(path, lambda f: f.write(text), text=True)
+
+
+def is_uri(root: str) -> bool:
+    return bool(_URI.match(str(root)))
+
+
+def normalize_root(root) -> str:
+    """A local path made absolute (workers and later commands must not depend on the driver's working
+    directory); ``file://`` becomes a local path; other URIs are kept as given."""
+    root = os.fspath(root)
+    if root.startswith("file://"):
+        root = root[len("file://"):]
+    if is_uri(root):
+        return root
+    return os.path.abspath(os.path.expanduser(root))
+
+
+def join_root(root: str, *parts: str) -> str:
+    """``root/part/...`` for a local path or a URI (a URI's ``?query`` stays at the end)."""
+    base, q, query = root.partition("?")
+    return "/".join([base.rstrip("/"), *parts]) + (q + query)
+
+
+class Storage:
+    """A folder on a local disk or any ``pyarrow.fs`` file system; paths below it are ``/``-separated."""
+
+    def __init__(self, root: str):
+        import pyarrow.fs as pafs
+        self.root = normalize_root(root)
+        if is_uri(self.root):
+            try:
+                self.fs, self.base = pafs.FileSystem.from_uri(self.root)
+            except (OSError, ValueError) as e:
+                raise BinpickError(f"output_root: cannot open {self.label()}: {_first_line(e)}") from None
+        else:
+            self.fs, self.base = pafs.LocalFileSystem(), self.root
+        self.local = isinstance(self.fs, pafs.LocalFileSystem)
+
+    def label(self, *parts: str) -> str:
+        """Where something is, for messages (a URI without its query, which may hold endpoints or keys)."""
+        return join_root(self.root, *parts).partition("?")[0]
+
+    def path(self, *parts: str) -> str:
+        return "/".join([self.base.rstrip("/"), *parts]) if parts else self.base
+
+    def child(self, *parts: str) -> "Storage":
+        return Storage(join_root(self.root, *parts))
+
+    # ---- checks ----------------------------------------------------------------------------------------
+    def check_writable(self) -> None:
+        """Create the folder and write a probe file: a bad ``output_root`` is one line before any work."""
+        import pyarrow.fs as pafs
+        where = self.label()
+        if self.local:
+            real = os.path.realpath(self.base)
+            if any(real == d or real.startswith(d + "/") for d in _SYSTEM_DIRS):
+                raise BinpickError(f"output_root: {where} is inside a system folder ({real.split('/')[1]}); "
+                                   f"give a folder on a disk")
+            p = real
+            while p != "/" and not os.path.exists(p):
+                p = os.path.dirname(p)
+            if os.path.exists(p) and not os.path.isdir(p):
+                raise BinpickError(f"output_root: {p} is a file, not a folder; give a folder path")
+        try:
+            info = self.fs.get_file_info(self.base)
+            if info.type == pafs.FileType.File:
+                raise BinpickError(f"output_root: {where} is a file, not a folder; give a folder path")
+            self.fs.create_dir(self.base, recursive=True)
+            self.write_bytes(".write-probe", b"ok")
+            self.delete(".write-probe")
+        except BinpickError:
+            raise
+        except Exception as e:  # OSError, pyarrow's errors of remote file systems
+            raise BinpickError(f"output_root: cannot write to {where} ({_first_line(e)}); give a writable "
+                               f"folder or URI") from None
+
+    # ---- files -----------------------------------------------------------------------------------------
+    def write(self, rel: str, write: Callable[[IO], None], *, text: bool = False) -> str:
+        """Atomically write ``rel`` (see the module doc); returns its label."""
+        if self.local:
+            write_atomic(self.path(rel), write, text=text)
+        else:
+            buf = io.StringIO() if text else io.BytesIO()
+            write(buf)
+            data = buf.getvalue().encode("utf-8") if text else buf.getvalue()
+            parent = self.path(rel).rsplit("/", 1)[0]
+            self.fs.create_dir(parent, recursive=True)
+            with self.fs.open_output_stream(self.path(rel)) as f:
+                f.write(data)
+        return self.label(rel)
+
+    def write_bytes(self, rel: str, data: bytes) -> str:
+        return self.write(rel, lambda f: f.write(data))
+
+    def write_text(self, rel: str, text: str) -> str:
+        return self.write(rel, lambda f: f.write(text), text=True)
+
+    def read_bytes(self, rel: str) -> bytes | None:
+        """The content of ``rel``, or None if it does not exist."""
+        try:
+            with self.fs.open_input_stream(self.path(rel)) as f:
+                return f.read()
+        except FileNotFoundError:
+            return None
+
+    def open_input(self, rel: str):
+        """A random-access file (raises FileNotFoundError / OSError)."""
+        return self.fs.open_input_file(self.path(rel))
+
+    def exists(self, rel: str) -> bool:
+        import pyarrow.fs as pafs
+        return self.fs.get_file_info(self.path(rel)).type != pafs.FileType.NotFound
+
+    def delete(self, rel: str) -> None:
+        try:
+            self.fs.delete_file(self.path(rel))
+        except FileNotFoundError:
+            pass
+
+    def list_files(self, rel: str = "") -> list[str]:
+        """Every file below ``rel``, as paths relative to this folder, sorted."""
+        import pyarrow.fs as pafs
+        top = self.path(rel) if rel else self.base
+        sel = pafs.FileSelector(top, recursive=True, allow_not_found=True)
+        base = self.base.rstrip("/") + "/"
+        return sorted(i.path[len(base):] if i.path.startswith(base) else i.path
+                      for i in self.fs.get_file_info(sel) if i.type == pafs.FileType.File)
+
+
+def is_deterministic_os_error(e: BaseException) -> bool:
+    """No space, no permission, read-only: the same write fails again, so it is not retried."""
+    if isinstance(e, OSError) and e.errno in DETERMINISTIC_ERRNOS:
+        return True
+    msg = str(e).lower()
+    return any(s in msg for s in ("no space left", "permission denied", "read-only file system", "access denied",
+                                  "disk quota"))
+
+
+def _first_line(e: BaseException) -> str:
+    s = str(e).strip() or type(e).__name__
+    return s.splitlines()[0]
+
+
+__all__ = ["write_atomic", "write_text_atomic", "Storage", "normalize_root", "join_root", "is_uri",
+           "is_deterministic_os_error", "TMP_PREFIX"]

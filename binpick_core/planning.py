@@ -131,6 +131,7 @@ class Attempt:
     repaired: bool = False  # the first path failed the re-check; re-simplifying (or else re-planning) with the
     #                         finer motion checks gave one that passes
     message: str = ""
+    n_checks: int = 0  # state-validity checks OMPL asked for (planning + simplification): a deterministic effort
     collision_at: np.ndarray | None = field(default=None, repr=False)
 
 
@@ -182,17 +183,19 @@ class PathPlanner:
         space.setBounds(bounds)
         self.space, self.nq = space, n
         st = self.settings
+        self._counting = Attempt("error", 0)  # the attempt whose n_checks the validity checkers count
         self.si = self._space_information(st.resolution, st.motion_check_mm)
         self.si_repair = self._space_information(st.resolution, st.repair_check_mm) if st.repair_check_mm > 0 else None
 
     def _space_information(self, resolution: float, swept_mm: float):
         """SpaceInformation with our exact validity checker, and OMPL's discrete motion validation at
         ``resolution`` rad, or (``swept_mm`` > 0) motion validation with a Cartesian spacing."""
-        ob, checker, nq, space = self._ob, self.checker, self.nq, self.space
+        ob, checker, nq, space, pp = self._ob, self.checker, self.nq, self.space, self
         si = ob.SpaceInformation(space)
 
         class Validity(ob.StateValidityChecker):
             def isValid(self, s):
+                pp._counting.n_checks += 1
                 return not checker.in_collision(s[0:nq])
 
             def clearance(self, s):
@@ -210,10 +213,12 @@ class PathPlanner:
 
             def checkMotion(self, s1, s2, *_):
                 a, b = np.asarray(s1[0:nq]), np.asarray(s2[0:nq])
+                pp._counting.n_checks += 1
                 if checker.in_collision(b):
                     return False
                 n = int(np.ceil(float(radii @ np.abs(b - a)) / step))
                 for k in _bisection_order(n):
+                    pp._counting.n_checks += 1
                     if checker.in_collision(a + (k / n) * (b - a)):
                         return False
                 return True
@@ -308,6 +313,7 @@ class PathPlanner:
         check_objective(objective)
         st = self.settings
         att = Attempt("error", seed, len(goals), len(goals))
+        self._counting = att
         try:
             found = self._solve(self.si, goals, planner, objective, seed, start, att)
             if found is None:

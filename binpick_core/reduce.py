@@ -4,6 +4,10 @@ Per (planner, objective, region, test grasp): ``reachable`` = OR over repetition
 ``repetitions``, mean metrics over the *successful* repetitions only; coinciding test grasps of overlapping
 boxes are merged into the best of them; then log-min-max normalization per (planner, objective, region) across
 reachable grasps and ``cost = α·φ3 + β·φ4 + δ·φ5`` (+inf when unreachable). Pure: tables in, table out.
+
+φ4, the planning effort, is OMPL's wall-clock planning time (``phi4: time``, the thesis's) or the number of
+collision checks the planner made (``phi4: checks``): the same seed gives the same count on any machine and
+load, so the cost column and the ranking are reproducible. Without a ``phi4`` weight it is the time.
 """
 
 from __future__ import annotations
@@ -12,10 +16,14 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from . import BinpickError
+
 KEYS = ["planner", "objective", "region"]
 GRASP_COLS = ["point_id", "orientation_id", "ix", "iy", "iz", "box", "x", "y", "z", "qx", "qy", "qz", "qw"]
 METRICS = ["path_length", "planning_time", "execution_time", "min_clearance", "waypoints"]
+EFFORT = "n_checks"  # optional attempt column (older shards and hand-built tables may lack it)
 PHI = {"phi3": "path_length", "phi4": "planning_time", "phi5": "execution_time"}
+PHI4_MODES = {"time": "planning_time", "checks": EFFORT}  # weights["phi4"] -> the column φ4 normalizes
 
 
 def log_minmax(v: np.ndarray) -> np.ndarray:
@@ -45,9 +53,14 @@ def saturate(attempts: pa.Table) -> pa.Table:
                                  "ik_free_max": "ik_collision_free"}.get(n, n.removesuffix("_min"))
                                 for n in base.column_names])
     ok = t.filter(t["ok"])
-    means = ok.group_by(g).aggregate([(m, "mean") for m in METRICS])
+    means = ok.group_by(g).aggregate([(m, "mean") for m in _metrics(t)])
     means = means.rename_columns([n.removesuffix("_mean") for n in means.column_names])
     return base.join(means, g, join_type="left outer")
+
+
+def _metrics(t) -> list[str]:
+    names = t.column_names if hasattr(t, "column_names") else list(t)
+    return METRICS + ([EFFORT] if EFFORT in names else [])
 
 
 def merge_overlaps(cols: dict) -> dict:
@@ -78,10 +91,16 @@ def normalize_and_cost(cols: dict, weights: dict) -> dict:
     groups = {}
     for i, k in enumerate(zip(*(cols[k] for k in KEYS))):
         groups.setdefault(k, []).append(i)
+    mode = weights.get("phi4", "time")
+    if mode not in PHI4_MODES:
+        raise BinpickError(f"weights.phi4: give one of {sorted(PHI4_MODES)}, got {mode!r}")
+    source = dict(PHI, phi4=PHI4_MODES[mode])
+    if source["phi4"] not in cols:
+        raise BinpickError(f"weights.phi4={mode}: the attempts have no {source['phi4']} column")
     for idx in groups.values():
         idx = np.asarray(idx)
         r = idx[reach[idx]]
-        for phi, m in PHI.items():
+        for phi, m in source.items():
             cols[phi][r] = log_minmax(np.asarray(cols[m], float)[r])
     a, b, d = (float(weights.get(k, 1.0)) for k in ("alpha", "beta", "delta"))
     cost = a * cols["phi3"] + b * cols["phi4"] + d * cols["phi5"]
@@ -99,8 +118,9 @@ def build_map(attempts: pa.Table, weights: dict) -> pa.Table:
     cols = {c: sat[c].to_numpy(zero_copy_only=False) for c in sat.column_names}
     for c in ("success_count", "repetitions"):
         cols[c] = cols[c].astype(np.int64)
-    for m in METRICS:
+    for m in _metrics(sat):
         cols[m] = pc.fill_null(sat[m].cast(pa.float64()), np.nan).to_numpy(zero_copy_only=False)
     cols = normalize_and_cost(merge_overlaps(cols), weights)
     order = np.lexsort((cols["grasp_id"], cols["region"], cols["objective"], cols["planner"]))
-    return pa.table({c: np.asarray(cols[c])[order] for c in MAP_ORDER})
+    names = MAP_ORDER + ([EFFORT] if EFFORT in cols else [])
+    return pa.table({c: np.asarray(cols[c])[order] for c in names})

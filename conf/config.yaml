@@ -12,7 +12,8 @@ defaults:
   - override hydra/hydra_logging: disabled
 
 seed: 0                        # every attempt's OMPL seed is derived from this and the attempt's keys
-output_root: outputs           # the sweep lands in <output_root>/<sweep id>/
+output_root: outputs           # the sweep lands in <output_root>/<sweep id>/: a folder (made absolute) or a
+                               # pyarrow.fs URI (s3://bucket/prefix, gs://..., hdfs://...); docs/robustness.md
 scan: null                     # scan configuration to plan from (null: the cell's first)
 store_waypoints: false         # keep every path's waypoints in the shards (replay, drawing, re-checks)
 report: true                   # build <sweep>/report.html at the end (python -m results.report <sweep> does it later)
@@ -27,10 +28,15 @@ planning:
   min_waypoints: 10            # MoveIt's minimum_waypoint_count
   path_clearance: true         # record the minimum clearance along each path
 
-weights:                       # cost J = alpha*phi3 (path length) + beta*phi4 (planning time) + delta*phi5 (execution time)
+weights:                       # cost J = alpha*phi3 (path length) + beta*phi4 (planning effort) + delta*phi5 (execution time)
   alpha: 1.0
   beta: 1.0
   delta: 1.0
+  phi4: checks                 # planning effort = collision checks (deterministic: same seed, same cost and
+                               # ranking); `time` = OMPL's wall-clock planning time (the thesis's; varies run to run)
+
+reduce:
+  allow_partial: false         # true: reduce a sweep with missing shards anyway (the map is labelled partial=true)
 
 regions:                       # named test-grasp regions; sweep.regions picks among them
   bin:                         # the bin of the cell, 14 x 20 points (seed §7.5.1) x 27 orientations

@@ -1,30 +1,129 @@
-"""Reduce a sweep: read its shards, build the map (``binpick_core.reduce``), write ``map.parquet`` and the
-level figures."""
+"""Reduce a sweep: read the shards its chunk list names, build the map (``binpick_core.reduce``), write
+``map.parquet`` and the level figures.
+
+Complete or labelled: a sweep with missing or invalid shards is refused with one line (what is missing and the
+command that completes it) unless a partial map is asked for (``reduce.allow_partial=true`` /
+``--allow-partial``); such a map says ``partial=true`` and how many chunks it lacks in its metadata. Files under
+``shards/`` that are no shard of this sweep are ignored with one warning line each.
+"""
 
 from __future__ import annotations
 
 import json
-import os
+import re
+import sys
+from collections import Counter
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.dataset as pads
 import pyarrow.parquet as pq
 
-from binpick_core.files import write_atomic
+from binpick_core import BinpickError
+from binpick_core.files import TMP_PREFIX, Storage
 from binpick_core.reduce import build_map
-from tasks.shards import PARTITIONING
-from tasks.spec import package_versions
+from tasks.shards import SHARD_DIR, SHARD_SCHEMA, read_table, scan_shards
+from tasks.spec import Chunk, SweepSpec, package_versions
 
-def load_attempts(root: str, exclude=("path", "goal")) -> pa.Table:
-    """Every attempt row of a sweep (hive partitions become columns); bulky list columns left out."""
-    ds = pads.dataset(os.path.join(root, "shards"), format="arrow",
-                      partitioning=pads.partitioning(PARTITIONING, flavor="hive"))
-    return ds.to_table(columns=[c for c in ds.schema.names if c not in exclude])
+# A hand-built folder of shards (no config.json, so no chunk list): only files named as a chunk maps them.
+_SHARD_NAME = re.compile(r"^shards/planner=([^/]+)/objective=([^/]+)/region=([^/]+)/rep=(\d+)/part-\d{5}\.arrow$")
+MAX_WARNINGS = 10
+
+
+def warn(msg: str) -> None:
+    print(f"warning: {msg}", file=sys.stderr)
+
+
+def warn_extra(storage: Storage, extra) -> None:
+    for rel in extra[:MAX_WARNINGS]:
+        warn(f"ignoring {storage.label(rel)}: not a shard of this sweep (remove it to silence this)")
+    if len(extra) > MAX_WARNINGS:
+        warn(f"ignoring {len(extra) - MAX_WARNINGS} more such files under {storage.label(SHARD_DIR)}")
+
+
+def sweep_spec(storage: Storage) -> SweepSpec | None:
+    """The sweep written in ``config.json`` (None for a hand-built folder without one)."""
+    data = storage.read_bytes("config.json")
+    if data is None:
+        return None
+    try:
+        return SweepSpec(json.loads(data))
+    except ValueError:
+        raise BinpickError(f"root: {storage.label('config.json')} is not valid JSON; rerun the sweep") from None
+
+
+def missing_message(spec: SweepSpec, bad: dict, n_chunks: int, where: str) -> str:
+    """One line: how many chunks of which planner/objective/region/rep are missing, and the fix."""
+    per = Counter((c.planner, c.objective, c.region, c.rep) for c in bad)
+    parts = [f"{p}/{o}/{r} rep {rep}: {n}" for (p, o, r, rep), n in sorted(per.items())]
+    shown = ", ".join(parts[:6]) + (f", ... ({len(parts) - 6} more groups)" if len(parts) > 6 else "")
+    why = Counter(v if v in ("missing", "wrong schema", "wrong rows") else v.split(" (")[0] for v in bad.values())
+    cmd = spec.raw.get("_command") or "the same `python -m sweep ...` command"
+    return (f"sweep {spec.sweep_id} in {where} is incomplete: {len(bad)} of {n_chunks} chunks missing or invalid "
+            f"({shown}; {', '.join(f'{n} {w}' for w, n in why.items())}); complete it with {cmd} (computes only "
+            f"these), or reduce what is there with reduce.allow_partial=true / --allow-partial")
+
+
+def with_partitions(t: pa.Table, c: Chunk) -> pa.Table:
+    n = t.num_rows
+    t = t.replace_schema_metadata(None)
+    for name, v, typ in (("planner", c.planner, pa.string()), ("objective", c.objective, pa.string()),
+                         ("region", c.region, pa.string()), ("rep", c.rep, pa.int32())):
+        t = t.append_column(name, pa.array([v] * n, typ))
+    return t
+
+
+def _hand_built(storage: Storage) -> list[pa.Table]:
+    out, extra = [], []
+    for rel in storage.list_files(SHARD_DIR):
+        if rel.rsplit("/", 1)[-1].startswith(TMP_PREFIX):
+            continue
+        m = _SHARD_NAME.match(rel)
+        t = None
+        if m:
+            try:
+                t = read_table(storage, rel)
+            except (OSError, pa.ArrowException):
+                t = None
+        if t is None or not t.schema.remove_metadata().equals(SHARD_SCHEMA):
+            extra.append(rel)
+            continue
+        out.append(with_partitions(t, Chunk(m[1], m[2], m[3], int(m[4]), 0, 0, 0)))
+    warn_extra(storage, extra)
+    return out
+
+
+def read_attempts(root: str, allow_partial: bool = False, spec: SweepSpec | None = None) -> tuple[pa.Table, dict]:
+    """Every attempt row of a sweep and ``{"partial": bool, "missing_chunks": n, "chunks": n}``. The shards read
+    are those of the sweep's chunk list (``config.json``); see the module doc for what is refused."""
+    storage = Storage(root)
+    spec = spec or sweep_spec(storage)
+    if spec is None:
+        tables = _hand_built(storage)
+        info = {"partial": False, "missing_chunks": 0, "chunks": len(tables)}
+    else:
+        chunks = spec.chunks()
+        good, bad, extra, _tmp = scan_shards(storage, spec, chunks)
+        warn_extra(storage, extra)
+        if bad and not allow_partial:
+            raise BinpickError(missing_message(spec, bad, len(chunks), storage.label()))
+        if bad:
+            warn(f"partial map: {len(bad)} of {len(chunks)} chunks are missing; the map says partial=true")
+        tables = [with_partitions(good[c], c) for c in chunks if c in good]
+        info = {"partial": bool(bad), "missing_chunks": len(bad), "chunks": len(chunks)}
+    if not tables:
+        raise BinpickError(f"root: {storage.label(SHARD_DIR)} holds no shard of this sweep; run the sweep first")
+    return pa.concat_tables(tables), info
+
+
+def load_attempts(root: str, exclude=("path", "goal"), allow_partial: bool = False) -> pa.Table:
+    """Every attempt row of a sweep (chunk keys become columns); bulky list columns left out."""
+    t, _ = read_attempts(root, allow_partial)
+    return t.select([c for c in t.column_names if c not in exclude])
 
 
 def write_parquet_atomic(table: pa.Table, path: str) -> None:
-    write_atomic(path, lambda f: pq.write_table(table, f))
+    folder, _, name = path.rpartition("/")
+    Storage(folder or ".").write(name, lambda f: pq.write_table(table, f))
 
 
 def summarize(m: pa.Table) -> str:
@@ -44,18 +143,32 @@ def summarize(m: pa.Table) -> str:
     return "\n".join(lines)
 
 
-def reduce_sweep(spec, figures: bool = True) -> dict:
-    """Reduce a sweep's shards into ``<root>/map.parquet`` (+ figures); returns paths and the summary."""
-    attempts = load_attempts(spec.root)
+def reduce_sweep(spec: SweepSpec, figures: bool = True, allow_partial: bool | None = None) -> dict:
+    """Reduce a sweep's shards into ``<root>/map.parquet`` (+ figures on a local root); returns paths and the
+    summary. ``allow_partial`` defaults to the config's ``reduce.allow_partial``."""
+    if allow_partial is None:
+        allow_partial = bool((spec.raw.get("reduce") or {}).get("allow_partial", False))
+    storage = Storage(spec.root)
+    attempts, info = read_attempts(spec.root, allow_partial, spec)
+    attempts = attempts.select([c for c in attempts.column_names if c not in ("path", "goal")])
     m = build_map(attempts, spec.raw.get("weights") or {})
     meta = {"sweep_id": spec.sweep_id, "cell_hash": spec.cell_spec().content_hash(),
             "weights": json.dumps(spec.raw.get("weights") or {}), "versions": json.dumps(package_versions()),
-            "config": json.dumps(spec.raw, default=str, sort_keys=True)}
+            "config": json.dumps(spec.raw, default=str, sort_keys=True),
+            "partial": json.dumps(info["partial"]), "missing_chunks": str(info["missing_chunks"]),
+            "chunks": str(info["chunks"])}
     m = m.replace_schema_metadata(meta)
-    path = os.path.join(spec.root, "map.parquet")
-    write_parquet_atomic(m, path)
-    out = {"root": spec.root, "map": path, "summary": summarize(m), "figures": []}
-    if figures:
+    path = storage.write("map.parquet", lambda f: pq.write_table(m, f))
+    out = {"root": spec.root, "map": path, "summary": summarize(m), "figures": [], "partial": info["partial"],
+           "missing_chunks": info["missing_chunks"]}
+    if figures and storage.local:
         from results.figures import level_heatmaps
-        out["figures"] = level_heatmaps(m, os.path.join(spec.root, "figures"))
+        out["figures"] = level_heatmaps(m, storage.path("figures"))
     return out
+
+
+def read_map(root: str) -> pa.Table:
+    """``<root>/map.parquet`` from a local path or URI."""
+    storage = Storage(root)
+    with storage.open_input("map.parquet") as f:
+        return pq.read_table(f)

@@ -1,7 +1,14 @@
-"""Entry point: ``python -m sweep [hydra overrides]``."""
+"""Entry point: ``python -m sweep [hydra overrides]``.
+
+Every failure is one line on stderr and a non-zero exit: ``error: ...`` (exit 2) for bad input, storage or
+cluster failures; ``interrupted: ...`` for Ctrl-C (130) and SIGTERM (143). ``BINPICK_DEBUG=1`` shows the
+traceback as well.
+"""
 
 from __future__ import annotations
 
+import os
+import shlex
 import sys
 
 
@@ -10,28 +17,47 @@ def main() -> int:
     from omegaconf import DictConfig
 
     from binpick_core import BinpickError
+    from sweep.run import Terminated, install_sigterm
 
     status = {"code": 0}
+    install_sigterm()
 
     @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
     def _run(cfg: DictConfig) -> None:
+        from hydra.core.hydra_config import HydraConfig
+
         from sweep.config import to_plain
         from sweep.run import run_sweep
         from tasks.spec import SweepSpec
         spec = None
         try:
-            spec = SweepSpec.from_dict(to_plain(cfg))
+            raw = to_plain(cfg)
+            raw["_command"] = "`" + " ".join(["python -m sweep", *map(shlex.quote, HydraConfig.get().overrides.task)]) + "`"
+            spec = SweepSpec.from_dict(raw)
             out = run_sweep(spec)
         except BinpickError as e:
+            _debug()
             print(f"error: {e}", file=sys.stderr)
             status["code"] = 2
             return
-        except KeyboardInterrupt:  # shards are atomic: what finished is kept, a rerun computes the rest
-            where = spec.root if spec else "the output root"
-            print(f"\ninterrupted: complete shards are kept in {where}; rerun the same command to resume",
+        except KeyboardInterrupt as e:  # shards are atomic: what finished is kept, a rerun computes the rest
+            _debug()
+            where = spec.root.partition("?")[0] if spec else "the output root"
+            what = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
+            print(f"\n{what}: complete shards are kept in {where}; rerun the same command to resume",
                   file=sys.stderr)
-            status["code"] = 130
+            status["code"] = 143 if isinstance(e, Terminated) else 130
             return
+        except OSError as e:  # storage the checks could not foresee (e.g. the disk filled while reducing)
+            _debug()
+            where = spec.root.partition("?")[0] if spec else "the output root"
+            print(f"error: {e.strerror or e} ({getattr(e, 'filename', None) or where}); complete shards are kept "
+                  f"in {where}; rerun the same command to resume", file=sys.stderr)
+            status["code"] = 2
+            return
+        if out.get("partial"):
+            print(f"warning: PARTIAL map: {out['missing_chunks']} chunks missing (reduce.allow_partial=true)",
+                  file=sys.stderr)
         print(out["summary"])
         print(f"\nmap:     {out['map']}")
         if out["figures"]:
@@ -43,8 +69,31 @@ def main() -> int:
               + (f"; {out['total_wall_time']:.1f} s over the sweep's {out['invocations']} invocations (run.json)"
                  if out["invocations"] > 1 else ""))
 
-    _run()
+    try:
+        _run()
+    finally:
+        _shutdown_ray()
     return status["code"]
+
+
+def _debug() -> None:
+    if os.environ.get("BINPICK_DEBUG"):
+        import traceback
+        traceback.print_exc()
+
+
+def _shutdown_ray() -> None:
+    """Leave Ray cleanly (an interpreter exit with Ray's threads still running can abort with a C-level dump)."""
+    import signal
+    try:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        if "ray" in sys.modules:
+            import ray
+            if ray.is_initialized():
+                ray.shutdown()
+    except BaseException:
+        pass
 
 
 if __name__ == "__main__":

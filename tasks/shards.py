@@ -1,21 +1,24 @@
-"""Plan one chunk of test grasps and write it as one Arrow IPC shard, atomically.
+"""Plan one chunk of test grasps into one Arrow table (a shard), and the shard's identity on storage.
 
 A worker process builds its cell, planner and grasp sets once (cached by the sweep id) and keeps them for
-every chunk it is given. Shards are written to a temporary name in the target folder and renamed, so a
-shard either exists whole or not at all.
+every chunk it is given. It returns the table; the driver writes it through :class:`binpick_core.files.Storage`
+(local, s3://, ...), so workers need no shared file system and no storage credentials.
+
+A shard stands for exactly one chunk: its metadata names the sweep id and the chunk (planner, objective, region,
+rep, index, start, stop, rows), and it lives at the one path that chunk maps to. :func:`read_shard` accepts it
+only if all of that matches; anything else is treated as missing.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import socket
 import time
 
 import numpy as np
 import pyarrow as pa
 
-from binpick_core.files import write_atomic
+from binpick_core.files import TMP_PREFIX, Storage
 from binpick_core.map import matrix_to_quat
 from tasks.spec import Chunk, SweepSpec, attempt_seed, package_versions
 
@@ -29,7 +32,9 @@ SHARD_SCHEMA = pa.schema([
     ("waypoints", pa.int32()), ("execution_time", pa.float64()), ("min_clearance", pa.float64()),
     ("seed", pa.int64()), ("goal", pa.list_(pa.float64())), ("path", pa.list_(pa.list_(pa.float64()))),
     ("repaired", pa.bool_()), ("attempt_time", pa.float64()), ("message", pa.string()), ("node", pa.string()),
+    ("n_checks", pa.int64()),  # state-validity checks the planner made: a deterministic planning effort
 ])
+SHARD_DIR = "shards"
 
 # The hive partitions of a shard's path (``Chunk.relpath``), read back as columns.
 PARTITIONING = pa.schema([("planner", pa.string()), ("objective", pa.string()), ("region", pa.string()),
@@ -90,6 +95,7 @@ def plan_chunk(spec: SweepSpec, chunk: Chunk) -> pa.Table:
         rows["repaired"].append(a.repaired)
         rows["message"].append(a.message)
         rows["node"].append(node)
+        rows["n_checks"].append(int(getattr(a, "n_checks", 0)))
     quat = matrix_to_quat(gs.rotations[oid])
     xyz = gs.points.xyz[pid]
     idx = gs.points.index[pid]
@@ -103,34 +109,92 @@ def plan_chunk(spec: SweepSpec, chunk: Chunk) -> pa.Table:
 
 def shard_metadata(spec: SweepSpec, cell_hash: str, chunk: Chunk) -> dict:
     return {"sweep_id": spec.sweep_id, "cell_hash": cell_hash, "rows": str(len(chunk)),
-            "chunk": json.dumps(chunk.__dict__), "versions": json.dumps(package_versions())}
+            "chunk": json.dumps(chunk.__dict__, sort_keys=True), "versions": json.dumps(package_versions())}
 
 
-def write_shard(table: pa.Table, path: str) -> None:
+def shard_relpath(chunk: Chunk) -> str:
+    return f"{SHARD_DIR}/{chunk.relpath}"
+
+
+def _write_ipc(table: pa.Table):
     def write(f):
         with pa.ipc.new_file(f, table.schema) as w:
             w.write_table(table)
-    write_atomic(path, write)
+    return write
 
 
-def shard_complete(path: str, spec: SweepSpec, chunk: Chunk) -> bool:
-    """A shard is reused only if it reads back whole with the expected schema, sweep id and row count."""
+def write_shard(table: pa.Table, path: str) -> None:
+    """Write a table as one Arrow IPC file at a local path or URI (atomically, see ``binpick_core.files``)."""
+    folder, _, name = path.rpartition("/")
+    Storage(folder or ".").write(name, _write_ipc(table))
+
+
+def store_shard(storage: Storage, chunk: Chunk, table: pa.Table) -> str:
+    """Write a chunk's shard under the sweep's storage; returns its label."""
+    return storage.write(shard_relpath(chunk), _write_ipc(table))
+
+
+def read_table(storage: Storage, rel: str) -> pa.Table:
+    """An Arrow IPC file (raises OSError / pyarrow errors on a missing or damaged file)."""
+    with storage.open_input(rel) as f:
+        return pa.ipc.open_file(f).read_all()
+
+
+def read_shard(storage: Storage, spec: SweepSpec, chunk: Chunk) -> tuple[pa.Table | None, str]:
+    """``(table, "")`` if the chunk's shard is whole and is this chunk's, else ``(None, why)``."""
     try:
-        with pa.memory_map(path) as src:
-            t = pa.ipc.open_file(src).read_all()
-    except (OSError, pa.ArrowInvalid, pa.ArrowException):
-        return False
-    meta = t.schema.metadata or {}
-    return (t.schema.remove_metadata().equals(SHARD_SCHEMA) and t.num_rows == len(chunk)
-            and meta.get(b"sweep_id", b"").decode() == spec.sweep_id)
+        t = read_table(storage, shard_relpath(chunk))
+    except FileNotFoundError:
+        return None, "missing"
+    except (OSError, pa.ArrowException) as e:
+        return None, f"unreadable ({str(e).splitlines()[0][:80] if str(e) else type(e).__name__})"
+    meta = {k.decode(): v.decode() for k, v in (t.schema.metadata or {}).items()}
+    if not t.schema.remove_metadata().equals(SHARD_SCHEMA):
+        return None, "wrong schema"
+    if meta.get("sweep_id") != spec.sweep_id:
+        return None, f"of another sweep ({meta.get('sweep_id')})"
+    try:
+        named = json.loads(meta.get("chunk", ""))
+    except ValueError:
+        named = None
+    if named != chunk.__dict__:
+        return None, f"metadata names another chunk ({named})"
+    if not (t.num_rows == len(chunk) == int(meta.get("rows", -1))
+            and t.column("grasp_id").to_pylist() == list(range(chunk.start, chunk.stop))):
+        return None, "wrong rows"
+    return t, ""
 
 
-def run_chunk(raw: dict, chunk: Chunk) -> dict:
-    """Plan a chunk and write its shard; returns a small summary for the driver's progress bar."""
-    spec = SweepSpec(raw)
-    path = os.path.join(spec.root, "shards", chunk.relpath)
-    table = plan_chunk(spec, chunk)
-    write_shard(table, path)
+def scan_shards(storage: Storage, spec: SweepSpec, chunks=None):
+    """Read the sweep's expected shards: ``(tables by chunk, {chunk: why} of the missing or invalid ones, other
+    files under shards/ that are no shard of this sweep, temporary files of writers)``. Never a glob: only the
+    paths the chunk list maps to are read."""
+    chunks = spec.chunks() if chunks is None else chunks
+    expected = {shard_relpath(c): c for c in chunks}
+    files = storage.list_files(SHARD_DIR)
+    tmp = [f for f in files if f.rsplit("/", 1)[-1].startswith(TMP_PREFIX)]
+    extra = [f for f in files if f not in expected and f not in tmp]
+    present = set(files)
+    good, bad = {}, {}
+    for rel, c in expected.items():
+        if rel not in present:
+            bad[c] = "missing"
+            continue
+        t, why = read_shard(storage, spec, c)
+        if t is None:
+            bad[c] = why
+        else:
+            good[c] = t
+    return good, bad, extra, tmp
+
+
+def run_chunk(raw: dict, chunk: Chunk) -> pa.Table:
+    """Plan a chunk on a worker; the driver writes the returned shard."""
+    return plan_chunk(SweepSpec(raw), chunk)
+
+
+def summary(chunk: Chunk, table: pa.Table) -> dict:
+    """The driver's per-chunk numbers (progress bar, run.json)."""
     outcomes = table.column("outcome").to_pylist()
     return {"chunk": chunk, "rows": table.num_rows, "success": outcomes.count("success"),
             "node": table.column("node")[0].as_py() if table.num_rows else ""}

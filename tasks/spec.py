@@ -1,5 +1,9 @@
 """The resolved sweep as plain data: validation, sweep id, grid expansion into chunks, attempt seeds.
 
+The sweep id is the provenance of every shard: it covers the resolved config (minus where and how it runs),
+the cell's content (URDF/SRDF bytes included), every source file of ``binpick_core`` and ``tasks`` (the planning
+code and this file's seed function) and the versions of the libraries that compute an attempt.
+
 No Hydra here (``sweep/__main__.py`` converts the DictConfig to a plain dict first), so Ray workers and
 tests can import it cheaply.
 """
@@ -15,14 +19,19 @@ from importlib import metadata
 
 from binpick_core import BinpickError, check_keys, checked_number
 from binpick_core.cell import CellSpec
+from binpick_core.files import join_root, normalize_root
 from binpick_core.grasps import make_grasp_set
+from binpick_core.reduce import PHI4_MODES
 from binpick_core.planning import PlanSettings, check_objective, check_planner
 
 # Never part of the sweep id: where and how it runs, and the reducer's cost weights (re-weighting re-reduces the
 # shards; it does not re-plan them).
-RUNTIME_ONLY = ("ray", "output_root", "report", "weights")
-RAY_KEYS = ("address", "num_cpus", "max_retries", "max_in_flight")
-SCHEMA_VERSION = 3
+RUNTIME_ONLY = ("ray", "output_root", "report", "weights", "reduce")
+RAY_KEYS = ("address", "num_cpus", "max_retries", "max_in_flight", "connect_timeout")
+REDUCE_KEYS = ("allow_partial",)
+SCHEMA_VERSION = 4  # 4: n_checks column
+# The libraries whose numbers an attempt depends on: an upgrade re-plans instead of reusing old shards.
+PLANNING_PACKAGES = ("ompl", "pin", "coal", "numpy", "ur-analytic-ik")
 
 
 @dataclass(frozen=True)
@@ -56,6 +65,31 @@ def _check_ray(r: dict) -> None:
         if r.get(k) is not None:
             checked_number(r[k], f"ray.{k}", integer=True, minimum=1)
     checked_number(r.get("max_retries", 3), "ray.max_retries", integer=True, minimum=0)
+    if r.get("connect_timeout") is not None:
+        checked_number(r["connect_timeout"], "ray.connect_timeout", above=0)
+
+
+def _check_runtime(cfg: dict) -> None:
+    """Where and how the sweep runs and is reduced (not part of the sweep id). A local ``output_root`` is made
+    absolute here, on the driver, before anything is shipped to workers."""
+    root = cfg.get("output_root") or "outputs"
+    if not isinstance(root, str):
+        _fail("output_root", f"give a folder path or a URI (s3://bucket/prefix), got {root!r}")
+    cfg["output_root"] = normalize_root(root)
+    red = cfg.get("reduce") or {}
+    check_keys(red, REDUCE_KEYS, "reduce")
+    if not isinstance(red.get("allow_partial", False), bool):
+        _fail("reduce.allow_partial", f"must be true or false, got {red['allow_partial']!r}")
+    w = cfg.get("weights") or {}
+    if w.get("phi4", "time") not in PHI4_MODES:
+        _fail("weights.phi4", f"give one of {sorted(PHI4_MODES)} (what beta weighs), got {w['phi4']!r}")
+
+
+def _check_region_heights(regions: dict) -> None:
+    """A bin region's grasp points are ``height`` above the inner bottom: below it they are inside the floor."""
+    for name, r in regions.items():
+        if isinstance(r, dict) and r.get("type") == "bin" and r.get("height") is not None:
+            checked_number(r["height"], f"regions.{name}.height", minimum=0)
 
 
 @dataclass(frozen=True)
@@ -88,6 +122,7 @@ class SweepSpec:
         checked_number(sw.get("time_limit"), "sweep.time_limit", above=0)
         checked_number(cfg.get("seed"), "seed", integer=True, minimum=0)
         _check_ray(cfg.get("ray") or {})
+        _check_runtime(cfg)
         regions = cfg.get("regions") or {}
         overrides = sw.get("region_overrides") or {}
         for name in list(overrides):
@@ -102,9 +137,10 @@ class SweepSpec:
             r.update(overrides.get(name) or {})
             resolved[name] = r
         cfg["regions"] = resolved
+        _check_region_heights(resolved)
         sw.pop("region_overrides", None)
         w = cfg.get("weights") or {}
-        check_keys(w, ("alpha", "beta", "delta"), "weights")
+        check_keys(w, ("alpha", "beta", "delta", "phi4"), "weights")
         for k in ("alpha", "beta", "delta"):
             checked_number(w.get(k), f"weights.{k}", minimum=0)
         spec = SweepSpec(cfg)
@@ -155,7 +191,7 @@ class SweepSpec:
 
     @property
     def output_root(self) -> str:
-        return str(self.raw.get("output_root") or "outputs")
+        return normalize_root(self.raw.get("output_root") or "outputs")
 
     def identity(self) -> dict:
         """What the results depend on (not where they are written or which machines compute them)."""
@@ -165,6 +201,7 @@ class SweepSpec:
         ident["cell_hash"] = self.cell_spec().content_hash()
         ident["schema_version"] = SCHEMA_VERSION
         ident["code"] = code_hash()  # results depend on the planning code: a change invalidates old shards
+        ident["versions"] = planning_versions()
         return ident
 
     @property
@@ -176,7 +213,8 @@ class SweepSpec:
 
     @property
     def root(self) -> str:
-        return os.path.join(self.output_root, self.sweep_id)
+        """The sweep's folder: a local path or a URI (``binpick_core.files.Storage`` opens either)."""
+        return join_root(self.output_root, self.sweep_id)
 
     def chunks(self) -> list[Chunk]:
         out = []
@@ -193,17 +231,27 @@ class SweepSpec:
 
 
 def code_hash() -> str:
-    """Hash of the sources that compute an attempt (binpick_core, tasks)."""
+    """Hash of every source file that computes an attempt: all of ``binpick_core`` and ``tasks`` (sub-packages
+    too; ``tasks/spec.py`` holds the attempt-seed function)."""
     import binpick_core
     import tasks
     h = hashlib.sha256()
     for pkg in (binpick_core, tasks):
-        d = os.path.dirname(os.path.abspath(pkg.__file__))
-        for name in sorted(os.listdir(d)):
-            if name.endswith(".py"):
-                with open(os.path.join(d, name), "rb") as f:
-                    h.update(name.encode() + b"\0" + f.read())
+        top = os.path.dirname(os.path.abspath(pkg.__file__))
+        for d, dirs, files in os.walk(top):
+            dirs[:] = sorted(x for x in dirs if x != "__pycache__")
+            for name in sorted(files):
+                if name.endswith(".py"):
+                    rel = os.path.relpath(os.path.join(d, name), os.path.dirname(top))
+                    with open(os.path.join(d, name), "rb") as f:
+                        h.update(rel.encode() + b"\0" + f.read())
     return h.hexdigest()[:16]
+
+
+def planning_versions() -> dict:
+    """Versions of the libraries that compute an attempt (part of the sweep id)."""
+    v = package_versions(PLANNING_PACKAGES)
+    return {name: v.get(name, "absent") for name in PLANNING_PACKAGES}
 
 
 def attempt_seed(seed: int, planner: str, objective: str, region: str, rep: int, grasp_id: int) -> int:
@@ -212,9 +260,10 @@ def attempt_seed(seed: int, planner: str, objective: str, region: str, rep: int,
     return int.from_bytes(h.digest(), "big")
 
 
-def package_versions() -> dict:
+def package_versions(names=("ompl", "pin", "coal", "numpy", "pyarrow", "ray", "hydra-core", "ur-analytic-ik",
+                            "python-fcl")) -> dict:
     out = {}
-    for name in ("ompl", "pin", "coal", "numpy", "pyarrow", "ray", "hydra-core", "ur-analytic-ik", "python-fcl"):
+    for name in names:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:

@@ -3,3 +3,4 @@ address: auto
 num_cpus: null
 max_retries: 3
 max_in_flight: null
+connect_timeout: 30   # s: an unreachable ray.address fails with one line after this

@@ -3,3 +3,4 @@ address: null        # null: start Ray here; "auto" or "ray://host:10001": join 
 num_cpus: null       # null: all cores (local only)
 max_retries: 3       # a failed task (worker crash) is retried this often
 max_in_flight: null  # null: 2 x cluster CPUs (back-pressure)
+connect_timeout: 30  # s, for a ray.address: an unreachable cluster fails with one line after this
