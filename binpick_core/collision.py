@@ -143,6 +143,8 @@ def compute_acm(cell, samples: int | None = None, seed: int | None = None) -> Al
     count = np.zeros(len(todo), int)
     for _ in range(samples):
         count += hits(rng.uniform(cell.lower, cell.upper))
+    check_environment_pairs(cell, [link_pair(i, j) for k, (i, j) in enumerate(todo)
+                                   if count[k] == samples and (i in robot) != (j in robot)], samples)
     for k, (i, j) in enumerate(todo):
         both_robot = i in robot and j in robot
         if count[k] == samples:
@@ -154,6 +156,16 @@ def compute_acm(cell, samples: int | None = None, seed: int | None = None) -> Al
     return acm
 
 
+def check_environment_pairs(cell, always, samples=None) -> None:
+    """A robot link that collides with an obstacle or the bin in *every* sampled configuration is a broken cell
+    (the obstacle cuts through the robot), not a pair to allow: refuse it, naming the pair."""
+    robot_links = {cell.geom_links[i] for i in _robot_geoms(cell)}
+    for pair in always:
+        a, b = sorted(pair, key=lambda n: n in robot_links)  # (environment, robot link)
+        raise BinpickError(f"cell: {a} collides with the robot's {b} in every one of {samples or 'the'} sampled "
+                           f"configurations: the obstacle or bin cuts through the robot; move or resize it (cell.bin.center / cell.bin.inner / cell.obstacles)")
+
+
 def cache_root(cache_dir=None) -> Path:
     return Path(cache_dir or os.environ.get("BINPICK_CACHE") or Path.home() / ".cache" / "binpick")
 
@@ -163,9 +175,14 @@ def load_or_compute_acm(cell, cache_dir=None) -> AllowedCollisionMatrix:
     path = cache_root(cache_dir) / f"acm_{cell.hash}.srdf"
     if path.is_file():
         try:
-            return AllowedCollisionMatrix.from_srdf(path.read_text(), set(cell.geom_links), str(path))
+            acm = AllowedCollisionMatrix.from_srdf(path.read_text(), set(cell.geom_links), str(path))
         except BinpickError:
-            pass  # a damaged cache is recomputed, not trusted
+            acm = None  # a damaged cache is recomputed, not trusted
+        if acm is not None:  # a cache written before the check existed may allow such pairs
+            robot = {cell.geom_links[i] for i in _robot_geoms(cell)}
+            check_environment_pairs(cell, [p for p, why in acm.disabled.items()
+                                           if why == "Always" and len(p & robot) == 1])
+            return acm
     acm = compute_acm(cell)
     write_text_atomic(path, acm.to_srdf(cell.spec.name))
     return acm

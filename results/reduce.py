@@ -9,6 +9,7 @@ command that completes it) unless a partial map is asked for (``reduce.allow_par
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 import sys
@@ -92,7 +93,8 @@ def _hand_built(storage: Storage) -> list[pa.Table]:
     return out
 
 
-def read_attempts(root: str, allow_partial: bool = False, spec: SweepSpec | None = None) -> tuple[pa.Table, dict]:
+def read_attempts(root: str, allow_partial: bool = False, spec: SweepSpec | None = None,
+                  warn_extra_files: bool = True) -> tuple[pa.Table, dict]:
     """Every attempt row of a sweep and ``{"partial": bool, "missing_chunks": n, "chunks": n}``. The shards read
     are those of the sweep's chunk list (``config.json``); see the module doc for what is refused."""
     storage = Storage(root)
@@ -103,7 +105,8 @@ def read_attempts(root: str, allow_partial: bool = False, spec: SweepSpec | None
     else:
         chunks = spec.chunks()
         good, bad, extra, _tmp = scan_shards(storage, spec, chunks)
-        warn_extra(storage, extra)
+        if warn_extra_files:
+            warn_extra(storage, extra)
         if bad and not allow_partial:
             raise BinpickError(missing_message(spec, bad, len(chunks), storage.label()))
         if bad:
@@ -143,13 +146,15 @@ def summarize(m: pa.Table) -> str:
     return "\n".join(lines)
 
 
-def reduce_sweep(spec: SweepSpec, figures: bool = True, allow_partial: bool | None = None) -> dict:
+def reduce_sweep(spec: SweepSpec, figures: bool = True, allow_partial: bool | None = None,
+                 root: str | None = None, warn_extra_files: bool = True) -> dict:
     """Reduce a sweep's shards into ``<root>/map.parquet`` (+ figures on a local root); returns paths and the
-    summary. ``allow_partial`` defaults to the config's ``reduce.allow_partial``."""
+    summary. ``allow_partial`` defaults to the config's ``reduce.allow_partial``; ``root`` to the spec's."""
     if allow_partial is None:
         allow_partial = bool((spec.raw.get("reduce") or {}).get("allow_partial", False))
-    storage = Storage(spec.root)
-    attempts, info = read_attempts(spec.root, allow_partial, spec)
+    root = root or spec.root
+    storage = Storage(root)
+    attempts, info = read_attempts(root, allow_partial, spec, warn_extra_files)
     attempts = attempts.select([c for c in attempts.column_names if c not in ("path", "goal")])
     m = build_map(attempts, spec.raw.get("weights") or {})
     meta = {"sweep_id": spec.sweep_id, "cell_hash": spec.cell_spec().content_hash(),
@@ -159,7 +164,7 @@ def reduce_sweep(spec: SweepSpec, figures: bool = True, allow_partial: bool | No
             "chunks": str(info["chunks"])}
     m = m.replace_schema_metadata(meta)
     path = storage.write("map.parquet", lambda f: pq.write_table(m, f))
-    out = {"root": spec.root, "map": path, "summary": summarize(m), "figures": [], "partial": info["partial"],
+    out = {"root": root, "map": path, "summary": summarize(m), "figures": [], "partial": info["partial"],
            "missing_chunks": info["missing_chunks"]}
     if figures and storage.local:
         from results.figures import level_heatmaps
@@ -172,3 +177,29 @@ def read_map(root: str) -> pa.Table:
     storage = Storage(root)
     with storage.open_input("map.parquet") as f:
         return pq.read_table(f)
+
+
+def main(argv=None) -> int:
+    """``python -m results.reduce <sweep root> [--allow-partial]``: rebuild the map from the shards."""
+    from results.cli import run_checked
+    ap = argparse.ArgumentParser(prog="python -m results.reduce", description=main.__doc__.split(": ", 1)[1])
+    ap.add_argument("root", help="sweep folder or URI (<output_root>/<sweep id>)")
+    ap.add_argument("--allow-partial", action="store_true", help="reduce a sweep with missing shards (labelled)")
+    ap.add_argument("--no-figures", action="store_true")
+    a = ap.parse_args(argv)
+
+    def run(a):
+        spec = sweep_spec(Storage(a.root))
+        if spec is None:
+            raise BinpickError(f"root: {a.root} has no config.json; give a sweep folder (<output_root>/<sweep id>)")
+        return reduce_sweep(spec, not a.no_figures, a.allow_partial, a.root)
+
+    out, code = run_checked(run, a)
+    if out:
+        print(out["summary"])
+        print(("PARTIAL " if out["partial"] else "") + f"map: {out['map']}")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -120,7 +120,7 @@ def _region_info(cfg, region):
 
 
 def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_max_grasps: int = 3000,
-                 ik_path_planner: str | None = None, cell_picture: bool = True) -> str:
+                 ik_path_planner: str | None = None, cell_picture: bool = True, allow_partial: bool | None = None) -> str:
     """Write the HTML report of the sweep in ``root``; returns its path. ``ik_seed_study``: ``on``, ``off`` or
     ``auto`` (on when the first region has ≤ ``ik_max_grasps`` test grasps; otherwise every k-th grasp is used
     when ``on``). ``ik_path_planner`` adds the IK + Path row of Table 7.1 (plans, slower)."""
@@ -138,8 +138,9 @@ def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_m
     run_path = os.path.join(root, "run.json")
     run = json.load(open(run_path)) if os.path.isfile(run_path) else {}
     m = pq.read_table(os.path.join(root, "map.parquet"))
-    attempts = load_attempts(root)
     meta = {k.decode(): v.decode() for k, v in (m.schema.metadata or {}).items()}
+    partial = meta.get("partial") == "true"  # a map reduced with reduce.allow_partial: its report is too
+    attempts = load_attempts(root, allow_partial=partial if allow_partial is None else allow_partial)
     if not cfg and "config" in meta:
         cfg = json.loads(meta["config"])
     sw = cfg.get("sweep") or {}
@@ -153,7 +154,9 @@ def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_m
              ("planners", ", ".join(sw.get("planners", []))), ("objectives", ", ".join(sw.get("objectives", []))),
              ("regions", ", ".join(sw.get("regions", []))), ("repetitions", str(len(reps))),
              ("time limit per attempt [s]", str(sw.get("time_limit", ""))), ("attempts", str(attempts.num_rows)),
-             ("map rows", str(m.num_rows))]
+             ("map rows", str(m.num_rows)),
+             ("complete", f"NO: PARTIAL map, {meta.get('missing_chunks')} of {meta.get('chunks')} chunks missing"
+              if partial else "yes")]
     if run:
         runs = run.get("invocations") or [run]
         facts += [("wall time [s]", f"{run.get('wall_time_s', float('nan')):.1f}" +
@@ -334,6 +337,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ik-max-grasps", type=int, default=3000)
     ap.add_argument("--ik-path", default=None, metavar="PLANNER", help="add the IK + Path row of Table 7.1")
     ap.add_argument("--no-cell", action="store_true", help="leave out the cell picture")
+    ap.add_argument("--allow-partial", action="store_true", help="report a sweep with missing shards anyway")
     a = ap.parse_args(argv)
 
     def run(a):
@@ -345,7 +349,8 @@ def main(argv=None) -> int:
                 check_planner(a.ik_path)
             except BinpickError as e:
                 raise BinpickError(f"--ik-path: {str(e).split(': ', 1)[1]}") from None
-        return build_report(a.root, a.out, a.ik_seed_study, a.ik_max_grasps, a.ik_path, not a.no_cell)
+        return build_report(a.root, a.out, a.ik_seed_study, a.ik_max_grasps, a.ik_path, not a.no_cell,
+                            a.allow_partial or None)
 
     path, code = run_checked(run, a)
     if path:

@@ -280,7 +280,7 @@ def run_sweep(spec: SweepSpec, progress: bool = True) -> dict:
                 pass
             raise
         t_plan = time.time() - t0
-        out = reduce_sweep(spec)
+        out = reduce_sweep(spec, warn_extra_files=not resume)  # on resume the scan above named them
         out.update(computed=[d["chunk"] for d in done], nodes=nodes(done), wall_time=time.time() - t0,
                    planning_wall_time=t_plan, attempts=n_all)
         log.update(computed_chunks=len(done), nodes=out["nodes"], status="partial" if out["partial"] else "done")
