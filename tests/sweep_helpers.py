@@ -19,9 +19,9 @@ def shard_files(root: str) -> list[str]:
     return sorted(out)
 
 
-# A tiny sweep, smaller still: 2 x 3 bin points x 9 orientations, 2 repetitions, 18 chunks of 6 attempts.
-SMALL = ["sweep.region_overrides.bin.counts=[2,3]", "sweep.region_overrides.bin.orientations.spins_deg=[0]",
-         "sweep.chunk_size=6"]
+# A tiny sweep, smaller still: 1 x 3 bin points x 9 orientations, 2 repetitions, 18 chunks of 3 attempts.
+SMALL = ["sweep.region_overrides.bin.counts=[1,3]", "sweep.region_overrides.bin.orientations.spins_deg=[0]",
+         "sweep.chunk_size=3"]
 TIMING = ("planning_time",)  # measured, differs run to run; everything else (cost in weights.phi4=checks) must not
 
 

@@ -1,33 +1,68 @@
-"""A head and one extra node on this machine (ray.cluster_utils.Cluster): chunks run on both nodes."""
+"""A head and one extra node on this machine (ray.cluster_utils.Cluster), its processes started in a working
+directory other than the driver's, and nothing shared by assumption: the driver writes every shard (a relative
+output_root is made absolute on the driver), chunks run on both nodes, and the map equals a serial one-process
+computation of the same sweep."""
 
+import os
+
+import pyarrow.parquet as pq
 import pytest
 
-from sweep_helpers import tiny_spec
+from sweep_helpers import SMALL, assert_same_map, tiny_spec
 
 
 @pytest.fixture()
-def two_node_cluster():
+def two_node_cluster(tmp_path):
     import ray
     from ray.cluster_utils import Cluster
     ray.shutdown()
-    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
-    cluster.add_node(num_cpus=1)
-    cluster.wait_for_nodes()
+    here = os.getcwd()
+    (tmp_path / "nodes").mkdir()
+    os.chdir(tmp_path / "nodes")  # the nodes' processes (raylets, workers) start here
+    try:
+        cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
+        cluster.add_node(num_cpus=1)
+        cluster.wait_for_nodes()
+    finally:
+        os.chdir(here)
     ray.init(address=cluster.address)
     yield cluster
     ray.shutdown()
     cluster.shutdown()
 
 
-def test_chunks_run_on_both_nodes(two_node_cluster, tmp_path):
+def serial_map(spec, tmp_path):
+    """The same sweep planned chunk by chunk in this process (no Ray), reduced by the same reducer."""
+    from binpick_core.files import Storage
+    from results.reduce import reduce_sweep
+    from tasks.shards import plan_chunk, store_shard
+    serial = tiny_spec(tmp_path / "serial", SMALL)
+    storage = Storage(serial.root)
+    storage.write_text("config.json", __import__("json").dumps(serial.raw))
+    for c in serial.chunks():
+        store_shard(storage, c, plan_chunk(serial, c))
+    return pq.read_table(reduce_sweep(serial, figures=False)["map"])
+
+
+def test_chunks_run_on_both_nodes_and_the_map_equals_the_serial_one(two_node_cluster, tmp_path, monkeypatch):
     import ray
 
     from results.reduce import load_attempts
     from sweep.run import run_sweep
-    spec = tiny_spec(tmp_path, ["sweep.chunk_size=6"])
+
+    @ray.remote(num_cpus=1)
+    def cwd():
+        return os.getcwd()
+
+    (tmp_path / "driver").mkdir()
+    monkeypatch.chdir(tmp_path / "driver")
+    spec = tiny_spec("out", SMALL)  # relative: made absolute here, on the driver
+    assert spec.root == str(tmp_path / "driver" / "out" / spec.sweep_id)
+    assert all(c != os.getcwd() for c in ray.get([cwd.remote() for _ in range(4)]))
     out = run_sweep(spec, progress=False)
     alive = {n["NodeID"] for n in ray.nodes() if n["Alive"]}
     assert len(alive) == 2
     assert set(out["nodes"]) == alive  # every node computed chunks
-    nodes_in_shards = set(load_attempts(spec.root).column("node").to_pylist())
-    assert nodes_in_shards == alive
+    assert set(load_attempts(spec.root).column("node").to_pylist()) == alive
+    assert not any(f.endswith(".arrow") for _, _, fs in os.walk(tmp_path / "nodes") for f in fs)
+    assert_same_map(pq.read_table(out["map"]), serial_map(spec, tmp_path))
