@@ -212,7 +212,11 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
                 bar.update(r["rows"])
                 bar.set_postfix(success=f"{sum(d['success'] for d in done) / max(1, sum(d['rows'] for d in done)):.0%}")
                 if on_chunk is not None:
-                    on_chunk(done)
+                    try:
+                        on_chunk(done)
+                    except OSError as e:
+                        raise BinpickError(f"cannot write {storage.label('run.json')} ({_first_line(e)}); "
+                                           f"{_kept(storage, reused + len(done))}") from None
     finally:
         bar.close()
         for ref in pending:  # interrupted or failed: cancel the rest; written shards stay valid for a rerun

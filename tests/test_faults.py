@@ -306,3 +306,46 @@ def test_s3_output_root_interrupted_and_resumed(reference, s3_server, monkeypatc
     assert out["map"] == f"s3://sweeps/lab/{spec.sweep_id}/map.parquet"
     assert_same_map(read_map(spec.root), ref)
     assert not os.path.exists(os.path.join(ROOT, "s3:"))  # no local folder named after the scheme
+
+
+@pytest.fixture()
+def small_disk(tmp_path):
+    """A 96 KiB tmpfs (needs root and mount rights; skipped elsewhere)."""
+    d = tmp_path / "disk"
+    d.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=96k", "tmpfs", str(d)],
+                                           capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here")
+    yield d
+    subprocess.run(["umount", "-l", str(d)], capture_output=True)
+
+
+def test_full_and_read_only_disk_are_one_line_and_resume(reference, small_disk):
+    from binpick_core import BinpickError
+    from sweep.run import run_sweep
+    _, ref = reference
+    spec = tiny_spec(small_disk, SMALL)
+    with pytest.raises(BinpickError) as e:
+        run_sweep(spec, progress=False)
+    msg = str(e.value)
+    assert "\n" not in msg and "No space left on device" in msg and "rerun the same command to resume" in msg
+    kept = [f for _, _, fs in os.walk(small_disk) for f in fs if f.endswith(".arrow")]
+    assert 0 < len(kept) < len(spec.chunks())
+    assert not [f for _, _, fs in os.walk(small_disk) for f in fs if f.endswith(".tmp")]  # nothing half-written
+    subprocess.run(["mount", "-o", "remount,ro", str(small_disk)], check=True)
+    with pytest.raises(BinpickError, match="output_root: cannot write to .*[Rr]ead-only file system"):
+        run_sweep(spec, progress=False)
+    subprocess.run(["mount", "-o", "remount,rw,size=4m", str(small_disk)], check=True)
+    out = run_sweep(spec, progress=False)
+    assert 0 < len(out["computed"]) and len(out["computed"]) + len(kept) == len(spec.chunks())
+    assert_same_map(pq.read_table(out["map"]), ref)
+
+
+@pytest.mark.parametrize("override,field", [
+    ("++weights.phi4=wallclock", "weights.phi4"), ("++reduce.allow_partial=maybe", "reduce.allow_partial"),
+    ("++reduce.allow_parital=true", "reduce.allow_parital"), ("ray.connect_timeout=-1", "ray.connect_timeout"),
+])
+def test_new_settings_are_checked(tmp_path, override, field):
+    from binpick_core import BinpickError
+    with pytest.raises(BinpickError, match=field.replace(".", r"\.")):
+        tiny_spec(tmp_path, [override])
