@@ -77,7 +77,8 @@ def _init_ray(ray_cfg: dict):
             kwargs["runtime_env"] = {"py_modules": [str(PROJECT_ROOT / m) for m in ("binpick_core", "sweep", "tasks")]}
             ray.init(address=address, **kwargs)
         else:
-            ray.init(num_cpus=ray_cfg.get("num_cpus") or os.cpu_count(), **kwargs)
+            # "local": a Ray of our own even when another one runs on this machine (ray.init() would join it)
+            ray.init(address="local", num_cpus=ray_cfg.get("num_cpus") or os.cpu_count(), **kwargs)
     except BinpickError:
         raise
     except Exception as e:  # ConnectionError, RuntimeError, ...: no cluster there

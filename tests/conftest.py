@@ -34,6 +34,6 @@ def local_ray():
     """A local Ray with 2 CPUs for one test module (the multi-node test starts its own cluster)."""
     import ray
     ray.shutdown()
-    ray.init(num_cpus=2, include_dashboard=False, configure_logging=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, configure_logging=False)  # not another's Ray
     yield ray
     ray.shutdown()
