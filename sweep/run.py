@@ -21,7 +21,7 @@ from pathlib import Path
 
 from binpick_core import BinpickError
 from binpick_core.files import Storage, is_deterministic_os_error
-from tasks.shards import SHARD_DIR, run_chunk, scan_shards, store_shard, summary
+from tasks.shards import ACM_KEY, SHARD_DIR, run_chunk, scan_shards, store_shard, summary
 from tasks.spec import SweepSpec
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -244,7 +244,8 @@ def run_sweep(spec: SweepSpec, progress: bool = True) -> dict:
 
     t0 = time.time()
     resume = bool(spec.sweep.get("resume", True))
-    build_cell(spec.cell_spec())  # fail on a bad cell before any work; warms this machine's ACM cache (local workers)
+    cell = build_cell(spec.cell_spec())  # fail on a bad cell before any work; computes the collision matrix once,
+    spec.raw[ACM_KEY] = cell.acm.to_srdf(cell.spec.name)  # here; the workers get it with the config (install_acm)
     ray_cfg = spec.raw.get("ray") or {}
     if ray_cfg.get("address"):  # an unreachable cluster fails before anything is written
         _probe_address(ray_cfg["address"], float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT))

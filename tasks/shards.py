@@ -50,11 +50,28 @@ def _worker_state(spec: SweepSpec):
         from binpick_core.cell import build_cell
         from binpick_core.planning import PathPlanner
         _WORKER.clear()
+        install_acm(spec)
         cell = build_cell(spec.cell_spec())
         planner = PathPlanner(cell, spec.plan_settings())
         _WORKER[key] = (cell, planner, {})
     cell, planner, sets = _WORKER[key]
     return cell, planner, sets
+
+
+ACM_KEY = "_acm_srdf"  # the driver's collision matrix, shipped in the sweep's raw config
+
+
+def install_acm(spec: SweepSpec) -> None:
+    """Put the driver's collision matrix into this node's ACM cache, so a node computes no ACM of its own
+    (seconds of sampling per node) and every node plans with the same matrix."""
+    from binpick_core.collision import cache_root
+    from binpick_core.files import write_text_atomic
+    srdf = spec.raw.get(ACM_KEY)
+    if not srdf:
+        return
+    path = cache_root() / f"acm_{spec.cell_spec().content_hash()}.srdf"
+    if not path.is_file():
+        write_text_atomic(path, srdf)
 
 
 def node_name() -> str:

@@ -308,6 +308,22 @@ def test_s3_output_root_interrupted_and_resumed(reference, s3_server, monkeypatc
     assert not os.path.exists(os.path.join(ROOT, "s3:"))  # no local folder named after the scheme
 
 
+def test_workers_plan_with_the_collision_matrix_the_driver_ships(tmp_path, monkeypatch):
+    """A node computes no matrix of its own: the one in the config (the driver's) is what its cell uses."""
+    from binpick_core.cell import build_cell
+    from tasks import shards
+    spec = tiny_spec(tmp_path, SMALL)
+    acm = build_cell(spec.cell_spec()).acm
+    marked = type(acm)(dict(acm.disabled))
+    marked.disabled[frozenset(("shoulder_link", "wrist_3_link"))] = "User"  # sampling would not disable this pair
+    assert not acm.allowed("shoulder_link", "wrist_3_link")
+    spec.raw[shards.ACM_KEY] = marked.to_srdf()
+    monkeypatch.setenv("BINPICK_CACHE", str(tmp_path / "node_cache"))  # a fresh node
+    monkeypatch.setattr(shards, "_WORKER", {})
+    cell, _, _ = shards._worker_state(spec)
+    assert cell.acm.disabled == marked.disabled
+
+
 @pytest.fixture()
 def small_disk(tmp_path):
     """A 96 KiB tmpfs (needs root and mount rights; skipped elsewhere)."""

@@ -19,12 +19,18 @@ def two_node_cluster(tmp_path):
     here = os.getcwd()
     (tmp_path / "nodes").mkdir()
     os.chdir(tmp_path / "nodes")  # the nodes' processes (raylets, workers) start here
+    cache = os.environ.get("BINPICK_CACHE")
+    os.environ["BINPICK_CACHE"] = str(tmp_path / "node_cache")  # and have an empty ACM cache
     try:
         cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
         cluster.add_node(num_cpus=1)
         cluster.wait_for_nodes()
     finally:
         os.chdir(here)
+        if cache is None:
+            os.environ.pop("BINPICK_CACHE")
+        else:
+            os.environ["BINPICK_CACHE"] = cache
     ray.init(address=cluster.address)
     yield cluster
     ray.shutdown()
@@ -66,3 +72,4 @@ def test_chunks_run_on_both_nodes_and_the_map_equals_the_serial_one(two_node_clu
     assert set(load_attempts(spec.root).column("node").to_pylist()) == alive
     assert not any(f.endswith(".arrow") for _, _, fs in os.walk(tmp_path / "nodes") for f in fs)
     assert_same_map(pq.read_table(out["map"]), serial_map(spec, tmp_path))
+    assert len(list((tmp_path / "node_cache").glob("acm_*.srdf"))) == 1  # the shipped matrix (test_faults)
