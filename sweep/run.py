@@ -120,14 +120,16 @@ class SweepLock:
             self.fd = None
 
 
-def pending_chunks(spec: SweepSpec, resume: bool, storage: Storage | None = None):
-    """(all chunks, chunks to compute, files under shards/ that are no shard of this sweep)."""
+def pending_chunks(spec: SweepSpec, resume: bool, storage: Storage | None = None, extra: list | None = None):
+    """(all chunks, chunks to compute: those without a valid shard of their own). Files under shards/ that are
+    no shard of this sweep are appended to ``extra`` when given."""
     chunks = spec.chunks()
     if not resume:
-        return chunks, chunks, []
-    storage = storage or Storage(spec.root)
-    good, _bad, extra, _tmp = scan_shards(storage, spec, chunks)
-    return chunks, [c for c in chunks if c not in good], extra
+        return chunks, chunks
+    good, _bad, other, _tmp = scan_shards(storage or Storage(spec.root), spec, chunks)
+    if extra is not None:
+        extra += other
+    return chunks, [c for c in chunks if c not in good]
 
 
 class RunLog:
@@ -258,7 +260,8 @@ def run_sweep(spec: SweepSpec, progress: bool = True) -> dict:
             storage.write_text("config.json", json.dumps(spec.raw, indent=2, sort_keys=True, default=str))
         except OSError as e:
             raise BinpickError(f"output_root: cannot write to {storage.label()} ({_first_line(e)})") from None
-        chunks, todo, extra = pending_chunks(spec, resume, storage)
+        extra = []
+        chunks, todo = pending_chunks(spec, resume, storage, extra)
         warn_extra(storage, extra)
         n_all = sum(len(c) for c in chunks)
         print(f"sweep {spec.sweep_id}: {len(chunks)} chunks, {n_all} attempts; {len(chunks) - len(todo)} chunks "
