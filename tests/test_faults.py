@@ -191,6 +191,10 @@ def test_damaged_misnamed_and_extra_shards(reference, tmp_path, capsys):
     warned = [l for l in err.splitlines() if l.startswith("warning: ignoring")]
     assert len(warned) == 2 and all(any(os.path.basename(e) in l for l in warned) for e in extra), err
     assert not os.path.exists(stale)
+    mask = os.umask(0)
+    os.umask(mask)
+    for f in (out["map"], shard(spec, c[0]), os.path.join(spec.root, "run.json")):  # rewritten files follow the umask
+        assert os.stat(f).st_mode & 0o777 == 0o666 & ~mask, f
 
 
 def test_incomplete_sweep_is_refused_unless_partial_is_asked_for(reference, tmp_path):
