@@ -17,23 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import BinpickError, check_keys, checked_number
+from .geometry import rot_x, rot_y, rot_z
 
 DOWN = np.diag([1.0, -1.0, -1.0])
-
-
-def rot_x(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def rot_y(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def rot_z(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
 def orientation_set(tilt_deg: float = 30.0, tilts: int = 3, spins_deg=(0.0, 120.0, 240.0)) -> np.ndarray:
