@@ -10,6 +10,7 @@ defaults:
   - _self_
   - override hydra/job_logging: disabled
   - override hydra/hydra_logging: disabled
+  - override hydra/help: binpick
 
 seed: 0                        # every attempt's OMPL seed is derived from this and the attempt's keys
 output_root: outputs           # the sweep lands in <output_root>/<sweep id>/

@@ -13,7 +13,7 @@ def main() -> int:
 
     status = {"code": 0}
 
-    @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
+    @hydra.main(version_base="1.3", config_path="pkg://conf", config_name="config")
     def _run(cfg: DictConfig) -> None:
         from sweep.config import to_plain
         from sweep.run import run_sweep

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
-CONF_DIR = str(Path(__file__).resolve().parents[1] / "conf")
 
 
 def to_plain(cfg) -> dict:
@@ -17,8 +14,8 @@ def to_plain(cfg) -> dict:
 def compose(overrides=()) -> dict:
     """The resolved config for ``python -m sweep <overrides>``, as a plain dict (no Hydra run, no chdir)."""
     from hydra import compose as hcompose
-    from hydra import initialize_config_dir
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    from hydra import initialize_config_module
+    with initialize_config_module(config_module="conf", version_base="1.3"):
         return to_plain(hcompose(config_name="config", overrides=list(overrides)))
 
 
