@@ -20,6 +20,7 @@ import os
 import sys
 import time
 import traceback
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -119,134 +120,186 @@ def _region_info(cfg, region):
     return r.get("type"), len(r.get("boxes") or []), r
 
 
-def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_max_grasps: int = 3000,
-                 ik_path_planner: str | None = None, cell_picture: bool = True) -> str:
-    """Write the HTML report of the sweep in ``root``; returns its path. ``ik_seed_study``: ``on``, ``off`` or
-    ``auto`` (on when the first region has ≤ ``ik_max_grasps`` test grasps; otherwise every k-th grasp is used
-    when ``on``). ``ik_path_planner`` adds the IK + Path row of Table 7.1 (plans, slower)."""
-    import pyarrow.parquet as pq
+@dataclass
+class Sweep:
+    """What the report's sections read: the sweep's files, loaded once, and what earlier sections found."""
+    root: str
+    assets: str
+    cfg: dict
+    run: dict
+    m: object  # the map table
+    attempts: object
+    meta: dict
+    options: dict
+    best: dict = field(default_factory=dict)  # region -> (planner, objective, region) of the best pair (§8.1)
 
-    from results.reduce import load_attempts, summarize
+    @staticmethod
+    def load(root: str, assets: str, options: dict) -> "Sweep":
+        import pyarrow.parquet as pq
 
-    t0 = time.time()
-    root = os.fspath(root)
-    out = os.path.abspath(out or os.path.join(root, "report.html"))
-    assets = os.path.join(os.path.dirname(out), "report_assets")
-    os.makedirs(assets, exist_ok=True)
-    cfg_path = os.path.join(root, "config.json")
-    cfg = json.load(open(cfg_path)) if os.path.isfile(cfg_path) else {}
-    run_path = os.path.join(root, "run.json")
-    run = json.load(open(run_path)) if os.path.isfile(run_path) else {}
-    m = pq.read_table(os.path.join(root, "map.parquet"))
-    attempts = load_attempts(root)
-    meta = {k.decode(): v.decode() for k, v in (m.schema.metadata or {}).items()}
-    if not cfg and "config" in meta:
-        cfg = json.loads(meta["config"])
-    sw = cfg.get("sweep") or {}
-    reps = sorted(set(attempts["rep"].to_pylist()))
-    R = _Report()
-    A = lambda name: os.path.join(assets, name)  # noqa: E731
+        from results.reduce import load_attempts
+        cfg_path, run_path = os.path.join(root, "config.json"), os.path.join(root, "run.json")
+        cfg = json.load(open(cfg_path)) if os.path.isfile(cfg_path) else {}
+        run = json.load(open(run_path)) if os.path.isfile(run_path) else {}
+        m = pq.read_table(os.path.join(root, "map.parquet"))
+        meta = {k.decode(): v.decode() for k, v in (m.schema.metadata or {}).items()}
+        if not cfg and "config" in meta:
+            cfg = json.loads(meta["config"])
+        return Sweep(root, assets, cfg, run, m, load_attempts(root), meta, options)
 
-    # ---- header, run, summary ------------------------------------------------------------------------
-    R.h2("Sweep")
-    facts = [("sweep id", meta.get("sweep_id", os.path.basename(root.rstrip("/")))), ("root", os.path.abspath(root)),
-             ("planners", ", ".join(sw.get("planners", []))), ("objectives", ", ".join(sw.get("objectives", []))),
-             ("regions", ", ".join(sw.get("regions", []))), ("repetitions", str(len(reps))),
-             ("time limit per attempt [s]", str(sw.get("time_limit", ""))), ("attempts", str(attempts.num_rows)),
-             ("map rows", str(m.num_rows))]
-    if run:
-        runs = run.get("invocations") or [run]
-        facts += [("wall time [s]", f"{run.get('wall_time_s', float('nan')):.1f}" +
-                   (f" (last invocation); {run.get('total_wall_time_s', float('nan')):.1f} over all {len(runs)}"
-                    if len(runs) > 1 else "")),
-                  ("chunks computed / reused", f"{run.get('computed_chunks')} / {run.get('reused_chunks')}"),
-                  ("nodes", ", ".join(run.get("nodes") or []) or "–")]
-    R.add(_md_table("| item | value |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in facts)))
-    R.h2("Summary")
-    R.add(_pre(summarize(m)))
+    @property
+    def sw(self) -> dict:
+        return self.cfg.get("sweep") or {}
 
-    all_regions = th.regions(m)
-    path_regions = [r for r in all_regions if th.groups(m, r)]
-    # ---- §8.1 ------------------------------------------------------------------------------------------
-    R.h2("Planners and objectives (ch. 8.1)")
-    best = {}
-    if not path_regions:
-        R.skip("Best planner, Fig 8.1, 8.2, 8.4, 8.8", "the sweep has only the IK pseudo-planner (no paths)")
-    for reg in path_regions:
-        b = R.run(f"Best planner ({reg})", lambda: th.best_planner(m, reg), f"Best planner and objective, region {reg}")
-        if b:
-            best[reg] = (b.data["planner"], b.data["objective"], reg)
-    if path_regions:
-        R.run("Fig 8.1", lambda: th.reachability_bars(m, A("fig8_1_reachability.png")))
-    for reg in path_regions:
-        stats = th.planner_stats(m, reg)
-        if not any(s["reachable"] for s in stats):
-            R.skip(f"Fig 8.2 / 8.4 / 8.8 ({reg})", "no reachable test grasp, so no path metrics")
-            continue
-        R.run(f"Fig 8.2 ({reg})", lambda: th.metric_boxplots(m, A(f"fig8_2_boxplots_{reg}.png"), reg),
-              f"Fig 8.2: box plots, region {reg}")
-        R.run(f"Fig 8.4 ({reg})", lambda: th.exec_vs_length(attempts, A(f"fig8_4_exec_vs_length_{reg}.png"), reg),
-              f"Fig 8.4: execution time vs path length, region {reg}")
-        if reg in best:
-            R.run(f"Fig 8.8 ({reg})", lambda: th.histograms(m, A(f"fig8_8_histograms_{reg}.png"), *best[reg]),
-                  f"Fig 8.8: histograms, {' / '.join(best[reg])}")
+    @property
+    def reps(self) -> list:
+        return sorted(set(self.attempts["rep"].to_pylist()))
 
-    # ---- ch. 7: maps -----------------------------------------------------------------------------------
-    R.h2("Path-reachability maps (ch. 7.3–7.5)")
-    for reg in all_regions:
-        g = best.get(reg)
-        ik_only = [k for k in th.groups(m, reg, include_ik=True) if k[0] == th.IK]
-        if g is None and ik_only:
-            g = ik_only[0]
-        if g is None:
-            continue
-        R.run(f"Fig 7.20 ({reg})", lambda: th.combined_levels(m, os.path.join(assets, f"levels_{reg}"), *g),
-              f"Fig 7.20: path reachability map, {' / '.join(g)}")
-        if g[0] != th.IK:
-            R.run(f"Fig 7.21 ({reg})", lambda: th.ik_vs_path(m, A(f"fig7_21_ik_vs_path_{reg}.png"), *g),
-                  f"Fig 7.21: path map vs IK map, region {reg}")
-        if len(reps) >= 2:
-            R.run(f"Fig 7.13/7.14 ({reg})", lambda: th.nondeterminism(attempts, A(f"fig7_13_nondeterminism_{reg}.png"),
-                                                                        *g), f"Fig 7.13 / 7.14: non-determinism, "
-                                                                               f"{' / '.join(g)}")
-            R.run(f"Fig 7.26 ({reg})", lambda: th.saturation(attempts, A(f"fig7_26_saturation_{reg}.png"), *g,
-                                                              weights=cfg.get("weights")),
-                  f"Fig 7.26: 1 vs {len(reps)} repetitions, {' / '.join(g)}")
-        else:
-            R.skip(f"Fig 7.13/7.14, Fig 7.26 ({reg})", "need ≥ 2 repetitions; the sweep has 1")
-        kind, nbox, _ = _region_info(cfg, reg)
-        if kind == "boxes" and nbox == 2:
-            R.run(f"Table 7.2 ({reg})", lambda: th.level_table(m, attempts, *g))
-        else:
-            R.skip(f"Table 7.2 ({reg})", f"needs a boxes region with 2 boxes (voxels); {reg} is "
-                                         f"{kind}{f' with {nbox} box(es)' if kind == 'boxes' else ''}")
-        R.run(f"Table 7.3 ({reg})", lambda: th.orientation_table(m, attempts, *g),
-              f"Table 7.3 / B.1: approach directions, {' / '.join(g)}")
+    def asset(self, name: str) -> str:
+        return os.path.join(self.assets, name)
 
-    # ---- §7.4 placement --------------------------------------------------------------------------------
-    R.h2("Bin placement (§7.4, Eq 8.1–8.3)")
-    from binpick_core import BinpickError
-    for reg in all_regions:
-        kind, _, _ = _region_info(cfg, reg)
-        if kind != "boxes":
-            R.skip(f"Placement ({reg})", "needs a boxes region that maps more than the bin (a bin region maps only "
-                                         "the bin's own area)")
-            continue
-        g = best.get(reg)
-        if g is None:
-            R.skip(f"Placement ({reg})", "no path-planner map for the region")
-            continue
-        try:
-            a = th.placement_study(m, A(f"placement_{reg}.png"), *g)
-        except BinpickError as e:
-            R.skip(f"Placement ({reg})", str(e))
-            continue
-        except Exception as e:  # noqa: BLE001
-            R.failed.append((f"Placement ({reg})", f"{type(e).__name__}: {e}"))
-            R.add(f'<p class="fail">Placement ({html.escape(reg)}) failed: {html.escape(str(e))}</p>')
-            continue
-        R.artifact(a, f"Bin placement on {' / '.join(g)}")
-        d = a.data
+
+class Section:
+    """One part of the report: ``applies`` says whether it appears at all, ``render`` writes it (and lists as
+    skipped what the data cannot support)."""
+    title = ""
+
+    def applies(self, s: Sweep) -> bool:
+        return True
+
+    def render(self, s: Sweep, R: _Report) -> None:
+        raise NotImplementedError
+
+
+class SweepFacts(Section):
+    title = "Sweep"
+
+    def render(self, s, R):
+        sw, run = s.sw, s.run
+        facts = [("sweep id", s.meta.get("sweep_id", os.path.basename(s.root.rstrip("/")))),
+                 ("root", os.path.abspath(s.root)), ("planners", ", ".join(sw.get("planners", []))),
+                 ("objectives", ", ".join(sw.get("objectives", []))), ("regions", ", ".join(sw.get("regions", []))),
+                 ("repetitions", str(len(s.reps))), ("time limit per attempt [s]", str(sw.get("time_limit", ""))),
+                 ("attempts", str(s.attempts.num_rows)), ("map rows", str(s.m.num_rows))]
+        if run:
+            runs = run.get("invocations") or [run]
+            facts += [("wall time [s]", f"{run.get('wall_time_s', float('nan')):.1f}" +
+                       (f" (last invocation); {run.get('total_wall_time_s', float('nan')):.1f} over all {len(runs)}"
+                        if len(runs) > 1 else "")),
+                      ("chunks computed / reused", f"{run.get('computed_chunks')} / {run.get('reused_chunks')}"),
+                      ("nodes", ", ".join(run.get("nodes") or []) or "–")]
+        R.add(_md_table("| item | value |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in facts)))
+
+
+class Summary(Section):
+    title = "Summary"
+
+    def render(self, s, R):
+        from results.reduce import summarize
+        R.add(_pre(summarize(s.m)))
+
+
+def _path_regions(m) -> list:
+    return [r for r in th.regions(m) if th.groups(m, r)]
+
+
+class PlannersAndObjectives(Section):
+    """Ch. 8.1: the best pair per region, Fig 8.1, 8.2, 8.4 and 8.8."""
+    title = "Planners and objectives (ch. 8.1)"
+
+    def render(self, s, R):
+        m, A = s.m, s.asset
+        regions = _path_regions(m)
+        if not regions:
+            R.skip("Best planner, Fig 8.1, 8.2, 8.4, 8.8", "the sweep has only the IK pseudo-planner (no paths)")
+        for reg in regions:
+            b = R.run(f"Best planner ({reg})", lambda: th.best_planner(m, reg),
+                      f"Best planner and objective, region {reg}")
+            if b:
+                s.best[reg] = (b.data["planner"], b.data["objective"], reg)
+        if regions:
+            R.run("Fig 8.1", lambda: th.reachability_bars(m, A("fig8_1_reachability.png")))
+        for reg in regions:
+            if not any(st["reachable"] for st in th.planner_stats(m, reg)):
+                R.skip(f"Fig 8.2 / 8.4 / 8.8 ({reg})", "no reachable test grasp, so no path metrics")
+                continue
+            R.run(f"Fig 8.2 ({reg})", lambda: th.metric_boxplots(m, A(f"fig8_2_boxplots_{reg}.png"), reg),
+                  f"Fig 8.2: box plots, region {reg}")
+            R.run(f"Fig 8.4 ({reg})", lambda: th.exec_vs_length(s.attempts, A(f"fig8_4_exec_vs_length_{reg}.png"), reg),
+                  f"Fig 8.4: execution time vs path length, region {reg}")
+            if reg in s.best:
+                g = s.best[reg]
+                R.run(f"Fig 8.8 ({reg})", lambda: th.histograms(m, A(f"fig8_8_histograms_{reg}.png"), *g),
+                      f"Fig 8.8: histograms, {' / '.join(g)}")
+
+
+class ReachabilityMaps(Section):
+    """Ch. 7.3–7.5: Fig 7.20, 7.21, 7.13/7.14, 7.26, Tables 7.2 and 7.3 on each region's best pair."""
+    title = "Path-reachability maps (ch. 7.3–7.5)"
+
+    def render(self, s, R):
+        m, A, attempts = s.m, s.asset, s.attempts
+        for reg in th.regions(m):
+            g = s.best.get(reg)
+            ik_only = [k for k in th.groups(m, reg, include_ik=True) if k[0] == th.IK]
+            if g is None and ik_only:
+                g = ik_only[0]
+            if g is None:
+                continue
+            label = " / ".join(g)
+            R.run(f"Fig 7.20 ({reg})", lambda: th.combined_levels(m, os.path.join(s.assets, f"levels_{reg}"), *g),
+                  f"Fig 7.20: path reachability map, {label}")
+            if g[0] != th.IK:
+                R.run(f"Fig 7.21 ({reg})", lambda: th.ik_vs_path(m, A(f"fig7_21_ik_vs_path_{reg}.png"), *g),
+                      f"Fig 7.21: path map vs IK map, region {reg}")
+            if len(s.reps) >= 2:
+                R.run(f"Fig 7.13/7.14 ({reg})",
+                      lambda: th.nondeterminism(attempts, A(f"fig7_13_nondeterminism_{reg}.png"), *g),
+                      f"Fig 7.13 / 7.14: non-determinism, {label}")
+                R.run(f"Fig 7.26 ({reg})", lambda: th.saturation(attempts, A(f"fig7_26_saturation_{reg}.png"), *g,
+                                                                  weights=s.cfg.get("weights")),
+                      f"Fig 7.26: 1 vs {len(s.reps)} repetitions, {label}")
+            else:
+                R.skip(f"Fig 7.13/7.14, Fig 7.26 ({reg})", "need ≥ 2 repetitions; the sweep has 1")
+            kind, nbox, _ = _region_info(s.cfg, reg)
+            if kind == "boxes" and nbox == 2:
+                R.run(f"Table 7.2 ({reg})", lambda: th.level_table(m, attempts, *g))
+            else:
+                R.skip(f"Table 7.2 ({reg})", f"needs a boxes region with 2 boxes (voxels); {reg} is "
+                                             f"{kind}{f' with {nbox} box(es)' if kind == 'boxes' else ''}")
+            R.run(f"Table 7.3 ({reg})", lambda: th.orientation_table(m, attempts, *g),
+                  f"Table 7.3 / B.1: approach directions, {label}")
+
+
+class BinPlacement(Section):
+    """§7.4 and Eq 8.1–8.3: where the bin should stand, on a boxes region's best pair."""
+    title = "Bin placement (§7.4, Eq 8.1–8.3)"
+
+    def render(self, s, R):
+        for reg in th.regions(s.m):
+            kind, _, _ = _region_info(s.cfg, reg)
+            if kind != "boxes":
+                R.skip(f"Placement ({reg})", "needs a boxes region that maps more than the bin (a bin region maps "
+                                             "only the bin's own area)")
+                continue
+            g = s.best.get(reg)
+            if g is None:
+                R.skip(f"Placement ({reg})", "no path-planner map for the region")
+                continue
+            try:
+                a = th.placement_study(s.m, s.asset(f"placement_{reg}.png"), *g)
+            except BinpickError as e:
+                R.skip(f"Placement ({reg})", str(e))
+                continue
+            except Exception as e:  # noqa: BLE001 - the report must still be written
+                R.failed.append((f"Placement ({reg})", f"{type(e).__name__}: {e}"))
+                R.add(f'<p class="fail">Placement ({html.escape(reg)}) failed: {html.escape(str(e))}</p>')
+                continue
+            R.artifact(a, f"Bin placement on {' / '.join(g)}")
+            self._details(a.data, R)
+
+    @staticmethod
+    def _details(d: dict, R: _Report) -> None:
         R.add("<p>Region config (<code>regions.&lt;name&gt;</code>) and <code>cell.bin</code> override:</p>")
         R.add(_pre(json.dumps({"region": d["region_config"], "cell.bin": d["cell_bin"]}, indent=1)))
         R.add("<p>Command-line overrides:</p>" + _pre(" ".join(d["overrides"])))
@@ -254,58 +307,91 @@ def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_m
         R.add(f"<p>Transform current → new bin (Eq 8.2: T = T1·T2, α = {d['transform']['alpha_deg']:.2f}°, "
               f"corner residual {d['transform']['corner_residual']:.2e} m):</p>"
               + _pre(np.array2string(T, precision=4, suppress_small=True)))
-        lv = d["levels"]
         R.add(_md_table("| level z [m] | average [%] |\n|---|---|\n" +
-                        "\n".join(f"| {r['z']:+.3f} | {r['mean']:.2f} |" for r in lv)))
+                        "\n".join(f"| {r['z']:+.3f} | {r['mean']:.2f} |" for r in d["levels"])))
 
-    # ---- Table 7.1 -------------------------------------------------------------------------------------
-    R.h2("IK seed study (Table 7.1)")
-    names = sw.get("regions") or all_regions
-    if not cfg or not names:
-        R.skip("Table 7.1", "no config.json in the sweep root")
-    else:
-        from binpick_core.grasps import make_grasp_set
+
+class IKSeedStudy(Section):
+    """Table 7.1, on the first region when it is small enough (or on every k-th grasp when asked)."""
+    title = "IK seed study (Table 7.1)"
+
+    def render(self, s, R):
         from binpick_core.cell import CellSpec
+        from binpick_core.grasps import make_grasp_set
+        mode, max_grasps = s.options["ik_seed_study"], s.options["ik_max_grasps"]
+        names = s.sw.get("regions") or th.regions(s.m)
+        if not s.cfg or not names:
+            R.skip("Table 7.1", "no config.json in the sweep root")
+            return
         try:
-            n = len(make_grasp_set(cfg["regions"][names[0]], CellSpec.from_dict(cfg.get("cell") or {})))
-        except Exception:  # noqa: BLE001
+            n = len(make_grasp_set(s.cfg["regions"][names[0]], CellSpec.from_dict(s.cfg.get("cell") or {})))
+        except Exception:  # noqa: BLE001 - an unreadable region only means the size is unknown
             n = None
-        if ik_seed_study == "off":
+        if mode == "off":
             R.skip("Table 7.1", "disabled (--ik-seed-study off)")
-        elif ik_seed_study == "auto" and (n is None or n > ik_max_grasps):
-            R.skip("Table 7.1", f"region {names[0]} has {n} test grasps > {ik_max_grasps}; pass --ik-seed-study on "
+        elif mode == "auto" and (n is None or n > max_grasps):
+            R.skip("Table 7.1", f"region {names[0]} has {n} test grasps > {max_grasps}; pass --ik-seed-study on "
                                 f"(uses every k-th grasp)")
         else:
             from results.ik_seed_study import ik_seed_study_for_sweep
-            R.run("Table 7.1", lambda: ik_seed_study_for_sweep(cfg, names[0], max_grasps=ik_max_grasps,
-                                                               planner=ik_path_planner,
-                                                               time_limit=float(sw.get("time_limit", 1.0))))
+            R.run("Table 7.1", lambda: ik_seed_study_for_sweep(s.cfg, names[0], max_grasps=max_grasps,
+                                                               planner=s.options["ik_path_planner"],
+                                                               time_limit=float(s.sw.get("time_limit", 1.0))))
 
-    # ---- cell, config, versions ------------------------------------------------------------------------
-    R.h2("Cell")
-    if cell_picture:
+
+class CellPicture(Section):
+    title = "Cell"
+
+    def render(self, s, R):
+        if not s.options["cell_picture"]:
+            R.skip("Cell picture", "disabled")
+            return
+
         def cell_fig():
             from binpick_core.cell import CellSpec, build_cell
             from results.cell_figure import render_cell
-            cell = build_cell(CellSpec.from_dict(cfg.get("cell") or {}))
-            p = render_cell(cell, q=cell.scan(cfg.get("scan")), out=A("cell.png"), dpi=80)
+            cell = build_cell(CellSpec.from_dict(s.cfg.get("cell") or {}))
+            p = render_cell(cell, q=cell.scan(s.cfg.get("scan")), out=s.asset("cell.png"), dpi=80)
             return th.Artifact(title="The cell at its scan configuration", path=p,
                                caption=f"{cell.spec.name}, cell hash {cell.hash}, drawn from the collision model.")
         R.run("Cell picture", cell_fig)
-    else:
-        R.skip("Cell picture", "disabled")
-    R.h2("Configuration")
-    R.add(_pre(json.dumps(cfg, indent=1, sort_keys=True, default=str)))
-    R.h2("Package versions")
-    try:
-        vers = json.loads(meta.get("versions", "{}"))
-    except ValueError:
-        vers = {}
-    R.add(_md_table("| package | version |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in sorted(vers.items())))
-          if vers else "<p>(not recorded in the map)</p>")
-    if run:
-        R.h2("run.json")
-        R.add(_pre(json.dumps(run, indent=1)))
+
+
+class Configuration(Section):
+    title = "Configuration"
+
+    def render(self, s, R):
+        R.add(_pre(json.dumps(s.cfg, indent=1, sort_keys=True, default=str)))
+
+
+class PackageVersions(Section):
+    title = "Package versions"
+
+    def render(self, s, R):
+        try:
+            vers = json.loads(s.meta.get("versions", "{}"))
+        except ValueError:
+            vers = {}
+        R.add(_md_table("| package | version |\n|---|---|\n" +
+                        "\n".join(f"| {k} | {v} |" for k, v in sorted(vers.items())))
+              if vers else "<p>(not recorded in the map)</p>")
+
+
+class RunLog(Section):
+    title = "run.json"
+
+    def applies(self, s):
+        return bool(s.run)
+
+    def render(self, s, R):
+        R.add(_pre(json.dumps(s.run, indent=1)))
+
+
+SECTIONS = (SweepFacts(), Summary(), PlannersAndObjectives(), ReachabilityMaps(), BinPlacement(), IKSeedStudy(),
+            CellPicture(), Configuration(), PackageVersions(), RunLog())
+
+
+def _skipped_and_failed(R: _Report) -> None:
     if R.skipped or R.failed:
         R.h2("Skipped and failed sections")
         R.add(_md_table("| section | status | reason |\n|---|---|---|\n" +
@@ -313,7 +399,26 @@ def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_m
                         ("\n" if R.skipped and R.failed else "") +
                         "\n".join(f"| {t} | failed | {r.replace('|', '/')} |" for t, r in R.failed)))
 
-    title = f"binpick sweep {meta.get('sweep_id', '')}"
+
+def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_max_grasps: int = 3000,
+                 ik_path_planner: str | None = None, cell_picture: bool = True) -> str:
+    """Write the HTML report of the sweep in ``root``; returns its path. ``ik_seed_study``: ``on``, ``off`` or
+    ``auto`` (on when the first region has ≤ ``ik_max_grasps`` test grasps; otherwise every k-th grasp is used
+    when ``on``). ``ik_path_planner`` adds the IK + Path row of Table 7.1 (plans, slower)."""
+    t0 = time.time()
+    root = os.fspath(root)
+    out = os.path.abspath(out or os.path.join(root, "report.html"))
+    assets = os.path.join(os.path.dirname(out), "report_assets")
+    os.makedirs(assets, exist_ok=True)
+    s = Sweep.load(root, assets, {"ik_seed_study": ik_seed_study, "ik_max_grasps": ik_max_grasps,
+                                  "ik_path_planner": ik_path_planner, "cell_picture": cell_picture})
+    R = _Report()
+    for section in SECTIONS:
+        if section.applies(s):
+            R.h2(section.title)
+            section.render(s, R)
+    _skipped_and_failed(R)
+    title = f"binpick sweep {s.meta.get('sweep_id', '')}"
     toc = "<ul>" + "".join(f'<li><a href="#{a}">{html.escape(t)}</a></li>' for a, t in R.toc) + "</ul>"
     page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
             f"<style>{CSS}</style></head><body><h1>{html.escape(title)}</h1>"
@@ -321,8 +426,9 @@ def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_m
             f"from {html.escape(os.path.abspath(root))}. Figure and table numbers refer to the seed thesis "
             f"(Gravdahl 2019, ch. 7–8).</p>{toc}{''.join(R.parts)}</body></html>")
     write_text_atomic(out, page)
-    with open(os.path.join(assets, "report.json"), "w") as f:  # what the page holds, for machines and tests
-        json.dump({"path": out, "made": R.made, "skipped": R.skipped, "failed": R.failed}, f, indent=1)
+    # what the page holds, for machines and tests
+    write_text_atomic(os.path.join(assets, "report.json"),
+                      json.dumps({"path": out, "made": R.made, "skipped": R.skipped, "failed": R.failed}, indent=1))
     return out
 
 
