@@ -42,6 +42,40 @@ REQUIRED = ("grasp_id", "x", "y", "z", "qx", "qy", "qz", "qw", "reachable", "phi
 GROUP_KEYS = ("planner", "objective", "region")
 
 
+# ---- the map table: its columns, groups and metadata (a map.parquet table or a shards' attempts table) -------
+def table_columns(table, names=None) -> dict:
+    """Columns of a pyarrow table (or a dict of sequences) as numpy arrays; ``names`` absent from it are left out."""
+    have = table.column_names if hasattr(table, "column_names") else list(table)
+    names = have if names is None else [n for n in names if n in have]
+    if hasattr(table, "column_names"):
+        return {k: table[k].to_numpy(zero_copy_only=False) for k in names}
+    return {k: np.asarray(table[k]) for k in names}
+
+
+def group_mask(cols: dict, planner=None, objective=None, region=None) -> np.ndarray:
+    """Rows of one (planner, objective, region) group; a key given as None (or absent from ``cols``) matches all."""
+    sel = np.ones(len(next(iter(cols.values()))), bool)
+    for k, v in zip(GROUP_KEYS, (planner, objective, region)):
+        if v is not None and k in cols:
+            sel &= cols[k] == v
+    return sel
+
+
+def table_metadata(table) -> dict:
+    """The schema metadata as str → str (sweep_id, cell_hash, weights, versions, config)."""
+    meta = getattr(getattr(table, "schema", None), "metadata", None) or {}
+    return {k.decode() if isinstance(k, bytes) else k: v.decode() if isinstance(v, bytes) else v
+            for k, v in meta.items()}
+
+
+def table_config(table) -> dict:
+    """The sweep config the reducer stored in the metadata ({} if absent or unreadable)."""
+    try:
+        return json.loads(table_metadata(table).get("config", "{}"))
+    except ValueError:
+        return {}
+
+
 # ---- the map ----------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Match:
@@ -119,8 +153,8 @@ class ReachabilityMap:
         missing = [c for c in REQUIRED if c not in table.column_names]
         if missing:
             raise BinpickError(f"map: missing column(s) {missing}; a map needs {list(REQUIRED)}")
-        meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
-        cols = {c: table[c].to_numpy(zero_copy_only=False) for c in table.column_names}
+        meta = table_metadata(table)
+        cols = table_columns(table)
         want = {"planner": planner, "objective": objective, "region": region}
         sel = np.ones(table.num_rows, bool)
         key = []

@@ -6,6 +6,8 @@ import os
 
 import numpy as np
 
+from binpick_core.map import group_mask, table_columns
+
 
 def _plt():
     import matplotlib
@@ -16,8 +18,8 @@ def _plt():
 
 def level_grid(m, planner, objective, region, iz, value="reachable"):
     """(rows=ix, cols=iy) grid of 100·mean(value) over the orientations of each point; NaN where no point."""
-    c = {k: m[k].to_numpy(zero_copy_only=False) for k in ("planner", "objective", "region", "ix", "iy", "iz", value)}
-    sel = (c["planner"] == planner) & (c["objective"] == objective) & (c["region"] == region) & (c["iz"] == iz)
+    c = table_columns(m, ("planner", "objective", "region", "ix", "iy", "iz", value))
+    sel = group_mask(c, planner, objective, region) & (c["iz"] == iz)
     ix, iy, v = c["ix"][sel], c["iy"][sel], c[value][sel].astype(float)
     grid = np.full((c["ix"].max() + 1, c["iy"].max() + 1), np.nan)
     s = np.zeros_like(grid)
@@ -62,10 +64,10 @@ def level_heatmaps(m, out_dir: str, value: str = "reachable") -> list[str]:
     """One PNG per (planner, objective, region, z level), plus one sheet with all levels per triple."""
     plt = _plt()
     os.makedirs(out_dir, exist_ok=True)
-    cols = {k: m[k].to_numpy(zero_copy_only=False) for k in ("planner", "objective", "region", "iz", "z")}
+    cols = table_columns(m, ("planner", "objective", "region", "iz", "z"))
     paths = []
     for key in sorted(set(zip(cols["planner"], cols["objective"], cols["region"]))):
-        sel = (cols["planner"] == key[0]) & (cols["objective"] == key[1]) & (cols["region"] == key[2])
+        sel = group_mask(cols, *key)
         levels = sorted(set(cols["iz"][sel]), reverse=True)
         grids = []
         for iz in levels:

@@ -26,6 +26,7 @@ import numpy as np
 
 from binpick_core import BinpickError, checked_number
 from binpick_core.files import write_text_atomic
+from binpick_core.map import table_metadata
 from binpick_core.planning import check_planner
 from results import thesis as th
 from results.cli import run_checked
@@ -142,7 +143,7 @@ class Sweep:
         cfg = json.load(open(cfg_path)) if os.path.isfile(cfg_path) else {}
         run = json.load(open(run_path)) if os.path.isfile(run_path) else {}
         m = pq.read_table(os.path.join(root, "map.parquet"))
-        meta = {k.decode(): v.decode() for k, v in (m.schema.metadata or {}).items()}
+        meta = table_metadata(m)
         if not cfg and "config" in meta:
             cfg = json.loads(meta["config"])
         return Sweep(root, assets, cfg, run, m, load_attempts(root), meta, options)

@@ -28,13 +28,13 @@ The pseudo-planner ``IK`` (IK-only maps) has no paths: it is left out of the pat
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from binpick_core.map import group_mask, table_columns, table_config
 from results.figures import _plt, draw_heatmap, level_grid
 
 IK = "IK"
@@ -55,33 +55,20 @@ class Artifact:
 
 
 # ---- helpers --------------------------------------------------------------------------------------------
-def _cols(t, names=None) -> dict:
-    names = t.column_names if names is None else [n for n in names if n in t.column_names]
-    return {k: t[k].to_numpy(zero_copy_only=False) for k in names}
-
-
 def _obj_key(o):
     return (OBJECTIVE_ORDER.index(o) if o in OBJECTIVE_ORDER else len(OBJECTIVE_ORDER), o)
 
 
 def groups(m, region=None, include_ik=False) -> list[tuple]:
     """(planner, objective, region) groups of a map or attempts table, objectives in the thesis's order."""
-    c = _cols(m, ["planner", "objective", "region"])
+    c = table_columns(m, ["planner", "objective", "region"])
     g = set(zip(c["planner"], c["objective"], c["region"]))
     g = [k for k in g if (region is None or k[2] == region) and (include_ik or k[0] != IK)]
     return sorted(g, key=lambda k: (k[2], k[0], _obj_key(k[1])))
 
 
 def regions(m) -> list[str]:
-    return sorted(set(_cols(m, ["region"])["region"].tolist()))
-
-
-def _sel(c, planner=None, objective=None, region=None):
-    s = np.ones(len(next(iter(c.values()))), bool)
-    for k, v in (("planner", planner), ("objective", objective), ("region", region)):
-        if v is not None:
-            s &= c[k] == v
-    return s
+    return sorted(set(table_columns(m, ["region"])["region"].tolist()))
 
 
 def _save(fig, out):
@@ -99,15 +86,6 @@ def _boxplot(ax, data, labels, **kw):
         return ax.boxplot(data, labels=labels, **kw)
 
 
-def map_config(m) -> dict:
-    """The sweep config stored in the map's metadata ({} if absent)."""
-    meta = (m.schema.metadata or {}) if hasattr(m, "schema") else {}
-    try:
-        return json.loads(meta.get(b"config", b"{}").decode())
-    except ValueError:
-        return {}
-
-
 def _default_group(m, region=None):
     b = best_planner(m, region)
     return b.data["planner"], b.data["objective"], b.data["region"]
@@ -117,10 +95,10 @@ def _default_group(m, region=None):
 def planner_stats(m, region=None) -> list[dict]:
     """Per (planner, objective, region), IK pseudo-planner excluded: reachability and the path metrics of the
     reachable grasps (medians and means of the per-grasp means)."""
-    c = _cols(m)
+    c = table_columns(m)
     rows = []
     for p, o, r in groups(m, region):
-        s = _sel(c, p, o, r)
+        s = group_mask(c, p, o, r)
         reach = c["reachable"][s].astype(bool)
         row = {"planner": p, "objective": o, "region": r, "grasps": int(s.sum()), "reachable": int(reach.sum()),
                "reachability_pct": float(100 * reach.mean()), "ik_pct": float(100 * c["ik_exists"][s].astype(bool).mean())}
@@ -224,7 +202,7 @@ def metric_boxplots(m, out: str, region=None) -> Artifact:
     over the reachable grasps' mean values (the saturated map). Equal axes per column. Median line, box = quartiles,
     whiskers 1.5 IQR, outliers as red '+' (MATLAB's boxplot, as the thesis)."""
     plt = _plt()
-    c = _cols(m)
+    c = table_columns(m)
     gs = groups(m, region)
     if not gs:
         raise ValueError("metric_boxplots: no path-planner rows")
@@ -241,7 +219,7 @@ def metric_boxplots(m, out: str, region=None) -> Artifact:
             ax = axes[i, j]
             data, names = [], []
             for o in objs:
-                s = _sel(c, p, o, region) & c["reachable"].astype(bool)
+                s = group_mask(c, p, o, region) & c["reachable"].astype(bool)
                 v = c[k][s].astype(float)
                 v = v[np.isfinite(v)]
                 data.append(v if v.size else np.array([np.nan]))
@@ -290,7 +268,7 @@ def min_execution_time(L, nq: int = 6, vmax: float = math.pi, amax: float = math
 
 
 def _robot_limits(m):
-    rob = (map_config(m).get("cell") or {}).get("robot") or {}
+    rob = (table_config(m).get("cell") or {}).get("robot") or {}
     return float(rob.get("max_velocity", math.pi)), float(rob.get("max_acceleration", math.pi))
 
 
@@ -302,7 +280,7 @@ def exec_vs_length(source, out: str, region=None, planner=None, objective=None, 
     lower bound :func:`min_execution_time` (the robot's limits from the map config, else 180 °/s and 180 °/s²).
     ``region=None``: the first region (sorted) with path-planner rows."""
     plt = _plt()
-    c = _cols(source)
+    c = table_columns(source)
     ok = (c["outcome"] == "success") if "outcome" in c else c["reachable"].astype(bool)
     gs = [g for g in groups(source, region) if (planner is None or g[0] == planner)
           and (objective is None or g[1] == objective)]
@@ -320,7 +298,7 @@ def exec_vs_length(source, out: str, region=None, planner=None, objective=None, 
     for i, p in enumerate(planners):
         for j, o in enumerate(objs):
             ax = axes[i, j]
-            s = _sel(c, p, o, region) & ok
+            s = group_mask(c, p, o, region) & ok
             L, T = c["path_length"][s].astype(float), c["execution_time"][s].astype(float)
             f = np.isfinite(L) & np.isfinite(T)
             L, T = L[f], T[f]
@@ -368,8 +346,8 @@ def histograms(m, out: str, planner=None, objective=None, region=None, bins: int
     if planner is None or objective is None or region is None:
         p, o, r = _default_group(m, region)
         planner, objective, region = planner or p, objective or o, region or r
-    c = _cols(m)
-    s = _sel(c, planner, objective, region) & c["reachable"].astype(bool)
+    c = table_columns(m)
+    s = group_mask(c, planner, objective, region) & c["reachable"].astype(bool)
     fig, axes = plt.subplots(2, 3, figsize=(12, 6.5))
     skew = {}
     for j, (k, label) in enumerate(METRICS):
@@ -399,8 +377,8 @@ def histograms(m, out: str, planner=None, objective=None, region=None, bins: int
 # ---- Fig 7.13 / 7.14 -------------------------------------------------------------------------------------
 def successes_per_rep(attempts, planner, objective, region) -> tuple[np.ndarray, np.ndarray]:
     """(reps, number of successful attempts in each repetition) of one group."""
-    c = _cols(attempts, ["planner", "objective", "region", "rep", "outcome"])
-    s = _sel(c, planner, objective, region)
+    c = table_columns(attempts, ["planner", "objective", "region", "rep", "outcome"])
+    s = group_mask(c, planner, objective, region)
     reps = np.unique(c["rep"][s])
     ok = c["outcome"] == "success"
     return reps, np.array([int((s & ok & (c["rep"] == k)).sum()) for k in reps])
@@ -420,8 +398,8 @@ def nondeterminism(attempts, out: str, planner=None, objective=None, region=None
     reps, counts = successes_per_rep(attempts, planner, objective, region)
     if len(reps) < 2:
         raise ValueError(f"nondeterminism: needs >= 2 repetitions, {planner}/{objective}/{region} has {len(reps)}")
-    c = _cols(attempts, ["planner", "objective", "region", "rep"])
-    per_rep = int((_sel(c, planner, objective, region) & (c["rep"] == reps[0])).sum())
+    c = table_columns(attempts, ["planner", "objective", "region", "rep"])
+    per_rep = int((group_mask(c, planner, objective, region) & (c["rep"] == reps[0])).sum())
     mean, median = float(counts.mean()), float(np.median(counts))
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [2, 1]})
     lo, hi = counts.min(), counts.max()
@@ -506,13 +484,13 @@ def level_table(m, attempts, planner=None, objective=None, region=None) -> Artif
     if planner is None or objective is None or region is None:
         p, o, r = _default_group(m, region)
         planner, objective, region = planner or p, objective or o, region or r
-    c = _cols(m)
-    s = _sel(c, planner, objective, region)
-    boxes_cfg = ((map_config(m).get("regions") or {}).get(region) or {}).get("boxes")
+    c = table_columns(m)
+    s = group_mask(c, planner, objective, region)
+    boxes_cfg = ((table_config(m).get("regions") or {}).get(region) or {}).get("boxes")
     a = attempts.filter(pc.and_(pc.and_(pc.equal(attempts["planner"], planner),
                                         pc.equal(attempts["objective"], objective)),
                                 pc.equal(attempts["region"], region)))
-    sat = _cols(saturate(a), ["box", "iz", "z", "success_count"])
+    sat = table_columns(saturate(a), ["box", "iz", "z", "success_count"])
     boxes = sorted(set(sat["box"].tolist()))
     if len(boxes) != 2 or (boxes_cfg is not None and len(boxes_cfg) != 2):
         raise ValueError(f"level_table: needs a boxes region with 2 boxes, {region} has {len(boxes)}")
@@ -547,8 +525,8 @@ def ik_vs_path(m, out: str, planner=None, objective=None, region=None, iz=None) 
         planner, objective, region = planner or p, objective or o, region or r
     if iz is None:
         iz = best_level(m, planner, objective, region)["iz"]
-    c = _cols(m, ["planner", "objective", "region", "iz", "z"])
-    zlev = float(np.mean(c["z"][_sel(c, planner, objective, region) & (c["iz"] == iz)].astype(float)))
+    c = table_columns(m, ["planner", "objective", "region", "iz", "z"])
+    zlev = float(np.mean(c["z"][group_mask(c, planner, objective, region) & (c["iz"] == iz)].astype(float)))
     panels = [(f"(a) path reachability\n{planner} / {objective}", level_grid(m, planner, objective, region, iz))]
     panels.append(("(b) IK map\njoint limits, no collision check", level_grid(m, planner, objective, region, iz,
                                                                            "ik_exists")))
@@ -633,7 +611,7 @@ def placement_study(m, out: str, planner=None, objective=None, region=None, curr
         p, o, r = _default_group(m, region)
         planner, objective, region = planner or p, objective or o, region or r
     if current_bin is None:
-        current_bin = CellSpec.from_dict(map_config(m).get("cell") or {}).bin
+        current_bin = CellSpec.from_dict(table_config(m).get("cell") or {}).bin
     pl, levels = placement.place_from_map(m, planner, objective, region, **kw)
     tr = placement.bin_transform(current_bin, pl)
     lm = placement.LevelMap.from_map(m, planner, objective, region, pl.level_iz)
