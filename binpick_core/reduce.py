@@ -12,6 +12,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from .columns import with_field_metadata
+
 KEYS = ["planner", "objective", "region"]
 GRASP_COLS = ["point_id", "orientation_id", "ix", "iy", "iz", "box", "x", "y", "z", "qx", "qy", "qz", "qw"]
 METRICS = ["path_length", "planning_time", "execution_time", "min_clearance", "waypoints"]
@@ -103,4 +105,4 @@ def build_map(attempts: pa.Table, weights: dict) -> pa.Table:
         cols[m] = pc.fill_null(sat[m].cast(pa.float64()), np.nan).to_numpy(zero_copy_only=False)
     cols = normalize_and_cost(merge_overlaps(cols), weights)
     order = np.lexsort((cols["grasp_id"], cols["region"], cols["objective"], cols["planner"]))
-    return pa.table({c: np.asarray(cols[c])[order] for c in MAP_ORDER})
+    return with_field_metadata(pa.table({c: np.asarray(cols[c])[order] for c in MAP_ORDER}))

@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pyarrow as pa
 
+from binpick_core.columns import with_field_metadata
 from binpick_core.files import write_atomic
 from binpick_core.map import matrix_to_quat
 from tasks.spec import Chunk, SweepSpec, attempt_seed, package_versions
@@ -30,6 +31,7 @@ SHARD_SCHEMA = pa.schema([
     ("seed", pa.int64()), ("goal", pa.list_(pa.float64())), ("path", pa.list_(pa.list_(pa.float64()))),
     ("repaired", pa.bool_()), ("attempt_time", pa.float64()), ("message", pa.string()), ("node", pa.string()),
 ])
+SHARD_SCHEMA = with_field_metadata(SHARD_SCHEMA)  # unit / frame / meaning per column (binpick_core/columns.py)
 
 # The hive partitions of a shard's path (``Chunk.relpath``), read back as columns.
 PARTITIONING = pa.schema([("planner", pa.string()), ("objective", pa.string()), ("region", pa.string()),
