@@ -507,3 +507,64 @@ def orientation_table(table, planner=None, objective=None, region=None, iz="best
 
 def _fmt(v, nd=1) -> str:
     return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{nd}f}"
+
+
+# ---- the placed bin in its cell -------------------------------------------------------------------------
+CONTACT_TOL = 1e-6  # m: a bin resting on the table touches it (signed distance ~0); deeper is a collision
+
+
+def check_bin(cell, q, tol: float = CONTACT_TOL) -> dict:
+    """The enabled bin of a built cell against every obstacle (signed distance, coal) and against the robot and
+    tool at joint configuration ``q`` (exact meshes, no allowed-collision matrix: the bin is new to the cell).
+
+    Returns ``obstacles`` / ``robot``: per other object the nearest bin part and signed distance [m] (< −tol:
+    penetration); ``collisions``: the (bin part, object, distance) that collide; ``support``: the box obstacle
+    under the bin floor's centre whose top is nearest below it, with the gap [m] (None when nothing is under it)."""
+    import coal
+    import pinocchio as pin
+    spec = cell.spec
+    if not spec.bin.enabled:
+        raise BinpickError("cell.bin.enabled: the cell has no bin to check")
+    gm = cell.mesh_model
+    gd = pin.GeometryData(gm)
+    pin.updateGeometryPlacements(cell.model, cell.model.createData(), gm, gd, np.asarray(q, float))
+    objs = list(gm.geometryObjects)
+    bin_names = {s.name for s in spec.bin.shapes()}
+    obstacle_names = {o.name for o in spec.obstacles}
+    tf = lambda i: coal.Transform3s(gd.oMg[i].rotation, gd.oMg[i].translation)  # noqa: E731
+    bins = [i for i, go in enumerate(objs) if go.name in bin_names]
+    near = {"obstacles": {}, "robot": {}}
+    collisions = []
+    for j, other in enumerate(objs):
+        if other.name in bin_names:
+            continue
+        kind = "obstacles" if other.name in obstacle_names else "robot"
+        for i in bins:
+            res = coal.DistanceResult()
+            d = float(coal.distance(objs[i].geometry, tf(i), other.geometry, tf(j), coal.DistanceRequest(), res))
+            if kind == "robot":  # mesh distances are unsigned; the boolean query decides collision
+                hit = coal.collide(objs[i].geometry, tf(i), other.geometry, tf(j), coal.CollisionRequest(),
+                                   coal.CollisionResult()) > 0
+                d = min(d, 0.0) if hit else max(d, 0.0)
+                hit = hit and d <= 0.0
+            else:
+                hit = d < -tol
+            key = other.name
+            if key not in near[kind] or d < near[kind][key][1]:
+                near[kind][key] = (objs[i].name, d)
+            if hit:
+                collisions.append((objs[i].name, other.name, d))
+    b = spec.bin
+    floor = b.center[2] - b.floor_thickness
+    support = None
+    for o in spec.obstacles:
+        if o.type != "box" or abs(o.rpy[0]) > 1e-12 or abs(o.rpy[1]) > 1e-12:
+            continue
+        local = _rz(o.rpy[2]).T @ (np.asarray(b.center[:2]) - np.asarray(o.xyz[:2]))
+        if np.all(np.abs(local) <= np.asarray(o.dims[:2]) / 2 + 1e-12):
+            top = o.xyz[2] + o.dims[2] / 2
+            if top <= floor + tol and (support is None or floor - top < support["gap"]):
+                support = {"obstacle": o.name, "top_z": float(top), "gap": float(floor - top)}
+    return {"obstacles": {k: {"part": p, "distance": d} for k, (p, d) in near["obstacles"].items()},
+            "robot": {k: {"part": p, "distance": d} for k, (p, d) in near["robot"].items()},
+            "collisions": collisions, "support": support}
