@@ -344,9 +344,10 @@ def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=2
 
 def main(argv=None) -> int:
     from binpick_core.cell import build_cell
-    argv = sys.argv[1:] if argv is None else argv
-    out = argv[0] if argv else "docs/cell.png"
-    print(render_cell(build_cell(), out=out))
+    import argparse
+    ap = argparse.ArgumentParser(prog="python -m results.cell_figure", description="Draw the default cell.")
+    ap.add_argument("out", nargs="?", default="docs/cell.png", help="PNG file (default %(default)s)")
+    print(render_cell(build_cell(), out=ap.parse_args(argv).out))
     return 0
 
 

@@ -1,0 +1,130 @@
+"""The 3-D viewer (meshcat) on a small real workspace sweep: the static page in a real headless browser
+(Debian's chromium; .ci/run installs it) shows the cell and the markers in the colours of the map, and
+``python -m results.view`` serves the scene live on 127.0.0.1 (page fetched, scene read back over meshcat's
+zmq socket)."""
+
+import base64
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+import pytest
+
+import interop_sweeps
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.fixture(scope="module")
+def ws_sweep(local_ray, tmp_path_factory):
+    return interop_sweeps.run(tmp_path_factory, interop_sweeps.WORKSPACE)
+
+
+def screenshot(page, out, size=(1000, 800)):
+    if CHROMIUM is None:
+        pytest.skip("no chromium (.ci/run installs Debian's chromium)")
+    r = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
+                        "--enable-unsafe-swiftshader", f"--window-size={size[0]},{size[1]}",
+                        "--virtual-time-budget=15000", f"--screenshot={out}", f"file://{page}"],
+                       capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0 and os.path.isfile(out), r.stderr[-2000:]
+    from PIL import Image
+    return np.asarray(Image.open(out).convert("RGB")).astype(int)
+
+
+def pixel_classes(img):
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    return {"background": (r > 250) & (g > 250) & (b > 250),
+            "green": (g > 150) & (r < 60) & (b < 60),  # reachable markers (0, 0.75, 0), unlit
+            "red": (r > 170) & (g < 40) & (b < 40),  # unreachable markers (0.85, 0, 0)
+            "robot": (np.abs(r - g) <= 6) & (b - r >= 2) & (b - r <= 30) & (r > 60) & (r < 245)}  # (.62,.62,.66)
+
+
+def half_reachable_root(ws_sweep, tmp_path, reachable):
+    """The sweep's config and its RRTConnect map on the top level, with ``reachable`` set by the given rule."""
+    root = tmp_path / "view_sweep"
+    root.mkdir()
+    shutil.copy(os.path.join(ws_sweep["root"], "config.json"), root / "config.json")
+    m = ws_sweep["map"]
+    m = m.filter(pc.and_(pc.equal(m["planner"], "RRTConnect"), pc.equal(m["iz"], pc.max(m["iz"]))))
+    y = m["y"].to_numpy()
+    m = m.set_column(m.schema.get_field_index("reachable"), "reachable", pa.array(reachable(y)))
+    pq.write_table(m, root / "map.parquet")
+    return str(root), int(reachable(y).sum()), m.num_rows
+
+
+def test_static_page_shows_cell_and_markers_in_a_real_browser(ws_sweep, tmp_path):
+    for rule, expect in ((lambda y: y > 0, "half"), (lambda y: np.ones(len(y), bool), "all")):
+        sub = tmp_path / expect
+        sub.mkdir()
+        root, n_reach, n = half_reachable_root(ws_sweep, sub, rule)
+        page = sub / "view.html"
+        r = subprocess.run([sys.executable, "-m", "results.view", root, "--static", str(page)], cwd=ROOT,
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-3000:]
+        text = page.read_text()
+        assert not re.search(r"""(src|href)=["']https?:""", text)  # self-contained: opens offline
+        info = json.loads(re.search(r"<script id='bp-info' type='application/json'>(.*?)</script>", text).group(1))
+        shown = next(l for l in info["layers"] if l["name"] == info["shown"])
+        assert shown["group"][0] == "RRTConnect" and shown["coloring"] == "reachability"
+        assert shown["reachable"] == n_reach and shown["total"] == n == 12
+        img = screenshot(str(page), str(sub / "shot.png"))
+        c = pixel_classes(img[100:])  # below the page's panel (its legend has both marker colours)
+        h, w = c["background"].shape
+        assert c["background"].mean() > 0.3  # the background is the page's white
+        centre = ~c["background"][h // 4: 3 * h // 4, w // 4: 3 * w // 4]
+        assert centre.mean() > 0.2  # the cell fills the middle of the view
+        assert c["robot"].sum() > 2000  # the grey robot is drawn
+        g, red = c["green"].sum(), c["red"].sum()
+        if expect == "all":
+            assert g > 100 and red == 0
+        else:  # 6 of 12 markers reachable: both colours, in comparable amounts (perspective changes sizes)
+            assert g > 50 and red > 50 and 0.33 < g / red < 3.0, (g, red)
+
+
+def test_live_viewer_serves_the_scene(ws_sweep):
+    import umsgpack
+    import zmq
+    p = subprocess.Popen([sys.executable, "-m", "results.view", ws_sweep["root"]], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        line = ""
+        t0 = time.time()
+        while "serving" not in line and time.time() - t0 < 180:
+            line = p.stdout.readline()
+            assert line or p.poll() is None, p.stderr.read()[-3000:]
+        url = re.search(r"(http://127\.0\.0\.1:\d+/static/)", line).group(1)
+        zmq_url = re.search(r"zmq (tcp://[\d.:]+)", line).group(1)
+        page = urllib.request.urlopen(url, timeout=30).read().decode()
+        assert "MeshCat.Viewer" in page
+        assert len(urllib.request.urlopen(url + "main.min.js", timeout=30).read()) > 100_000
+        sock = zmq.Context.instance().socket(zmq.REQ)
+        sock.setsockopt(zmq.RCVTIMEO, 30000)
+        sock.connect(zmq_url)
+        sock.send(b"get_scene")
+        scene = sock.recv().decode()
+        sock.close()
+        paths = {umsgpack.unpackb(base64.b64decode(b))["path"]
+                 for b in re.findall(r"octet-binary;base64,([A-Za-z0-9+/=]+)\"", scene)}
+        for group in ("IK_length_ws", "RRTConnect_length_ws"):
+            for coloring in ("reachability", "cost"):
+                assert f"/meshcat/markers/{group}/{coloring}" in paths
+        assert "/meshcat/cell/visuals/table" in paths and "/meshcat/cell/visuals/suction_cup" in paths
+    finally:
+        os.killpg(p.pid, signal.SIGINT)  # the view and the meshcat server it started (its own session)
+        try:
+            p.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(30)
