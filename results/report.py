@@ -28,6 +28,7 @@ from binpick_core.files import write_text_atomic
 from binpick_core.planning import check_planner
 from results import thesis as th
 from results.cli import run_checked
+from results.view import report_link
 
 
 def _md_table(md: str) -> str:
@@ -283,6 +284,7 @@ def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_m
 
     # ---- cell, config, versions ------------------------------------------------------------------------
     R.h2("Cell")
+    R.run("3-D viewer", lambda: R.add(report_link(root, A("viewer.html"))))  # static meshcat page, opens offline
     if cell_picture:
         def cell_fig():
             from binpick_core.cell import CellSpec, build_cell

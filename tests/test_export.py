@@ -113,3 +113,20 @@ def test_parquet_dataset_reads_in_duckdb_and_pandas(bin_sweep, tmp_path):
     assert df["cost"].replace(np.inf, np.nan).count() == np.isfinite(cm["cost"]).sum()
     f = next((out / "map").rglob("*.parquet"))
     assert pq.read_schema(f).field("z").metadata[b"unit"] == b"m"
+
+
+def test_every_console_script_has_help():
+    """Each [project.scripts] entry resolves to a function whose --help exits 0 (python -m sweep: Hydra's)."""
+    import importlib
+    import tomllib
+    scripts = tomllib.load(open(os.path.join(ROOT, "pyproject.toml"), "rb"))["project"]["scripts"]
+    assert {"binpick-sweep", "binpick-rank", "binpick-place", "binpick-view", "binpick-report",
+            "binpick-export"} <= set(scripts)
+    for name, target in scripts.items():
+        module, func = target.split(":")
+        assert callable(getattr(importlib.import_module(module), func)), name
+        cmd = [sys.executable, "-m", module.removesuffix(".__main__"), "--help"]
+        r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+        out = r.stdout.lower() + r.stderr.lower()
+        assert r.returncode == 0 and ("usage" in out or "powered by hydra" in out), (name, out[-1500:])
+        assert not os.path.exists(os.path.join(ROOT, "--help.png")), name

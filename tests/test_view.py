@@ -128,3 +128,14 @@ def test_live_viewer_serves_the_scene(ws_sweep):
         except subprocess.TimeoutExpired:
             os.killpg(p.pid, signal.SIGKILL)
             p.wait(30)
+
+
+def test_report_links_the_static_viewer(ws_sweep, tmp_path):
+    from results.report import build_report
+    path = build_report(ws_sweep["root"], out=str(tmp_path / "report.html"), ik_seed_study="off", cell_picture=False)
+    page = open(path, encoding="utf-8").read()
+    assert 'href="report_assets/viewer.html"' in page and "3-D view" in page
+    viewer = (tmp_path / "report_assets" / "viewer.html").read_text()
+    assert "MeshCat.Viewer" in viewer and "RRTConnect_length_ws/reachability" in viewer
+    idx = json.loads((tmp_path / "report_assets" / "report.json").read_text())
+    assert "3-D viewer" not in " ".join(t for t, _ in idx["failed"])
