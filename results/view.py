@@ -1,13 +1,15 @@
 """3-D view of a sweep in the browser, on meshcat (pinocchio's ``MeshcatVisualizer``; docs/interop.md says why).
 
-    python -m results.view <sweep root> [--static FILE] [--max-markers N]
+    python -m results.view <sweep root> [--static FILE] [--max-markers N] [--grasps FILE]
 
 Shows the cell as the collision checker sees it (the robot's collision meshes at the scan configuration, the
 tool parts, the obstacles and the bin: ``Cell.mesh_model``), and the map's test grasps as small oriented
 markers: an arrow along the approach (tool z, tip at the grasp point) flattened along tool x (the spin). One
 marker layer per (planner, objective, region) and colouring — ``reachability`` (green reachable, red not) and
 ``cost`` (reachable grasps viridis by cost, low = dark purple; unreachable red) — switchable in the page's
-panel (and in meshcat's scene tree). Without ``--static`` it starts meshcat's server on 127.0.0.1 and serves
+panel (and in meshcat's scene tree). When the sweep stored its paths (``store_waypoints=true``), the shown
+layer's first successful test grasp's path is animated on the robot (meshcat's Animations panel replays it);
+``--grasps FILE`` adds a detector's grasps (``results.rank`` input or output) as larger markers by rank. Without ``--static`` it starts meshcat's server on 127.0.0.1 and serves
 the scene live (prints the URL; Ctrl-C stops it); ``--static FILE`` writes ONE self-contained HTML page
 (three.js viewer, meshes and markers inlined) that opens offline. The report links that page.
 """
@@ -28,7 +30,7 @@ import pyarrow.parquet as pq
 from binpick_core import BinpickError, checked_number
 from binpick_core.cell import CellSpec, build_cell
 from binpick_core.files import write_text_atomic
-from binpick_core.map import quat_to_matrix
+from binpick_core.map import matrix_to_quat, quat_to_matrix
 from results.cli import run_checked
 from results.export import sweep_config
 
@@ -110,8 +112,73 @@ def _grid_step(xyz) -> float:
     return float(np.median(d[:, 1]))
 
 
-def draw(vis, root: str, max_markers: int = DEFAULT_MAX_MARKERS) -> dict:
-    """Draw the sweep's cell and map into a meshcat Visualizer; returns what was drawn."""
+def stored_path(root: str, group) -> dict | None:
+    """The stored path (``store_waypoints=true``) of the lowest successful test grasp of a (planner, objective,
+    region), first repetition; None when the sweep stored no paths."""
+    import pyarrow.compute as pc
+    import pyarrow.dataset as pads
+
+    from tasks.shards import PARTITIONING
+    shards = os.path.join(root, "shards")
+    if not os.path.isdir(shards):
+        return None
+    ds = pads.dataset(shards, format="arrow", partitioning=pads.partitioning(PARTITIONING, flavor="hive"))
+    f = ((pc.field("planner") == group[0]) & (pc.field("objective") == group[1]) & (pc.field("region") == group[2])
+         & (pc.field("outcome") == "success") & ~pc.field("path").is_null())
+    t = ds.to_table(columns=["grasp_id", "rep", "path", "execution_time"], filter=f)
+    if t.num_rows == 0:
+        return None
+    i = int(np.lexsort((t["rep"].to_numpy(), t["grasp_id"].to_numpy()))[0])
+    return {"grasp_id": int(t["grasp_id"][i].as_py()), "rep": int(t["rep"][i].as_py()),
+            "path": np.asarray(t["path"][i].as_py(), float), "execution_time": float(t["execution_time"][i].as_py())}
+
+
+def animate_path(vis, viz, Q, fps: int = 30, step: float = 0.02) -> int:
+    """A meshcat animation of the robot along the joint path Q (linear in joint space, ``step`` rad per frame);
+    returns the number of frames."""
+    import pinocchio as pin
+    from meshcat.animation import Animation
+    from pinocchio.visualize.meshcat_visualizer import applyScalingOnHomegeneousTransform
+    seg = np.linalg.norm(np.diff(Q, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    n = int(np.clip(np.ceil(s[-1] / step), 2, 600))
+    frames = np.stack([np.interp(np.linspace(0, s[-1], n), s, Q[:, j]) for j in range(Q.shape[1])], 1)
+    anim = Animation(default_framerate=fps)
+    gm, gd = viz.visual_model, viz.visual_data
+    moving = [k for k, go in enumerate(gm.geometryObjects) if go.parentJoint != 0]
+    for k, q in enumerate(frames):
+        pin.forwardKinematics(viz.model, viz.data, q)
+        pin.updateGeometryPlacements(viz.model, viz.data, gm, gd)
+        with anim.at_frame(vis, k) as frame:
+            for g in moving:
+                go = gm.geometryObjects[g]
+                T = applyScalingOnHomegeneousTransform(gd.oMg[g].homogeneous, go.meshScale)
+                frame[viz.getViewerNodeName(go, pin.GeometryType.VISUAL)].set_transform(T)
+    vis.set_animation(anim, play=True, repetitions=1)
+    return n
+
+
+def grasp_markers(vis, path: str, size: float) -> dict:
+    """A detector's grasps (a grasp file, or results.rank's output) as larger markers coloured by rank: plasma,
+    dark = best (``new_rank`` when the file has it, else the detector's ``rank``)."""
+    import meshcat.geometry as mg
+
+    from binpick_core.ranking import read_grasps
+    g = read_grasps(path)
+    poses = g.poses()
+    rank = np.asarray(g.extra.get("new_rank", g.rank), float)
+    t = (rank - rank.min()) / (rank.max() - rank.min()) if rank.max() > rank.min() else np.zeros(len(rank))
+    from matplotlib import colormaps
+    col = np.asarray(colormaps["plasma"](0.85 * t))[:, :3]
+    v, f, c = marker_mesh(poses[:, :3, 3], matrix_to_quat(poses[:, :3, :3]), col, 1.3 * size)
+    vis["grasps/detector"].set_object(mg.TriangularMeshGeometry(v, f, color=c), mg.MeshBasicMaterial(vertexColors=True))
+    return {"file": os.path.abspath(path), "n": len(g), "ranked_by": "new_rank" if "new_rank" in g.extra else "rank"}
+
+
+def draw(vis, root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | None = None,
+         animate: bool = True) -> dict:
+    """Draw the sweep's cell and map into a meshcat Visualizer (plus a detector's grasp file, and the stored path
+    of the shown layer's first successful grasp animated on the robot); returns what was drawn."""
     import meshcat.geometry as mg
     import pinocchio as pin
     from pinocchio.visualize import MeshcatVisualizer
@@ -148,7 +215,15 @@ def draw(vis, root: str, max_markers: int = DEFAULT_MAX_MARKERS) -> dict:
         node.set_property("visible", i == first)
     # camera: three.js frame (y up) of meshcat's rotated default camera; looks at the origin from the front-right
     vis["/Cameras/default/rotated/<object>"].set_property("position", [1.25, 1.0, 1.35])
-    return {"cell": spec.name, "scan": q.tolist(), "marker_size": size, "shown": layers[first]["name"] if layers else None,
+    extra = {}
+    if grasps:
+        extra["grasps"] = grasp_markers(vis, grasps, size)
+    sp = stored_path(root, layers[first]["group"]) if animate and layers else None
+    if sp is not None:
+        extra["animation"] = {"group": layers[first]["group"], "grasp_id": sp["grasp_id"], "rep": sp["rep"],
+                              "waypoints": len(sp["path"]), "frames": animate_path(vis, viz, sp["path"])}
+    return {**extra, "cell": spec.name, "scan": q.tolist(), "marker_size": size,
+            "shown": layers[first]["name"] if layers else None,
             "layers": [{k: l[k] for k in ("name", "group", "coloring", "shown", "total", "reachable")} |
                        ({"cost_range": l["cost_range"]} if "cost_range" in l else {}) for l in layers]}
 
@@ -175,12 +250,12 @@ def _panel(info: dict) -> str:
             f"n.split('/')),'visible',n===s.value);}});}};}})();</script>")
 
 
-def static_html(root: str, max_markers: int = DEFAULT_MAX_MARKERS) -> tuple[str, dict]:
+def static_html(root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | None = None) -> tuple[str, dict]:
     """ONE self-contained page: meshcat's three.js viewer, the scene's commands inlined (as meshcat's own
     ``static_html`` builds it), plus the layer panel."""
     import meshcat
     rec = Recorder()
-    info = draw(meshcat.Visualizer(window=rec), root, max_markers)
+    info = draw(meshcat.Visualizer(window=rec), root, max_markers, grasps)
     info["title"] = os.path.basename(os.path.abspath(root))
     js = open(os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")).read()
     # the commands are replayed in order: chain them so a later set_property never overtakes its object
@@ -196,9 +271,9 @@ def static_html(root: str, max_markers: int = DEFAULT_MAX_MARKERS) -> tuple[str,
     return page, info
 
 
-def write_static(root: str, out: str, max_markers: int = DEFAULT_MAX_MARKERS) -> dict:
+def write_static(root: str, out: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | None = None) -> dict:
     t0 = time.perf_counter()
-    page, info = static_html(root, max_markers)
+    page, info = static_html(root, max_markers, grasps)
     write_text_atomic(out, page)
     return {**info, "path": os.path.abspath(out), "bytes": len(page.encode()), "build_s": time.perf_counter() - t0}
 
@@ -213,11 +288,11 @@ def report_link(root: str, out: str) -> str:
             f"<code>python -m results.view {html.escape(os.path.abspath(root))}</code> serves it live)</p>")
 
 
-def serve(root: str, max_markers: int = DEFAULT_MAX_MARKERS):
+def serve(root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | None = None):
     """Start meshcat's server (127.0.0.1), draw the scene into it; returns (visualizer, info)."""
     import meshcat
     vis = meshcat.Visualizer()
-    info = draw(vis, root, max_markers)
+    info = draw(vis, root, max_markers, grasps)
     return vis, info
 
 
@@ -227,13 +302,15 @@ def main(argv=None) -> int:
     ap.add_argument("--static", default=None, metavar="FILE", help="write a self-contained HTML page instead of serving")
     ap.add_argument("--max-markers", type=int, default=DEFAULT_MAX_MARKERS,
                     help="markers per layer; larger groups are decimated (default %(default)s)")
+    ap.add_argument("--grasps", default=None, metavar="FILE",
+                    help="a detector's grasp file or python -m results.rank output (.csv/.parquet), drawn by rank")
     a = ap.parse_args(argv)
 
     def run(a):
         n = checked_number(a.max_markers, "--max-markers", integer=True, minimum=1)
         if a.static:
-            return write_static(a.root, a.static, n)
-        return serve(a.root, n)
+            return write_static(a.root, a.static, n, a.grasps)
+        return serve(a.root, n, a.grasps)
 
     r, code = run_checked(run, a)
     if code:

@@ -10,11 +10,11 @@ BIN = ["sweep=tiny", "sweep.planners=[RRTConnect,IK]", "sweep.objectives=[length
        "sweep.region_overrides.bin.counts=[1,2]", "sweep.region_overrides.bin.orientations.spins_deg=[0]",
        "sweep.time_limit=0.3"]
 # a workspace-like region over the table (the cell's bin removed): 3 x 4 points on 2 levels, straight down,
-# IK + RRTConnect
+# IK + RRTConnect, paths stored
 WS_REGION = ("{type:boxes,boxes:[{lo:[0.3,-0.45,-0.1],hi:[0.9,0.45,0.0],counts:[3,4,2]}],"
              "orientations:{tilt_deg:30,tilts:1,spins_deg:[0]}}")
 WORKSPACE = ["sweep=tiny", "++cell.bin.enabled=false", "sweep.planners=[IK,RRTConnect]", f"+regions.ws={WS_REGION}", "sweep.regions=[ws]",
-             "sweep.repetitions=1", "sweep.time_limit=0.3"]
+             "sweep.repetitions=1", "sweep.time_limit=0.3", "store_waypoints=true"]
 
 
 def run(tmp_path_factory, overrides) -> dict:

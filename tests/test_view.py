@@ -139,3 +139,49 @@ def test_report_links_the_static_viewer(ws_sweep, tmp_path):
     assert "MeshCat.Viewer" in viewer and "RRTConnect_length_ws/reachability" in viewer
     idx = json.loads((tmp_path / "report_assets" / "report.json").read_text())
     assert "3-D viewer" not in " ".join(t for t, _ in idx["failed"])
+
+
+def scene_commands(page_text):
+    import umsgpack
+    return [umsgpack.unpackb(base64.b64decode(b))
+            for b in re.findall(r"octet-binary;base64,([A-Za-z0-9+/=]+)\"", page_text)]
+
+
+def test_stored_path_is_animated_and_detector_grasps_drawn(ws_sweep, tmp_path):
+    """The sweep stored its paths: the page animates the first successful RRTConnect grasp's path, and its last
+    frame puts the suction cup where pinocchio's FK of the path's end puts it; a grasp file adds its markers."""
+    import pinocchio as pin
+    import pyarrow.dataset as pads
+
+    from binpick_core.cell import CellSpec, build_cell
+    from tasks.shards import PARTITIONING
+    grasps = tmp_path / "grasps.csv"
+    grasps.write_text("dx,dy,dz,vx,vy,vz,rank\n0.5,0.1,0.0,0,0,1,1\n0.6,-0.2,0.0,0,0.3,1,2\n0.7,0.3,0.0,0.2,0,1,3\n")
+    page = tmp_path / "view.html"
+    r = subprocess.run([sys.executable, "-m", "results.view", ws_sweep["root"], "--static", str(page), "--grasps",
+                        str(grasps)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    text = page.read_text()
+    info = json.loads(re.search(r"<script id='bp-info' type='application/json'>(.*?)</script>", text).group(1))
+    assert info["grasps"]["n"] == 3
+    ds = pads.dataset(os.path.join(ws_sweep["root"], "shards"), format="arrow",
+                      partitioning=pads.partitioning(PARTITIONING, flavor="hive"))
+    t = ds.to_table(columns=["planner", "grasp_id", "outcome", "path"]).to_pylist()
+    ok = sorted((r["grasp_id"], r["path"]) for r in t if r["planner"] == "RRTConnect" and r["outcome"] == "success")
+    assert ok and all(p is not None for _, p in ok)
+    gid, path = ok[0]
+    anim = info["animation"]
+    assert anim["grasp_id"] == gid and anim["waypoints"] == len(path) and anim["frames"] > 1
+    cmds = scene_commands(text)
+    assert any(c["path"] == "/meshcat/grasps/detector" and c["type"] == "set_object" for c in cmds)
+    (sa,) = [c for c in cmds if c["type"] == "set_animation"]
+    tracks = {a["path"]: a["clip"]["tracks"] for a in sa["animations"]}
+    assert "/meshcat/cell/visuals/table" not in tracks  # obstacles stay
+    pos = next(tr for tr in tracks["/meshcat/cell/visuals/suction_cup"] if tr["name"] == ".position")
+    last = pos["keys"][-1]["value"]
+    cfg = json.load(open(os.path.join(ws_sweep["root"], "config.json")))
+    cell = build_cell(CellSpec.from_dict(cfg["cell"]))
+    gd = pin.GeometryData(cell.mesh_model)
+    pin.updateGeometryPlacements(cell.model, cell.model.createData(), cell.mesh_model, gd, np.asarray(path[-1]))
+    want = gd.oMg[cell.mesh_model.getGeometryId("suction_cup")].translation
+    np.testing.assert_allclose(last, want, atol=1e-6)
