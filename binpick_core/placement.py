@@ -546,7 +546,6 @@ def check_bin(cell, q, tol: float = CONTACT_TOL) -> dict:
                 hit = coal.collide(objs[i].geometry, tf(i), other.geometry, tf(j), coal.CollisionRequest(),
                                    coal.CollisionResult()) > 0
                 d = min(d, 0.0) if hit else max(d, 0.0)
-                hit = hit and d <= 0.0
             else:
                 hit = d < -tol
             key = other.name

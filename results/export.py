@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -30,6 +31,7 @@ import pyarrow.parquet as pq
 
 from binpick_core import BinpickError
 from binpick_core.columns import with_field_metadata
+from binpick_core.files import write_text_atomic
 from binpick_core.planning import IK_ONLY, OUTCOMES
 from results.cli import run_checked
 from results.reduce import load_attempts
@@ -164,8 +166,7 @@ def write_ompl_logs(root: str, out: str) -> list[str]:
                     lines.append("".join(f"{_value(v[i], typ)}; " for typ, v in cols))
                 lines.append(".")
             path = os.path.join(out, f"{region}_{objective}.log")
-            with open(path, "w") as f:
-                f.write("\n".join(lines) + "\n")
+            write_text_atomic(path, "\n".join(lines) + "\n")
             paths.append(path)
     return paths
 
@@ -200,6 +201,8 @@ def export_parquet(root: str, out: str | None = None) -> dict:
     at = pads.dataset(os.path.join(root, "shards"), format="arrow",
                       partitioning=pads.partitioning(PARTITIONING, flavor="hive")).to_table()
     at = with_field_metadata(at)
+    for d in ("attempts", "map"):  # a re-export replaces the datasets whole (no stale partitions)
+        shutil.rmtree(os.path.join(out, d), ignore_errors=True)
     part = pads.partitioning(pa.schema([at.schema.field(k) for k in PARTITIONING.names]), flavor="hive")
     pads.write_dataset(at, os.path.join(out, "attempts"), format="parquet", partitioning=part,
                        existing_data_behavior="delete_matching")

@@ -27,6 +27,7 @@ import shlex
 import sys
 
 import pyarrow.parquet as pq
+import yaml  # PyYAML comes with hydra-core
 
 from binpick_core import BinpickError, checked_number
 from binpick_core.cell import CellSpec, build_cell
@@ -104,7 +105,6 @@ def place(root: str, inner=DEFAULT_INNER, height: float | None = None, planner=N
                            f"move {other} (cell.obstacles) or change --height/--inner")
     out = os.path.abspath(out or os.path.join(root, "placement"))
     cell_yaml = os.path.join(out, "cell", f"{name}.yaml")
-    import yaml
     write_text_atomic(cell_yaml, f"# The cell of sweep {os.path.basename(os.path.abspath(root))} with the bin placed by "
                                  f"python -m results.place (map {g[0]}/{g[1]}/{g[2]}).\n"
                       + yaml.safe_dump(json.loads(json.dumps(cell.spec.to_dict(), default=float)), sort_keys=False))

@@ -1,6 +1,6 @@
 """``python -m results.place`` on a small real workspace sweep over the table: the written cell's bin rests on
 the table without sinking into it (checked by hand from the box dimensions), the printed bin sweep runs, and
-bad input (an IK-only map, a bin that fits nowhere) is one line with exit code 2. ``check_bin`` finds a bin
+bad input (an IK-only map, a bin region, a bin that fits nowhere) is one line with exit code 2. ``check_bin`` finds a bin
 pushed into the table."""
 
 import json
@@ -83,6 +83,14 @@ def test_bad_input_is_one_line(ws_sweep, tmp_path):
     pq.write_table(m.filter(pc.equal(m["planner"], "IK")), ik / "map.parquet")
     r = place_cli(ik, *FAST)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "IK" in r.stderr, r.stderr
+    binreg = tmp_path / "bin_region"
+    binreg.mkdir()
+    cfg = json.load(open(os.path.join(ws_sweep["root"], "config.json")))
+    cfg["regions"]["ws"] = {"type": "bin", "counts": [1, 2]}
+    (binreg / "config.json").write_text(json.dumps(cfg))
+    shutil.copy(os.path.join(ws_sweep["root"], "map.parquet"), binreg / "map.parquet")
+    r = place_cli(binreg, *FAST)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "bin region" in r.stderr, r.stderr
     r = place_cli(ws_sweep["root"], "--inner", "0.3", *FAST)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--inner" in r.stderr, r.stderr
     assert not (ik / "placement").exists()
