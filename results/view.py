@@ -77,8 +77,12 @@ def marker_mesh(xyz, quat, colors, size: float):
 def map_layers(m, max_markers: int = DEFAULT_MAX_MARKERS, seed: int = 0) -> list[dict]:
     """One marker layer per (planner, objective, region) x colouring; decimated (a fixed-seed random subset,
     stated in the layer) when a group has more than ``max_markers`` test grasps."""
-    c = {k: m[k].to_numpy(zero_copy_only=False) for k in ("planner", "objective", "region", "x", "y", "z", "qx",
-                                                          "qy", "qz", "qw", "reachable", "cost")}
+    need = ("planner", "objective", "region", "x", "y", "z", "qx", "qy", "qz", "qw", "reachable", "cost")
+    missing = [k for k in need if k not in m.column_names]
+    if missing:
+        raise BinpickError(f"map: missing column(s) {missing}; the viewer needs {list(need)} (a map.parquet of "
+                           f"python -m sweep / results.reduce)")
+    c = {k: m[k].to_numpy(zero_copy_only=False) for k in need}
     layers = []
     for g in sorted(set(zip(c["planner"], c["objective"], c["region"]))):
         idx = np.flatnonzero((c["planner"] == g[0]) & (c["objective"] == g[1]) & (c["region"] == g[2]))
@@ -185,7 +189,7 @@ def draw(vis, root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | N
     mp = os.path.join(root, "map.parquet")
     if not os.path.isfile(mp):
         raise BinpickError(f"root: {root} has no map.parquet; give a sweep folder (<output_root>/<sweep id>)")
-    m = pq.read_table(mp)
+    layers = map_layers(pq.read_table(mp), max_markers)  # bad map: one error before the cell is built
     cfg = sweep_config(root)
     cell = build_cell(CellSpec.from_dict(cfg.get("cell") or {}))
     q = cell.scan(cfg.get("scan"))
@@ -204,7 +208,6 @@ def draw(vis, root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | N
     vis["/Background"].set_property("bottom_color", list(BACKGROUND))
     vis["/Grid"].set_property("visible", False)
     vis["/Axes"].set_property("visible", False)
-    layers = map_layers(m, max_markers)
     first = next((i for i, l in enumerate(layers) if l["group"][0] != "IK"), 0)  # a path map, reachability
     size = 0.6 * _grid_step(np.concatenate([l["xyz"] for l in layers])) if layers else 0.03
     size = float(np.clip(size, 0.015, 0.06))

@@ -185,3 +185,12 @@ def test_stored_path_is_animated_and_detector_grasps_drawn(ws_sweep, tmp_path):
     pin.updateGeometryPlacements(cell.model, cell.model.createData(), cell.mesh_model, gd, np.asarray(path[-1]))
     want = gd.oMg[cell.mesh_model.getGeometryId("suction_cup")].translation
     np.testing.assert_allclose(last, want, atol=1e-6)
+
+
+def test_bad_map_is_one_line(tmp_path):
+    pq.write_table(pa.table({"x": [0.5]}), tmp_path / "map.parquet")
+    for root in (tmp_path, tmp_path / "nothing"):
+        r = subprocess.run([sys.executable, "-m", "results.view", str(root), "--static", str(tmp_path / "v.html")],
+                           cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and "map" in r.stderr, r.stderr
+    assert not (tmp_path / "v.html").exists()
