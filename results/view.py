@@ -1,6 +1,6 @@
 """3-D view of a sweep in the browser, on meshcat (pinocchio's ``MeshcatVisualizer``; docs/interop.md says why).
 
-    python -m results.view <sweep root> [--static FILE] [--max-markers N] [--grasps FILE]
+    python -m results.view <sweep root> [--static FILE] [--max-markers N] [--grasps FILE] [--path-grasp ID]
 
 Shows the cell as the collision checker sees it (the robot's collision meshes at the scan configuration, the
 tool parts, the obstacles and the bin: ``Cell.mesh_model``), and the map's test grasps as small oriented
@@ -8,7 +8,7 @@ markers: an arrow along the approach (tool z, tip at the grasp point) flattened 
 marker layer per (planner, objective, region) and colouring — ``reachability`` (green reachable, red not) and
 ``cost`` (reachable grasps viridis by cost, low = dark purple; unreachable red) — switchable in the page's
 panel (and in meshcat's scene tree). When the sweep stored its paths (``store_waypoints=true``), the shown
-layer's first successful test grasp's path is animated on the robot (meshcat's Animations panel replays it);
+layer's first successful test grasp's path (or ``--path-grasp ID``'s) is animated on the robot (meshcat's Animations panel replays it);
 ``--grasps FILE`` adds a detector's grasps (``results.rank`` input or output) as larger markers by rank. Without ``--static`` it starts meshcat's server on 127.0.0.1 and serves
 the scene live (prints the URL; Ctrl-C stops it); ``--static FILE`` writes ONE self-contained HTML page
 (three.js viewer, meshes and markers inlined) that opens offline. The report links that page.
@@ -116,21 +116,29 @@ def _grid_step(xyz) -> float:
     return float(np.median(d[:, 1]))
 
 
-def stored_path(root: str, group) -> dict | None:
-    """The stored path (``store_waypoints=true``) of the lowest successful test grasp of a (planner, objective,
-    region), first repetition; None when the sweep stored no paths."""
+def stored_path(root: str, group, grasp_id: int | None = None) -> dict | None:
+    """The stored path (``store_waypoints=true``) of a successful test grasp of a (planner, objective, region):
+    ``grasp_id``, or the lowest one; first successful repetition. None when the sweep stored no paths (an
+    error when ``grasp_id`` is given)."""
     import pyarrow.compute as pc
     import pyarrow.dataset as pads
 
     from tasks.shards import PARTITIONING
     shards = os.path.join(root, "shards")
     if not os.path.isdir(shards):
+        if grasp_id is not None:
+            raise BinpickError(f"--path-grasp: {root} has no shards, so no stored paths")
         return None
     ds = pads.dataset(shards, format="arrow", partitioning=pads.partitioning(PARTITIONING, flavor="hive"))
     f = ((pc.field("planner") == group[0]) & (pc.field("objective") == group[1]) & (pc.field("region") == group[2])
          & (pc.field("outcome") == "success") & ~pc.field("path").is_null())
+    if grasp_id is not None:
+        f = f & (pc.field("grasp_id") == int(grasp_id))
     t = ds.to_table(columns=["grasp_id", "rep", "path", "execution_time"], filter=f)
     if t.num_rows == 0:
+        if grasp_id is not None:
+            raise BinpickError(f"--path-grasp: test grasp {grasp_id} of {'/'.join(group)} has no stored successful "
+                               f"path (sweep with store_waypoints=true; choose a reachable grasp)")
         return None
     i = int(np.lexsort((t["rep"].to_numpy(), t["grasp_id"].to_numpy()))[0])
     return {"grasp_id": int(t["grasp_id"][i].as_py()), "rep": int(t["rep"][i].as_py()),
@@ -180,7 +188,7 @@ def grasp_markers(vis, path: str, size: float) -> dict:
 
 
 def draw(vis, root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | None = None,
-         animate: bool = True) -> dict:
+         animate: bool = True, path_grasp: int | None = None) -> dict:
     """Draw the sweep's cell and map into a meshcat Visualizer (plus a detector's grasp file, and the stored path
     of the shown layer's first successful grasp animated on the robot); returns what was drawn."""
     import meshcat.geometry as mg
@@ -221,7 +229,7 @@ def draw(vis, root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | N
     extra = {}
     if grasps:
         extra["grasps"] = grasp_markers(vis, grasps, size)
-    sp = stored_path(root, layers[first]["group"]) if animate and layers else None
+    sp = stored_path(root, layers[first]["group"], path_grasp) if animate and layers else None
     if sp is not None:
         extra["animation"] = {"group": layers[first]["group"], "grasp_id": sp["grasp_id"], "rep": sp["rep"],
                               "waypoints": len(sp["path"]), "frames": animate_path(vis, viz, sp["path"])}
@@ -253,12 +261,13 @@ def _panel(info: dict) -> str:
             f"n.split('/')),'visible',n===s.value);}});}};}})();</script>")
 
 
-def static_html(root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | None = None) -> tuple[str, dict]:
+def static_html(root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | None = None,
+                path_grasp: int | None = None) -> tuple[str, dict]:
     """ONE self-contained page: meshcat's three.js viewer, the scene's commands inlined (as meshcat's own
     ``static_html`` builds it), plus the layer panel."""
     import meshcat
     rec = Recorder()
-    info = draw(meshcat.Visualizer(window=rec), root, max_markers, grasps)
+    info = draw(meshcat.Visualizer(window=rec), root, max_markers, grasps, path_grasp=path_grasp)
     info["title"] = os.path.basename(os.path.abspath(root))
     js = open(os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")).read()
     # the commands are replayed in order: chain them so a later set_property never overtakes its object
@@ -274,9 +283,10 @@ def static_html(root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str |
     return page, info
 
 
-def write_static(root: str, out: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | None = None) -> dict:
+def write_static(root: str, out: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | None = None,
+                 path_grasp: int | None = None) -> dict:
     t0 = time.perf_counter()
-    page, info = static_html(root, max_markers, grasps)
+    page, info = static_html(root, max_markers, grasps, path_grasp)
     write_text_atomic(out, page)
     return {**info, "path": os.path.abspath(out), "bytes": len(page.encode()), "build_s": time.perf_counter() - t0}
 
@@ -291,11 +301,12 @@ def report_link(root: str, out: str) -> str:
             f"<code>python -m results.view {html.escape(os.path.abspath(root))}</code> serves it live)</p>")
 
 
-def serve(root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | None = None):
+def serve(root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | None = None,
+          path_grasp: int | None = None):
     """Start meshcat's server (127.0.0.1), draw the scene into it; returns (visualizer, info)."""
     import meshcat
     vis = meshcat.Visualizer()
-    info = draw(vis, root, max_markers, grasps)
+    info = draw(vis, root, max_markers, grasps, path_grasp=path_grasp)
     return vis, info
 
 
@@ -307,13 +318,15 @@ def main(argv=None) -> int:
                     help="markers per layer; larger groups are decimated (default %(default)s)")
     ap.add_argument("--grasps", default=None, metavar="FILE",
                     help="a detector's grasp file or python -m results.rank output (.csv/.parquet), drawn by rank")
+    ap.add_argument("--path-grasp", type=int, default=None, metavar="ID",
+                    help="animate this test grasp's stored path (default: the shown layer's first successful one)")
     a = ap.parse_args(argv)
 
     def run(a):
         n = checked_number(a.max_markers, "--max-markers", integer=True, minimum=1)
         if a.static:
-            return write_static(a.root, a.static, n, a.grasps)
-        return serve(a.root, n, a.grasps)
+            return write_static(a.root, a.static, n, a.grasps, a.path_grasp)
+        return serve(a.root, n, a.grasps, a.path_grasp)
 
     r, code = run_checked(run, a)
     if code:

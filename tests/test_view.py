@@ -185,6 +185,18 @@ def test_stored_path_is_animated_and_detector_grasps_drawn(ws_sweep, tmp_path):
     pin.updateGeometryPlacements(cell.model, cell.model.createData(), cell.mesh_model, gd, np.asarray(path[-1]))
     want = gd.oMg[cell.mesh_model.getGeometryId("suction_cup")].translation
     np.testing.assert_allclose(last, want, atol=1e-6)
+    # a chosen grasp's path; an unreachable one is one error line
+    if len(ok) > 1:
+        r = subprocess.run([sys.executable, "-m", "results.view", ws_sweep["root"], "--static", str(page),
+                            "--path-grasp", str(ok[1][0])], cwd=ROOT, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-3000:]
+        info = json.loads(re.search(r"<script id='bp-info' type='application/json'>(.*?)</script>",
+                                    page.read_text()).group(1))
+        assert info["animation"]["grasp_id"] == ok[1][0] and info["animation"]["waypoints"] == len(ok[1][1])
+    bad = next(r["grasp_id"] for r in t if r["planner"] == "RRTConnect" and r["outcome"] != "success")
+    r = subprocess.run([sys.executable, "-m", "results.view", ws_sweep["root"], "--static", str(tmp_path / "b.html"),
+                        "--path-grasp", str(bad)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--path-grasp" in r.stderr, r.stderr
 
 
 def test_bad_map_is_one_line(tmp_path):
