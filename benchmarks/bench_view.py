@@ -13,7 +13,6 @@ import http.server
 import threading
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys

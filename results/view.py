@@ -192,7 +192,6 @@ def draw(vis, root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | N
     """Draw the sweep's cell and map into a meshcat Visualizer (plus a detector's grasp file, and the stored path
     of the shown layer's first successful grasp animated on the robot); returns what was drawn."""
     import meshcat.geometry as mg
-    import pinocchio as pin
     from pinocchio.visualize import MeshcatVisualizer
     mp = os.path.join(root, "map.parquet")
     if not os.path.isfile(mp):
