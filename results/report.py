@@ -30,6 +30,7 @@ from binpick_core.map import table_metadata
 from binpick_core.planning import check_planner
 from results import thesis as th
 from results.cli import run_checked
+from results.view import report_link
 
 
 def _md_table(md: str) -> str:
@@ -344,6 +345,7 @@ class CellPicture(Section):
     title = "Cell"
 
     def render(self, s, R):
+        R.run("3-D viewer", lambda: R.add(report_link(s.root, s.asset("viewer.html"))))  # static meshcat page, offline
         if not s.options["cell_picture"]:
             R.skip("Cell picture", "disabled")
             return
