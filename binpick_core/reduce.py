@@ -17,6 +17,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from . import BinpickError
+from .columns import with_field_metadata
 
 KEYS = ["planner", "objective", "region"]
 GRASP_COLS = ["point_id", "orientation_id", "ix", "iy", "iz", "box", "x", "y", "z", "qx", "qy", "qz", "qw"]
@@ -123,4 +124,4 @@ def build_map(attempts: pa.Table, weights: dict) -> pa.Table:
     cols = normalize_and_cost(merge_overlaps(cols), weights)
     order = np.lexsort((cols["grasp_id"], cols["region"], cols["objective"], cols["planner"]))
     names = MAP_ORDER + ([EFFORT] if EFFORT in cols else [])
-    return pa.table({c: np.asarray(cols[c])[order] for c in names})
+    return with_field_metadata(pa.table({c: np.asarray(cols[c])[order] for c in names}))

@@ -22,7 +22,7 @@ def main() -> int:
     status = {"code": 0}
     install_sigterm()
 
-    @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
+    @hydra.main(version_base="1.3", config_path="pkg://conf", config_name="config")
     def _run(cfg: DictConfig) -> None:
         from hydra.core.hydra_config import HydraConfig
 

@@ -18,6 +18,7 @@ import time
 import numpy as np
 import pyarrow as pa
 
+from binpick_core.columns import with_field_metadata
 from binpick_core.files import TMP_PREFIX, Storage
 from binpick_core.map import matrix_to_quat
 from tasks.spec import Chunk, SweepSpec, attempt_seed, package_versions
@@ -34,6 +35,7 @@ SHARD_SCHEMA = pa.schema([
     ("repaired", pa.bool_()), ("attempt_time", pa.float64()), ("message", pa.string()), ("node", pa.string()),
     ("n_checks", pa.int64()),  # state-validity checks the planner made: a deterministic planning effort
 ])
+SHARD_SCHEMA = with_field_metadata(SHARD_SCHEMA)  # unit / frame / meaning per column (binpick_core/columns.py)
 SHARD_DIR = "shards"
 
 # The hive partitions of a shard's path (``Chunk.relpath``), read back as columns.
