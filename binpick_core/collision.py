@@ -88,8 +88,7 @@ def candidate_pairs(cell) -> list[tuple[int, int]]:
 
 
 def _robot_geoms(cell) -> set[int]:
-    obstacle_names = {o.name for o in cell.spec.obstacles} | {s.name for s in cell.spec.bin.shapes()}
-    return {i for i, l in enumerate(cell.geom_links) if l not in obstacle_names}
+    return set(range(len(cell.geom_links))) - set(cell.environment)
 
 
 def _adjacent(cell, i, j, robot) -> bool:
@@ -98,8 +97,7 @@ def _adjacent(cell, i, j, robot) -> bool:
     gi, gj = cell.mesh_model.geometryObjects[i], cell.mesh_model.geometryObjects[j]
     if gi.parentJoint == gj.parentJoint:  # one rigid body (e.g. wrist_3_link and the tool parts)
         return True
-    tool = {p.name for p in cell.spec.tool_parts}
-    if cell.geom_links[i] in tool or cell.geom_links[j] in tool:
+    if cell.geom_links[i] in cell.attached or cell.geom_links[j] in cell.attached:
         return False
     parents = cell.model.parents
     return parents[gi.parentJoint] == gj.parentJoint or parents[gj.parentJoint] == gi.parentJoint
@@ -116,7 +114,8 @@ def compute_acm(cell, samples: int | None = None, seed: int | None = None) -> Al
     if cell.spec.srdf:
         if not os.path.isfile(cell.spec.srdf):
             raise BinpickError(f"cell.robot.srdf: file {cell.spec.srdf!r} does not exist")
-        user = AllowedCollisionMatrix.from_srdf(Path(cell.spec.srdf).read_text(), set(cell.geom_links),
+        user = AllowedCollisionMatrix.from_srdf(Path(cell.spec.srdf).read_text(),
+                                                set(cell.geom_links) | {f.name for f in cell.model.frames},
                                                 "cell.robot.srdf")
         acm.disabled.update(user.disabled)
 

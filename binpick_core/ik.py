@@ -56,7 +56,8 @@ class IKSolver:
         self.data = cell.model.createData()
         self._tcp_inv = cell.tcp.inverse()
         self._ur = None
-        method = method or cell.spec.ik
+        method = method or cell.spec.robot.ik
+        self.planned = list(cell.planned) if cell.planned else list(range(cell.nq))
         if method in ("auto", "analytic"):
             self._ur = self._match_ur_model()
             if self._ur is None and method == "analytic":
@@ -84,7 +85,7 @@ class IKSolver:
             import ur_analytic_ik as uik
         except ImportError:
             return None
-        if self.cell.nq != 6:
+        if self.cell.nq != 6 or len(self.planned) != 6:  # the analytic solver moves all six joints
             return None
         rng = np.random.default_rng(0)
         qs = rng.uniform(-np.pi, np.pi, (8, 6))
@@ -134,13 +135,16 @@ class IKSolver:
             err = pin.log6(data.oMf[fid].actInv(target)).vector
             if np.linalg.norm(err) < tol:
                 return q
-            J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)
-            dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+            J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)[:, self.planned]  # the group's columns
+            dq = np.zeros(model.nv)
+            dq[self.planned] = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
             q = pin.integrate(model, q, dq)
         return None
 
-    def numeric_all(self, T_tip, ref, restarts: int = 16, seed: int = 0):
-        """Numeric IK from the reference and seeded random restarts: distinct solutions found."""
+    def numeric_all(self, T_tip, ref, restarts: int | None = None, seed: int = 0):
+        """Numeric IK from the reference and ``robot.ik_seeds`` seeded random restarts (uniform in the joint
+        limits; locked joints stay put): every distinct solution found."""
+        restarts = self.cell.spec.robot.ik_seeds if restarts is None else restarts
         rng = np.random.default_rng(seed)
         seeds = [ref] + list(rng.uniform(self.cell.lower, self.cell.upper, (restarts, self.cell.nq)))
         out = []

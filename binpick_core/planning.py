@@ -171,8 +171,8 @@ class PathPlanner:
         self.checker = CollisionChecker(cell)
         self.ik = IKSolver(cell, self.checker)
         self.radii = joint_sweep_radii(cell)
-        self.vmax = np.full(cell.nq, cell.spec.max_velocity)
-        self.amax = np.full(cell.nq, cell.spec.max_acceleration)
+        self.vmax = cell.velocity_limits  # per joint, from the URDF/cell (robot.limits)
+        self.amax = cell.acceleration_limits
         n = cell.nq
         space = ob.RealVectorStateSpace(n)
         bounds = ob.RealVectorBounds(n)
@@ -275,7 +275,11 @@ class PathPlanner:
         ss.setGoal(goal)
         obj = make_objective(objective, si)
         ss.setOptimizationObjective(obj)
-        ss.setPlanner(PLANNERS[planner](si))
+        p = PLANNERS[planner](si)
+        if hasattr(p, "setProjectionEvaluator"):  # KPIECE family, SBL: the cell's projection joints
+            p.setProjectionEvaluator(ob.RealVectorOrthogonalProjectionEvaluator(si.getStateSpace(),
+                                                                                list(self.cell.projection)))
+        ss.setPlanner(p)
         ss.solve(float(st.time_limit))
         att.planning_time = np.nansum([att.planning_time, ss.getLastPlanComputationTime()])
         if not ss.haveExactSolutionPath():

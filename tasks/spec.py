@@ -110,9 +110,9 @@ class SweepSpec:
         spec = SweepSpec(cfg)
         spec.plan_settings()  # validates planning.*
         cell_spec = spec.cell_spec()  # validates cell.*
-        if cfg.get("scan") is not None and cfg["scan"] not in dict(cell_spec.scan_configurations):
+        if cfg.get("scan") is not None and cfg["scan"] not in cell_spec.scan_configurations:
             _fail("scan", f"unknown scan configuration {cfg['scan']!r}; the cell has "
-                  f"{[k for k, _ in cell_spec.scan_configurations]}")
+                  f"{list(cell_spec.scan_configurations)}")
         for name, r in resolved.items():
             try:
                 make_grasp_set(r, cell_spec)
@@ -120,6 +120,8 @@ class SweepSpec:
                 where = f" (as set by sweep.region_overrides.{name})" if overrides.get(name) else ""
                 field, msg = str(e).split(": ", 1)
                 _fail(f"regions.{name}{field.removeprefix('region')}", msg + where)
+        # the resolved cell, with its files' paths and hashes: config.json and the map's metadata record it
+        spec.raw["_cell"] = cell_spec.resolved()
         spec.raw["_sweep_id"] = spec.sweep_id
         return spec
 
@@ -129,12 +131,8 @@ class SweepSpec:
         return self.raw["sweep"]
 
     def cell_spec(self) -> CellSpec:
-        c = dict(self.raw.get("cell") or {})
-        try:
-            return CellSpec.from_dict(c)
-        except BinpickError as e:
-            msg = str(e)
-            raise BinpickError(msg if msg.startswith("cell") else f"cell.{msg}") from None
+        """The typed cell (``binpick_core.cell_schema``; errors name ``cell.<field>``)."""
+        return CellSpec.from_dict(self.raw.get("cell"))
 
     def plan_settings(self) -> PlanSettings:
         p = dict(self.raw.get("planning") or {})

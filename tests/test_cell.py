@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import os
 import shutil
 
@@ -9,15 +10,24 @@ import numpy as np
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.cell import DEFAULT_SPEC, CellSpec, build_cell
+from binpick_core.cell import CellSpec, build_cell
 
-SMALL = {"acm": {"samples": 200}}
+THESIS = CellSpec.default().to_dict()  # conf/cell/sintef_ur5.yaml
 
 
 def _spec(**over):
-    d = {**SMALL}
-    d.update(over)
+    """The thesis cell with sections merged over (mappings key by key, lists replaced: Hydra's rule)."""
+    d = copy.deepcopy(THESIS)
+    d["acm"]["samples"] = 200
+    for k, v in over.items():
+        if k in ("robot", "tool", "bin", "acm") and isinstance(v, dict):
+            d[k].update(v)
+        else:
+            d[k] = v
     return d
+
+
+SMALL = _spec()
 
 
 def test_binpick_error_is_value_error():
@@ -42,7 +52,7 @@ def test_default_cell(cell):
     assert cell.nq == 6
     assert cell.joint_names[0] == "shoulder_pan_joint"
     assert np.allclose(cell.lower, -np.pi) and np.allclose(cell.upper, np.pi)
-    assert np.array_equal(cell.scan(), DEFAULT_SPEC["scan_configurations"]["north"])
+    assert np.array_equal(cell.scan(), THESIS["scan_configurations"]["north"])
     assert np.array_equal(cell.scan("north"), cell.scan())
     with pytest.raises(BinpickError, match="south"):
         cell.scan("south")
@@ -55,7 +65,7 @@ def test_default_cell(cell):
     assert np.allclose(F[:2, 3], cell.spec.bin.center[:2], atol=0.01)
     assert 0.5 < F[2, 3] - cell.spec.bin.center[2] < 0.65
     names = [go.name for go in cell.mesh_model.geometryObjects]
-    for s in list(cell.spec.tool_parts) + list(cell.spec.obstacles) + cell.spec.bin.shapes():
+    for s in list(cell.spec.tool.parts) + list(cell.spec.obstacles) + cell.spec.bin.shapes():
         assert s.name in names
     assert cell.spec == CellSpec.default()
     assert CellSpec.from_dict(cell.spec.to_dict()) == cell.spec  # to_dict round trip
@@ -159,17 +169,23 @@ def test_scan_configuration_bad_values(tmp_path):
     with pytest.raises(BinpickError, match=r"cell\.scan_configurations\.short"):
         build_cell(_spec(scan_configurations={"short": [0.0, 0.0, 0.0]}), cache_dir=tmp_path)
     with pytest.raises(BinpickError, match=r"cell\.scan_configurations\.nan"):
-        CellSpec.from_dict({"scan_configurations": {"nan": [0, 0, float("nan"), 0, 0, 0]}})
+        CellSpec.from_dict(_spec(scan_configurations={"nan": [0, 0, float("nan"), 0, 0, 0]}))
     with pytest.raises(BinpickError, match=r"cell\.scan_configurations"):
-        CellSpec.from_dict({"scan_configurations": {}})
+        CellSpec.from_dict(_spec(scan_configurations={}))
 
 
 @pytest.mark.parametrize("d, field", [
     ({"robots": {}}, "cell.robots"),
     ({"robot": {"ik": "magic"}}, "cell.robot.ik"),
     ({"robot": {"colour": "red"}}, "cell.robot.colour"),
-    ({"robot": {"max_velocity": 0}}, "cell.robot.max_velocity"),
-    ({"robot": {"max_acceleration": -1}}, "cell.robot.max_acceleration"),
+    ({"robot": {"limits": {"velocity": 0}}}, "cell.robot.limits.velocity"),
+    ({"robot": {"limits": {"acceleration": -1}}}, "cell.robot.limits.acceleration"),
+    ({"robot": {"limits": {"velocity_scaling": 1.5}}}, "cell.robot.limits.velocity_scaling"),
+    ({"robot": {"limits": {"joints": {"elbow_joint": {"velocty": 1}}}}}, "cell.robot.limits.joints.elbow_joint.velocty"),
+    ({"robot": {"group": "arm"}}, "cell.robot.group"),  # an SRDF group without an SRDF
+    ({"obstacles": [{"name": "x", "type": "mesh"}]}, "cell.obstacles[0].file"),
+    ({"obstacles": [{"name": "x", "type": "box", "size": [1, 1, 1], "scale": [2, 2, 2]}]}, "cell.obstacles[0].scale"),
+    ({"obstacles": [{"name": "x", "type": "plane", "link": "tool0"}]}, "cell.obstacles[0].link"),
     ({"robot": {"urdf": 5}}, "cell.robot.urdf"),
     ({"robot": "ur5"}, "cell.robot"),
     ({"acm": {"samples": 10}}, "cell.acm.samples"),
@@ -188,19 +204,20 @@ def test_scan_configuration_bad_values(tmp_path):
     ({"bin": {"enabled": "no"}}, "cell.bin.enabled"),
     ({"acm": {"sample": 500}}, "cell.acm.sample"),
     ({"tool": {"tcp": {"xzy": [0, 0, 0]}}}, "cell.tool.tcp.xzy"),
-    ({"robot": {"max_velocity": "fast"}}, "cell.robot.max_velocity"),
+    ({"robot": {"limits": {"velocity": "fast"}}}, "cell.robot.limits.velocity"),
     ({"obstacles": [{"name": "a", "type": "box", "size": [1, 1, 1], "radius": 2}]}, "cell.obstacles[0].radius"),
 ])
 def test_spec_validation_names_the_field(d, field):
     with pytest.raises(BinpickError) as e:
-        CellSpec.from_dict(d)
+        CellSpec.from_dict(_spec(**d))
     assert str(e.value).startswith(field), str(e.value)
+    assert e.value.field.startswith(field.split("[")[0])  # the path travels as data too
 
 
 def test_duplicate_and_clashing_names(tmp_path):
     box = {"type": "box", "size": [0.1, 0.1, 0.1]}
     with pytest.raises(BinpickError, match="'table'"):
-        CellSpec.from_dict({"tool": {"parts": [{"name": "table", **box}]}})
+        CellSpec.from_dict(_spec(tool={"parts": [{"name": "table", **box}]}))
     with pytest.raises(BinpickError, match="wrist_1_link"):
         build_cell(_spec(obstacles=[{"name": "wrist_1_link", "xyz": [2, 2, 2], **box}]), cache_dir=tmp_path)
 
@@ -208,10 +225,10 @@ def test_duplicate_and_clashing_names(tmp_path):
 def test_content_hash_tracks_spec_and_urdf(tmp_path):
     a = CellSpec.default()
     assert a.content_hash() == CellSpec.default().content_hash()
-    assert CellSpec.from_dict({"bin": {"yaw": 0.1}}).content_hash() != a.content_hash()
+    assert CellSpec.from_dict(_spec(bin={"yaw": 0.1})).content_hash() != a.content_hash()
     urdf = tmp_path / "ur5.urdf"
     shutil.copy(a.resolved_urdf(), urdf)
-    s1 = CellSpec.from_dict({"robot": {"urdf": str(urdf)}})
+    s1 = CellSpec.from_dict(_spec(robot={"urdf": str(urdf)}))
     h1 = s1.content_hash()
     with open(urdf, "a") as f:
         f.write("\n<!-- edited -->\n")
@@ -225,3 +242,69 @@ def test_acm_cache_file_written(tmp_path):
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
     c2 = build_cell(SMALL, cache_dir=tmp_path)  # from the cache
     assert c2.acm == c.acm and c2.hash == c.hash
+
+
+# Today's DEFAULT_SPEC (the Python dict of defaults this schema replaced), frozen as it was: the YAML thesis cell
+# must be the same cell.
+FROZEN_DEFAULT_SPEC = {
+    "name": "sintef_ur5",
+    "robot": {"urdf": None, "srdf": None, "package_dirs": [], "base_frame": "base_link", "tip_frame": "tool0",
+              "ik": "auto", "max_velocity": 3.14159265, "max_acceleration": 3.14159265},
+    "tool": {
+        "parts": [
+            {"name": "camera_housing", "type": "box", "size": [0.12, 0.26, 0.11], "xyz": [0.0, 0.0, 0.06]},
+            {"name": "gripper_arm", "type": "box", "size": [0.03, 0.03, 0.16], "xyz": [0.0, 0.10, 0.195]},
+            {"name": "gripper_foot", "type": "box", "size": [0.03, 0.07, 0.03], "xyz": [0.0, 0.08, 0.29]},
+            {"name": "suction_cup", "type": "cylinder", "radius": 0.012, "length": 0.02, "xyz": [0.0, 0.06, 0.315]},
+        ],
+        "tcp": {"xyz": [0.0, 0.06, 0.325], "rpy": [0.0, 0.0, 0.0]},
+    },
+    "obstacles": [
+        {"name": "pedestal", "type": "cylinder", "radius": 0.11, "length": 0.80, "xyz": [0.0, 0.0, -0.4001]},
+        {"name": "kinect_post", "type": "box", "size": [0.08, 0.08, 1.80], "xyz": [-0.45, 0.55, 0.10]},
+        {"name": "kinect_arm", "type": "box", "size": [0.50, 0.06, 0.06], "xyz": [-0.20, 0.55, 0.97]},
+        {"name": "table", "type": "box", "size": [0.80, 1.20, 0.04], "xyz": [0.65, 0.0, -0.065]},
+    ],
+    "bin": {"enabled": True, "center": [0.55, 0.0, -0.035], "yaw": 0.0, "inner": [0.26, 0.36], "wall_height": 0.10,
+            "wall_thickness": 0.01, "floor_thickness": 0.01},
+    "scan_configurations": {"north": [-0.2, -1.4, 1.077, -1.248, -1.5708, -0.2]},
+    "acm": {"samples": 10000, "seed": 0},
+}
+# Measured with the code before the typed schema (DEFAULT_SPEC): collision answers of the default cell at 2000
+# configurations uniform in the joint limits (numpy seed 2024) and its sampled ACM.
+FROZEN_HITS = (1443, "112061b60a0bb5f7")
+FROZEN_ACM = (32, "57d68fb1faa630b7")
+
+
+def _frozen_in_schema_terms() -> dict:
+    d = copy.deepcopy(FROZEN_DEFAULT_SPEC)
+    r = d["robot"]
+    r["urdf"] = "package://example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf"
+    r["limits"] = {"velocity": r.pop("max_velocity"), "acceleration": r.pop("max_acceleration")}
+    return d
+
+
+def test_yaml_thesis_cell_is_the_frozen_default_spec(cell, checker):
+    import hashlib
+    assert CellSpec.from_dict(_frozen_in_schema_terms()) == CellSpec.default() == cell.spec
+    rng = np.random.default_rng(2024)
+    Q = rng.uniform(cell.lower, cell.upper, (2000, cell.nq))
+    hits = np.array([checker.in_collision(q) for q in Q])
+    assert (int(hits.sum()), hashlib.sha256(hits.tobytes()).hexdigest()[:16]) == FROZEN_HITS
+    assert (len(cell.acm.disabled), hashlib.sha256(cell.acm.to_srdf("x").encode()).hexdigest()[:16]) == FROZEN_ACM
+    # the old single limits, now per joint: every joint at π rad/s and π rad/s²
+    np.testing.assert_array_equal(cell.velocity_limits, np.full(6, 3.14159265))
+    np.testing.assert_array_equal(cell.acceleration_limits, np.full(6, 3.14159265))
+    assert cell.planned == tuple(range(6)) and cell.projection == (0, 1)
+
+
+def test_schema_defaults_inherit_nothing():
+    """A cell that does not start from the thesis cell gets no thesis part: no tool, obstacles or bin."""
+    minimal = {"name": "bare", "robot": {"urdf": THESIS["robot"]["urdf"]},
+               "scan_configurations": {"home": [0, -1.57, 0, -1.57, 0, 0]}}
+    s = CellSpec.from_dict(minimal)
+    assert s.tool.parts == () and s.obstacles == () and not s.bin.enabled and s.scene is None
+    assert s.robot.limits.velocity is None and s.robot.limits.acceleration == 1.0  # URDF velocities, MoveIt's 1.0
+    with pytest.raises(BinpickError, match=r"^cell\.robot: required") as e:
+        CellSpec.from_dict({"name": "x", "scan_configurations": {"a": [0] * 6}})
+    assert e.value.field == "cell.robot"

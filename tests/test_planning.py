@@ -78,8 +78,8 @@ def test_successful_paths_are_collision_free(cell, checker, planner, grasps, rea
         assert np.abs(cell.tcp_pose(Q[-1]) - T).max() < 1e-9  # ends at the grasp
         assert np.all(Q >= cell.lower - 1e-12) and np.all(Q <= cell.upper + 1e-12)
         assert a.path_length == pytest.approx(path_length(Q), rel=1e-12)
-        assert a.execution_time == pytest.approx(execution_time(Q, cell.spec.max_velocity,
-                                                                cell.spec.max_acceleration), rel=1e-12)
+        assert a.execution_time == pytest.approx(execution_time(Q, cell.velocity_limits,
+                                                                cell.acceleration_limits), rel=1e-12)
         assert a.n_branches >= a.n_valid_branches >= 1
         assert a.min_clearance <= min(checker.clearance(q, exact=True) for q in Q) + 1e-9
         n, bad = _dense_mesh_collisions(cell, checker, Q)

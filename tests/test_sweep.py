@@ -145,7 +145,8 @@ def test_group_overrides_select_one_axis_value():
     ("sweep.regions=[]", "sweep.regions"),
     ("sweep.region_overrides.bin.counts=[0,3]", "regions.bin"),
     ("sweep.repetitions=0", "sweep.repetitions"),
-    ("+cell.scan_configurations.north=[0,0,0,0,0,9]", "cell.scan_configurations.north"),
+    ("cell.scan_configurations.north=[0,0,0,0,0,9]", "cell.scan_configurations.north"),  # (no + : the cell is complete)
+    ("cell.bin.yaw=abc", "cell.bin.yaw"),
     ("sweep.region_overrides.bin.counts=5", "regions.bin.counts"),  # was a TypeError traceback
     ("++sweep.region_overrides.bin.orientations.tilt_deg=x", "regions.bin.orientations.tilt_deg"),
     ("++regions.bin.count=[3,3]", "regions.bin.count"),  # a typo no longer falls back to the default grid
@@ -153,7 +154,7 @@ def test_group_overrides_select_one_axis_value():
     ("ray.max_retries=-1", "ray.max_retries"),
     ("ray.num_cpus=0", "ray.num_cpus"),  # was silently "all cores"
     ("++cell.bin.heigth=0.2", "cell.bin.heigth"),
-    ("++cell.robot.max_velocity=fast", "cell.robot.max_velocity"),  # was a ValueError traceback
+    ("cell.robot.limits.velocity=fast", "cell.robot.limits.velocity"),  # was a ValueError traceback
     ("planning.repair_check_mm=-1", "planning.repair_check_mm"),  # was silently "off"
     ("planning.simplify=maybe", "planning.simplify"),
 ])

@@ -1,0 +1,338 @@
+"""The cell section of the config, as typed sections (``binpick_core.typed``): every field documented here.
+
+The thesis cell is ``conf/cell/sintef_ur5.yaml`` (complete, every number cited); these classes hold only
+generic defaults (frames ``base_link``/``tool0``, MoveIt's acceleration fallback, ACM sampling, zero poses).
+A cell YAML that does not start from another with Hydra's ``defaults: [sintef_ur5, _self_]`` inherits nothing
+else. docs/bring-your-own-cell.md renders this module with :func:`binpick_core.typed.reference`.
+
+Frames: every pose of an obstacle, the bin, the scene and the regions is in the robot's *base frame*
+(``robot.base_frame``, z up), as the thesis gives its poses; tool parts and the TCP are in ``robot.tip_frame``;
+a shape with ``link`` set is in that link's frame and moves with it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .typed import fail, option
+
+THESIS_CELL = Path(__file__).resolve().parents[1] / "conf" / "cell" / "sintef_ur5.yaml"
+SHAPE_TYPES = ("box", "cylinder", "sphere", "plane", "mesh")
+_SHAPE_FIELDS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",), "plane": (),
+                 "mesh": ("file",)}
+
+
+def rpy_matrix(rpy) -> np.ndarray:
+    """URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def pose_matrix(xyz=(0, 0, 0), rpy=(0, 0, 0)) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rpy_matrix(rpy)
+    T[:3, 3] = xyz
+    return T
+
+
+@dataclass(frozen=True)
+class PoseSpec:
+    """A pose: translation [m] and URDF roll-pitch-yaw [rad] (R = Rz(yaw)·Ry(pitch)·Rx(roll))."""
+    xyz: tuple[float, ...] = option((0.0, 0.0, 0.0), "translation [m]", length=3)
+    rpy: tuple[float, ...] = option((0.0, 0.0, 0.0), "roll, pitch, yaw [rad]", length=3)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return pose_matrix(self.xyz, self.rpy)
+
+
+@dataclass(frozen=True)
+class ShapeSpec:
+    """One collision shape (obstacle or tool part). Give only the dimensions its ``type`` uses.
+
+    box: ``size`` (x, y, z); cylinder: ``radius``, ``length`` (along local z, centred); sphere: ``radius``;
+    plane: the half-space below the local xy-plane (z ≤ 0; an infinite floor); mesh: ``file`` (STL, OBJ, DAE,
+    anything coal's assimp loader reads; a path or ``package://``) times ``scale``. Meshes collide as surfaces
+    (triangles), as in MoveIt/FCL: a robot link entirely inside a closed mesh does not touch it."""
+    name: str = option(doc="unique name (also the label in the cell figure)")
+    type: str = option(doc="box, cylinder, sphere, plane or mesh", choices=SHAPE_TYPES)
+    size: tuple[float, ...] | None = option(None, "box: edge lengths x, y, z [m]", length=3, above=0)
+    radius: float | None = option(None, "cylinder, sphere: radius [m]", above=0)
+    length: float | None = option(None, "cylinder: length along its local z [m]", above=0)
+    file: str | None = option(None, "mesh: file path or package:// URI")
+    scale: tuple[float, ...] = option((1.0, 1.0, 1.0), "mesh: scale per axis", length=3, above=0)
+    xyz: tuple[float, ...] = option((0.0, 0.0, 0.0), "position of the shape's centre/origin [m]", length=3)
+    rpy: tuple[float, ...] = option((0.0, 0.0, 0.0), "orientation, roll-pitch-yaw [rad]", length=3)
+    link: str | None = option(None, "robot link/frame it is fixed to (null: the world for obstacles, "
+                                    "robot.tip_frame for tool parts)")
+
+    def validate(self, path: str) -> None:
+        used = _SHAPE_FIELDS[self.type]
+        for f in ("size", "radius", "length", "file"):
+            value = getattr(self, f)
+            if f in used and value is None:
+                fail(f"{path}.{f}", f"a {self.type} needs {f}")
+            if f not in used and value is not None:
+                fail(f"{path}.{f}", f"a {self.type} has no {f}; it uses {', '.join(used) or 'only its pose'}")
+        if self.type != "mesh" and self.scale != (1.0, 1.0, 1.0):
+            fail(f"{path}.scale", "only meshes are scaled")
+
+    @property
+    def pose(self) -> np.ndarray:
+        return pose_matrix(self.xyz, self.rpy)
+
+    @property
+    def dims(self) -> tuple:
+        return {"box": lambda: self.size, "cylinder": lambda: (self.radius, self.length),
+                "sphere": lambda: (self.radius,)}.get(self.type, lambda: ())()
+
+
+@dataclass(frozen=True)
+class ToolSpec:
+    """The tool: collision parts fixed to the tip frame (unless they name a ``link``) and the TCP."""
+    parts: tuple[ShapeSpec, ...] = option((), "collision shapes of the tool")
+    tcp: PoseSpec = option(PoseSpec(), "tool centre point in robot.tip_frame (grasp poses are TCP poses)")
+
+
+@dataclass(frozen=True)
+class JointLimitSpec:
+    """Overrides for one joint (null: the URDF's value; acceleration: ``robot.limits.acceleration``)."""
+    lower: float | None = option(None, "lower position limit [rad or m]")
+    upper: float | None = option(None, "upper position limit [rad or m]")
+    velocity: float | None = option(None, "maximum velocity [rad/s or m/s]", above=0)
+    acceleration: float | None = option(None, "maximum acceleration [rad/s² or m/s²]", above=0)
+
+
+@dataclass(frozen=True)
+class LimitsSpec:
+    """Joint limits as MoveIt's joint_limits.yaml gives them: position and velocity from the URDF, acceleration
+    from here (the URDF has none), each overridable per joint, then scaled by the two scaling factors."""
+    velocity: float | None = option(None, "maximum velocity of every joint [rad/s] (null: the URDF's per joint)",
+                                    above=0)
+    acceleration: float = option(1.0, "maximum acceleration of every joint [rad/s²]; 1.0 is MoveIt's value for "
+                                      "joints whose joint_limits.yaml gives none", above=0)
+    velocity_scaling: float = option(1.0, "MoveIt's max_velocity_scaling_factor (0, 1]", above=0)
+    acceleration_scaling: float = option(1.0, "MoveIt's max_acceleration_scaling_factor (0, 1]", above=0)
+    joints: dict[str, JointLimitSpec] = option(factory=dict, doc="per-joint overrides, by URDF joint name")
+
+    def validate(self, path: str) -> None:
+        for f in ("velocity_scaling", "acceleration_scaling"):
+            if getattr(self, f) > 1:
+                fail(f"{path}.{f}", f"must be in (0, 1], got {getattr(self, f)}")
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """The robot: its description files, frames, planning group, IK method and limits.
+
+    Planning group: ``group`` (an SRDF group), or ``joints`` (URDF joint names), or ``chain`` (base and tip
+    link: the joints between them); none: every joint. Only those joints are planned, IK'd and counted in the
+    path length; every other joint is locked at its value in ``locked`` or else in the SRDF ``locked_state``."""
+    urdf: str = option(doc="URDF file: a path or package://<package>/<path> (found in package_dirs and "
+                           "example-robot-data)")
+    srdf: str | None = option(None, "SRDF file: groups, group states, disable_collisions (used in the ACM)")
+    package_dirs: tuple[str, ...] = option((), "extra folders holding the packages that package:// URIs name")
+    base_frame: str = option("base_link", "frame every pose of the cell is given in")
+    tip_frame: str = option("tool0", "frame the tool is fixed to (the IK's tip)")
+    ik: str = option("auto", "auto: analytic for UR arms whose FK matches ur-analytic-ik, numeric otherwise",
+                     choices=("auto", "analytic", "numeric"))
+    ik_seeds: int = option(32, "numeric IK: random restarts per pose (plus the start configuration)", minimum=1)
+    group: str | None = option(None, "planning group: an SRDF <group> name (needs srdf)")
+    joints: tuple[str, ...] | None = option(None, "planning group: URDF joint names")
+    chain: tuple[str, ...] | None = option(None, "planning group: [base link, tip link]", length=2)
+    locked: dict[str, float] = option(factory=dict, doc="values of joints outside the group")
+    locked_state: str | None = option(None, "SRDF <group_state> giving the values of joints outside the group")
+    projection: tuple[str, ...] | None = option(None, "joints KPIECE/SBL project on (null: the group's first two)")
+    limits: LimitsSpec = option(LimitsSpec(), "velocity/acceleration (and position) limits")
+
+    def validate(self, path: str) -> None:
+        given = [f for f in ("group", "joints", "chain") if getattr(self, f) is not None]
+        if len(given) > 1:
+            fail(f"{path}.{given[1]}", f"give one of group, joints, chain (also given: {given[0]})")
+        if self.group is not None and self.srdf is None:
+            fail(f"{path}.group", "an SRDF group needs robot.srdf")
+        if self.locked_state is not None and self.srdf is None:
+            fail(f"{path}.locked_state", "an SRDF group state needs robot.srdf")
+
+
+@dataclass(frozen=True)
+class BinSpec:
+    """The bin: floor and four walls (boxes) around an inner bottom. The defaults are the thesis bin (seed
+    Fig 7.25), the bin the detector and ranking use when none is given; a cell has a bin only with a ``bin:``
+    section (``enabled: false`` keeps its numbers but removes it from the scene)."""
+    enabled: bool = option(True, "part of the collision scene")
+    center: tuple[float, ...] = option((0.55, 0.0, -0.035), "centre of the inner bottom, base frame [m]", length=3)
+    yaw: float = option(0.0, "rotation about base z [rad]; bin x = short side, bin y = long side")
+    inner: tuple[float, ...] = option((0.26, 0.36), "inner bottom, short × long side [m]", length=2, above=0)
+    wall_height: float = option(0.10, "wall height above the inner bottom [m]", above=0)
+    wall_thickness: float = option(0.01, "[m]", above=0)
+    floor_thickness: float = option(0.01, "[m]", above=0)
+
+    @staticmethod
+    def from_dict(d: dict | None, where: str = "bin") -> "BinSpec":
+        from .typed import from_dict
+        return from_dict(BinSpec, d, where)
+
+    def to_dict(self) -> dict:
+        from .typed import to_dict
+        return to_dict(self)
+
+    @property
+    def pose(self) -> np.ndarray:
+        """Bin frame in the base frame: origin at the inner-bottom centre, x along the short side."""
+        return pose_matrix(self.center, (0.0, 0.0, self.yaw))
+
+    def corners(self) -> np.ndarray:
+        """Inner-bottom corners (4×3) in the base frame, counter-clockwise from (-w/2, -l/2)."""
+        w, l = self.inner
+        local = np.array([[-w / 2, -l / 2, 0, 1], [w / 2, -l / 2, 0, 1], [w / 2, l / 2, 0, 1], [-w / 2, l / 2, 0, 1]])
+        return (self.pose @ local.T).T[:, :3]
+
+    def shapes(self) -> list[ShapeSpec]:
+        """Floor and four walls as boxes in the base frame."""
+        w, l = self.inner
+        t, h, f = self.wall_thickness, self.wall_height, self.floor_thickness
+        parts = [("bin_floor", (w + 2 * t, l + 2 * t, f), (0, 0, -f / 2)),
+                 ("bin_wall_xm", (t, l + 2 * t, h), (-(w + t) / 2, 0, h / 2)),
+                 ("bin_wall_xp", (t, l + 2 * t, h), ((w + t) / 2, 0, h / 2)),
+                 ("bin_wall_ym", (w, t, h), (0, -(l + t) / 2, h / 2)),
+                 ("bin_wall_yp", (w, t, h), (0, (l + t) / 2, h / 2))]
+        P = self.pose
+        out = []
+        for name, size, xyz in parts:
+            c = P @ np.array([*xyz, 1.0])
+            out.append(ShapeSpec(name, "box", size=tuple(float(s) for s in size), xyz=tuple(float(v) for v in c[:3]),
+                                 rpy=(0.0, 0.0, float(self.yaw))))
+        return out
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """A MoveIt ``.scene`` file (what "Export scene" writes: boxes, cylinders, spheres, planes, meshes), imported
+    as world obstacles named ``<scene object>`` (``<object>_<k>`` for its k-th shape when it has several)."""
+    file: str = option(doc="the .scene file (path or package://)")
+    pose: PoseSpec = option(PoseSpec(), "the scene's frame in the base frame")
+
+
+@dataclass(frozen=True)
+class AcmSpec:
+    """Sampling of the allowed-collision matrix (as MoveIt's setup assistant does)."""
+    samples: int = option(10000, "random configurations", minimum=100)
+    seed: int = option(0, "their seed", minimum=0)
+
+
+@dataclass(frozen=True)
+class CellSpec:
+    """The whole cell: ``cell:`` in the config."""
+    name: str = option(doc="the cell's name (in figures, reports, the ACM file)")
+    robot: RobotSpec = option(doc="the robot")
+    scan_configurations: dict[str, tuple[float, ...] | str] = option(
+        doc="named start configurations: values of the group's joints, or an SRDF group_state name; the first "
+            "is the default start")
+    tool: ToolSpec = option(ToolSpec(), "tool parts and TCP")
+    obstacles: tuple[ShapeSpec, ...] = option((), "static obstacles (world) or parts fixed to robot links")
+    scene: SceneSpec | None = option(None, "a MoveIt .scene file imported as more obstacles")
+    bin: BinSpec = option(BinSpec(enabled=False), "the bin (no bin: section, no bin)")
+    acm: AcmSpec = option(AcmSpec(), "allowed-collision matrix sampling")
+
+    def validate(self, path: str) -> None:
+        if not self.scan_configurations:
+            fail(f"{path}.scan_configurations", "give at least one named joint configuration")
+        names = [s.name for s in self.tool.parts + self.obstacles]
+        dup = next((n for n in names if names.count(n) > 1), None)
+        if dup is not None:
+            fail(path, f"shape name {dup!r} is used twice; tool parts and obstacles need unique names")
+        for i, s in enumerate(self.obstacles):
+            if s.type == "plane" and s.link is not None:
+                fail(f"{path}.obstacles[{i}].link", "a plane (infinite half-space) can only be fixed in the world")
+        for i, s in enumerate(self.tool.parts):
+            if s.type == "plane":
+                fail(f"{path}.tool.parts[{i}].type", "a tool part cannot be an infinite plane")
+
+    # ---- reading -------------------------------------------------------------------------------------------
+    @staticmethod
+    def from_dict(d) -> "CellSpec":
+        from .typed import from_dict
+        return from_dict(CellSpec, d, "cell")
+
+    @staticmethod
+    def from_yaml(path) -> "CellSpec":
+        """A self-contained cell YAML (one with a Hydra ``defaults:`` list is composed by ``sweep.config``)."""
+        import yaml  # PyYAML comes with hydra-core / omegaconf
+        try:
+            with open(path) as f:
+                d = yaml.safe_load(f)
+        except OSError as e:
+            fail("cell", f"cannot read {str(path)!r}: {e.strerror}")
+        if isinstance(d, dict) and "defaults" in d:
+            fail("cell.defaults", f"{path} composes other cells; load it through Hydra (sweep.config.compose)")
+        return CellSpec.from_dict(d)
+
+    @staticmethod
+    def default() -> "CellSpec":
+        """The thesis cell, ``conf/cell/sintef_ur5.yaml``."""
+        return CellSpec.from_yaml(THESIS_CELL)
+
+    def to_dict(self) -> dict:
+        from .typed import to_dict
+        return to_dict(self)
+
+    # ---- files ---------------------------------------------------------------------------------------------
+    def resolved_urdf(self) -> str:
+        from .geometry_io import resolve
+        return resolve(self.robot.urdf, self.robot.package_dirs, "cell.robot.urdf")
+
+    @property
+    def srdf(self) -> str | None:
+        """The SRDF's path (resolved), or None."""
+        from .geometry_io import resolve
+        return None if self.robot.srdf is None else resolve(self.robot.srdf, self.robot.package_dirs,
+                                                            "cell.robot.srdf")
+
+    def files(self) -> dict:
+        """Every file the cell is made of, by role: URDF (and its meshes), SRDF, mesh shapes, scene."""
+        from .geometry_io import resolve, urdf_mesh_files
+        pk = self.robot.package_dirs
+        out = {"robot.urdf": self.resolved_urdf()}
+        if self.robot.srdf is not None:
+            out["robot.srdf"] = self.srdf
+        for i, m in enumerate(urdf_mesh_files(out["robot.urdf"], pk)):
+            out[f"robot.urdf.meshes[{i}]"] = m
+        for where, shapes in (("tool.parts", self.tool.parts), ("obstacles", self.obstacles)):
+            for i, s in enumerate(shapes):
+                if s.type == "mesh":
+                    out[f"{where}[{i}].file"] = resolve(s.file, pk, f"cell.{where}[{i}].file")
+        if self.scene is not None:
+            out["scene.file"] = resolve(self.scene.file, pk, "cell.scene.file")
+        return out
+
+    def file_hashes(self) -> dict:
+        from .geometry_io import file_sha256
+        return {role: {"path": p, "sha256": file_sha256(p)} for role, p in self.files().items()}
+
+    def content_hash(self) -> str:
+        """Stable hash of the description *and* every file's content (16 hex digits); independent of where
+        the files are installed."""
+        import hashlib
+        import json
+        h = hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode())
+        for role, f in sorted(self.file_hashes().items()):
+            h.update(f"{role}={f['sha256']}".encode())
+        return h.hexdigest()[:16]
+
+    def resolved(self) -> dict:
+        """The whole cell as data with its files' paths and hashes: what config.json and the map record."""
+        return {"spec": self.to_dict(), "files": self.file_hashes(), "hash": self.content_hash()}
+
+    # short names the collision code reads
+    tool_parts = property(lambda self: self.tool.parts)
+    acm_samples = property(lambda self: self.acm.samples)
+    acm_seed = property(lambda self: self.acm.seed)
+
+

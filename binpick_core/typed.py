@@ -1,0 +1,196 @@
+"""Typed config sections: frozen dataclasses whose fields carry their documentation, read by ONE rule.
+
+A section is a ``@dataclass(frozen=True)``; each field is declared with :func:`option`, which holds the default,
+a one-line description and the checks (``above``/``minimum``, ``length``, ``choices``). :func:`from_dict`
+turns a plain mapping (YAML, Hydra's resolved config) into the dataclass, field by field, by the type
+annotation:
+
+- ``float``: any real number but a boolean, finite, within the bounds (``checked_number``); ``int`` likewise and
+  integral; ``bool`` only true/false (YAML's ``yes`` is a boolean too, and refused where a number is meant);
+- ``str``; ``X | None`` (null allowed); ``tuple[float, ...]`` (a list, ``length`` numbers when given);
+- a nested section, a ``tuple[Section, ...]`` (list of mappings), a ``dict[str, X]``;
+- ``A | B``: the first member that accepts the value.
+
+Unknown keys are refused (a typo must not silently keep the default), required fields (no default) must be
+given. Every error is one :class:`BinpickError` whose message starts with the dotted field path, which it also
+carries as ``error.field``. After a section is built its ``validate(path)`` runs, if it has one, for checks that
+involve several fields. :func:`reference` renders the documentation of a section tree as Markdown, so the
+docs are generated from the schema, not copied.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import MISSING
+
+from . import BinpickError, checked_number
+
+_NONE = type(None)
+
+
+def fail(path: str, message: str):
+    """Raise the one error type, its message starting with the field path, the path kept as ``.field``."""
+    e = BinpickError(f"{path}: {message}")
+    e.field = path
+    raise e
+
+
+def option(default=MISSING, doc: str = "", *, factory=MISSING, above=None, minimum=None, length=None,
+           choices=None):
+    """A documented field. ``default`` (or ``factory`` for mutable ones) absent: the field is required."""
+    meta = {"doc": doc, "above": above, "minimum": minimum, "length": length, "choices": choices}
+    if factory is not MISSING:
+        return dataclasses.field(default_factory=factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _hints(cls):
+    return typing.get_type_hints(cls)
+
+
+def _is_union(tp) -> bool:
+    return typing.get_origin(tp) in (typing.Union, types.UnionType)
+
+
+def _convert(tp, value, path: str, meta: dict):
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if _is_union(tp):
+        if value is None:
+            if _NONE in args:
+                return None
+            fail(path, "must be given (null is not allowed here)")
+        errors = []
+        for member in (a for a in args if a is not _NONE):
+            try:
+                return _convert(member, value, path, meta)
+            except BinpickError as e:
+                errors.append(e)
+        raise errors[0]
+    if tp is typing.Any:
+        return value
+    if dataclasses.is_dataclass(tp):
+        return from_dict(tp, value, path)
+    if tp is bool:
+        if not isinstance(value, bool):
+            fail(path, f"must be true or false, got {value!r}")
+        return value
+    if tp is float or tp is int:
+        try:
+            return checked_number(value, path, integer=tp is int, minimum=meta.get("minimum"), above=meta.get("above"))
+        except BinpickError as e:  # (the one rule for numbers, with the path as data)
+            e.field = path
+            raise
+    if tp is str:
+        if not isinstance(value, str) or not value:
+            fail(path, f"expected a non-empty string, got {value!r}")
+        if meta.get("choices") and value not in meta["choices"]:
+            fail(path, f"{value!r} is not one of {', '.join(meta['choices'])}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            fail(path, f"expected a list, got {value!r}")
+        n = meta.get("length")
+        if n is not None and len(value) != n:
+            fail(path, f"expected {n} values, got {len(value)} ({list(value)!r})")
+        item = args[0]
+        inner = {k: v for k, v in meta.items() if k in ("above", "minimum")}
+        return tuple(_convert(item, v, f"{path}[{i}]", inner) for i, v in enumerate(value))
+    if origin is dict:
+        if not isinstance(value, dict):
+            fail(path, f"expected a mapping, got {value!r}")
+        inner = {k: v for k, v in meta.items() if k in ("above", "minimum", "length")}
+        return {str(k): _convert(args[1], v, f"{path}.{k}", inner) for k, v in value.items()}
+    raise TypeError(f"typed: unsupported annotation {tp!r} at {path}")  # a schema bug, not bad input
+
+
+def from_dict(cls, d, path: str):
+    """Build section ``cls`` from mapping ``d`` (see the module doc); ``path`` names it in errors."""
+    if d is None:
+        d = {}
+    if not isinstance(d, dict):
+        fail(path, f"expected a mapping, got {d!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - set(fields), key=str)
+    if unknown:
+        fail(f"{path}.{unknown[0]}", f"unknown field; known fields are {sorted(fields)}")
+    hints, kwargs = _hints(cls), {}
+    for name, f in fields.items():
+        where = f"{path}.{name}"
+        if name not in d:
+            if f.default is MISSING and f.default_factory is MISSING:
+                fail(where, "required field is missing")
+            continue
+        kwargs[name] = _convert(hints[name], d[name], where, dict(f.metadata))
+    obj = cls(**kwargs)
+    check = getattr(obj, "validate", None)
+    if check is not None:
+        check(path)
+    return obj
+
+
+def to_dict(obj):
+    """The plain (YAML/JSON-able) form of a section tree: tuples become lists."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
+    return obj
+
+
+def _type_name(tp) -> str:
+    if _is_union(tp):
+        return " | ".join("null" if a is _NONE else _type_name(a) for a in typing.get_args(tp))
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if dataclasses.is_dataclass(tp):
+        return tp.__name__
+    if origin is tuple:
+        return f"list of {_type_name(args[0])}"
+    if origin is dict:
+        return f"map of name → {_type_name(args[1])}"
+    return {float: "number", int: "integer", bool: "bool", str: "string"}.get(tp, str(tp))
+
+
+def _default_text(f) -> str:
+    if f.default is MISSING and f.default_factory is MISSING:
+        return "**required**"
+    value = f.default if f.default is not MISSING else f.default_factory()
+    return f"`{'null' if value is None else to_dict(value)}`"
+
+
+def reference(cls, path: str) -> str:
+    """Markdown reference of section ``cls`` and every section it contains (one table per section)."""
+    out, seen, todo = [], set(), [(cls, path)]
+    while todo:
+        c, p = todo.pop(0)
+        if c in seen:
+            continue
+        seen.add(c)
+        doc = (c.__doc__ or "").strip().split("\n\n")[0].replace("\n", " ")
+        out += [f"### `{p}` ({c.__name__})", "", doc, "", "| field | type | default | meaning |", "|---|---|---|---|"]
+        hints = _hints(c)
+        for f in dataclasses.fields(c):
+            tp = hints[f.name]
+            checks = ", ".join(f"{k} {v}" for k, v in (("> ", f.metadata.get("above")), ("≥ ", f.metadata.get("minimum")))
+                               if v is not None)
+            extra = f" ({checks.replace('  ', ' ')})" if checks else ""
+            if f.metadata.get("choices"):
+                extra += f" (one of {', '.join(f.metadata['choices'])})"
+            out.append(f"| `{f.name}` | {_type_name(tp)}{extra} | {_default_text(f)} | {f.metadata.get('doc', '')} |")
+            for sub in _sections(tp):
+                todo.append((sub, f"{p}.{f.name}" + ("[]" if typing.get_origin(tp) is tuple else "")
+                             + (".<name>" if typing.get_origin(tp) is dict else "")))
+        out.append("")
+    return "\n".join(out)
+
+
+def _sections(tp):
+    if dataclasses.is_dataclass(tp):
+        return [tp]
+    return [s for a in typing.get_args(tp) for s in _sections(a)]
+
+
+__all__ = ["fail", "option", "from_dict", "to_dict", "reference"]
