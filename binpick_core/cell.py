@@ -372,3 +372,22 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
             raise BinpickError(f"cell.scan_configurations.{name}: configuration is in collision ({a} with {b}); "
                                f"choose other joint values")
     return dataclasses.replace(cell, scan_configurations=scans)
+
+
+def joint_table(spec: CellSpec) -> list[dict]:
+    """Per joint of the URDF, in q order (a list: JSON objects lose their order): planned or locked, position
+    limits (locked: lower = upper = its value), scaled velocity and acceleration limits, from the kinematic
+    model alone (no meshes, no ACM): what the map records of the robot."""
+    import pinocchio as pin
+    try:
+        model = pin.buildModelFromUrdf(spec.resolved_urdf())
+    except Exception as e:
+        fail("cell.robot.urdf", f"cannot load {spec.resolved_urdf()!r}: {str(e).strip().splitlines()[0] if str(e) else e}")
+    planned, locked_q, _ = _planning_group(spec, model)
+    lower, upper, vel, acc = _limits(spec, model, planned, locked_q)
+    out = []
+    for j in range(1, model.njoints):
+        i = model.joints[j].idx_q
+        out.append({"name": model.names[j], "planned": i in planned, "lower": float(lower[i]),
+                    "upper": float(upper[i]), "velocity": float(vel[i]), "acceleration": float(acc[i])})
+    return out

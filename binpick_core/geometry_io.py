@@ -18,6 +18,8 @@ import numpy as np
 
 from .typed import fail
 
+PROJECT_ROOT = str(Path(__file__).resolve().parents[1])
+
 
 def robot_data_share() -> str | None:
     """The ``share`` folder of the example-robot-data wheel (package root for ``package://`` URIs), or None."""
@@ -48,6 +50,10 @@ def resolve(path: str, package_dirs, where: str) -> str:
         fail(where, f"file {path!r} is not in any package folder {roots}; add its folder to robot.package_dirs "
                     f"(or `pip install example-robot-data`)")
     if not os.path.isfile(path):
+        # relative paths: from the working directory, else from the project root (conf/cell/meshes/...)
+        alt = os.path.join(PROJECT_ROOT, path)
+        if not os.path.isabs(path) and os.path.isfile(alt):
+            return alt
         fail(where, f"file {path!r} does not exist")
     return path
 

@@ -280,17 +280,28 @@ def lower_hull(x, y) -> np.ndarray:
     return np.array(hull)
 
 
-def min_execution_time(L, nq: int = 6, vmax: float = math.pi, amax: float = math.pi) -> np.ndarray:
+def min_execution_time(L, nq: int = 6, vmax=math.pi, amax=math.pi) -> np.ndarray:
     """The fastest possible execution of a path of joint-space length L under our parameterization
-    (``binpick_core.metrics``): a single straight segment whose largest joint displacement is as small as it can
-    be, L/√nq, run rest-to-rest with the per-joint trapezoid. The per-segment time is concave in the displacement
-    with f(0) = 0, so splitting a path into segments can only add time: t(path) ≥ f(L/√nq)."""
-    d = np.asarray(L, float) / math.sqrt(nq)
-    return np.where(d >= vmax * vmax / amax, d / vmax + vmax / amax, 2.0 * np.sqrt(np.maximum(d, 0) / amax))
+    (``binpick_core.metrics``), with per-joint limits ``vmax``/``amax`` (arrays over the planned joints, or one
+    value for ``nq`` joints). A straight segment in direction u (unit) runs at path speed ≤ min_j vmax_j/|u_j|
+    ≤ ‖vmax‖ and path acceleration ≤ ‖amax‖, so it takes at least the rest-to-rest trapezoid time f(L) with
+    V = ‖vmax‖, A = ‖amax‖; f is concave with f(0) = 0, so splitting a path into segments only adds time.
+    (Equal limits v, a: V = v√nq, A = a√nq, the bound of a path whose joints all move L/√nq.)"""
+    V = float(np.linalg.norm(vmax)) if np.ndim(vmax) else vmax * math.sqrt(nq)
+    A = float(np.linalg.norm(amax)) if np.ndim(amax) else amax * math.sqrt(nq)
+    L = np.asarray(L, float)
+    return np.where(L >= V * V / A, L / V + V / A, 2.0 * np.sqrt(np.maximum(L, 0) / A))
 
 
 def _robot_limits(m):
-    rob = (map_config(m).get("cell") or {}).get("robot") or {}
+    """The planned joints' velocity and acceleration limits from the map's resolved cell (``_cell.joints``);
+    maps from before per-joint limits: their single ``max_velocity``/``max_acceleration``, else 180 °/s, 180 °/s²."""
+    cfg = map_config(m)
+    joints = (cfg.get("_cell") or {}).get("joints")
+    if joints:
+        planned = [j for j in joints if j["planned"]]
+        return np.array([j["velocity"] for j in planned]), np.array([j["acceleration"] for j in planned])
+    rob = (cfg.get("cell") or {}).get("robot") or {}
     return float(rob.get("max_velocity", math.pi)), float(rob.get("max_acceleration", math.pi))
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from importlib import metadata
 
 from binpick_core import BinpickError, check_keys, checked_number
-from binpick_core.cell import CellSpec
+from binpick_core.cell import CellSpec, joint_table
 from binpick_core.grasps import make_grasp_set
 from binpick_core.planning import PlanSettings, check_objective, check_planner
 
@@ -121,7 +121,7 @@ class SweepSpec:
                 field, msg = str(e).split(": ", 1)
                 _fail(f"regions.{name}{field.removeprefix('region')}", msg + where)
         # the resolved cell, with its files' paths and hashes: config.json and the map's metadata record it
-        spec.raw["_cell"] = cell_spec.resolved()
+        spec.raw["_cell"] = {**cell_spec.resolved(), "joints": joint_table(cell_spec)}
         spec.raw["_sweep_id"] = spec.sweep_id
         return spec
 

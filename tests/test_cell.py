@@ -308,3 +308,145 @@ def test_schema_defaults_inherit_nothing():
     with pytest.raises(BinpickError, match=r"^cell\.robot: required") as e:
         CellSpec.from_dict({"name": "x", "scan_configurations": {"a": [0] * 6}})
     assert e.value.field == "cell.robot"
+
+
+# ---- geometry: meshes and MoveIt scenes ---------------------------------------------------------------------------
+def _unit_box_stl(path):
+    from binpick_core.geometry_io import box_mesh, write_stl
+    write_stl(str(path), *box_mesh([1.0, 1.0, 1.0]))
+    return str(path)
+
+
+def _probe_configurations(cell, n_uniform=600, n_near=600, seed=5):
+    """Uniform in the limits plus dives from the scan configuration (many touch the table and the tool)."""
+    rng = np.random.default_rng(seed)
+    near = np.clip(cell.scan() + rng.normal(0, 0.6, (n_near, cell.nq)), cell.lower, cell.upper)
+    return np.vstack([rng.uniform(cell.lower, cell.upper, (n_uniform, cell.nq)), near])
+
+
+def test_mesh_box_obstacle_and_tool_part_equal_the_primitive_boxes(cell, checker, tmp_path):
+    """The table (obstacle) and the camera housing (tool part) as a scaled unit-box STL mesh give the same
+    collision answers as the primitive boxes on 1200 configurations."""
+    from binpick_core.collision import CollisionChecker
+    unit = _unit_box_stl(tmp_path / "unit_box.stl")
+    d = copy.deepcopy(THESIS)
+    for part in d["tool"]["parts"] + d["obstacles"]:
+        if part["name"] in ("table", "camera_housing"):
+            part.update(type="mesh", file=unit, scale=part.pop("size"))
+    meshed = build_cell(d, cache_dir=tmp_path)
+    assert meshed.acm == cell.acm
+    mesh_checker = CollisionChecker(meshed)
+    Q = _probe_configurations(cell)
+    a = np.array([checker.in_collision(q) for q in Q])
+    b = np.array([mesh_checker.in_collision(q) for q in Q])
+    np.testing.assert_array_equal(a, b)
+    touched = [q for q in Q[:300] if any({"table", "camera_housing"} & set(p) for p in checker.colliding_pairs(q))]
+    assert len(touched) > 20  # the comparison covers contacts with both parts, not only free space
+    assert {"robot.urdf", "tool.parts[0].file", "obstacles[3].file"} <= set(meshed.spec.files())
+
+
+def test_missing_and_unreadable_mesh_files_are_one_line(tmp_path):
+    for name, content in (("nowhere.stl", None), ("garbage.stl", "not a mesh at all")):
+        path = tmp_path / name
+        if content is not None:
+            path.write_text(content)
+        d = _spec(obstacles=[{"name": "thing", "type": "mesh", "file": str(path)}])
+        with pytest.raises(BinpickError) as e:
+            build_cell(d, cache_dir=tmp_path)
+        msg = str(e.value)
+        assert msg.startswith("cell.obstacles[0].file") and name in msg and "\n" not in msg, msg
+
+
+SCENE = """binpick test scene
+* table
+0 0 0
+0 0 0 1
+1
+box
+0.8 1.2 0.04
+0.65 0 -0.065
+0 0 0 1
+0 0 0 0
+0
+* fixture
+{fx} {fy} {fz}
+0 0 0.3826834 0.9238795
+1
+mesh
+8 12
+{vertices}
+{triangles}
+0 0 0
+0 0 0 1
+0.5 0.5 0.5 1
+0
+.
+"""
+
+
+def _scene_text(centre, size=0.1):
+    from binpick_core.geometry_io import box_mesh
+    V, T = box_mesh([size] * 3)
+    return SCENE.format(fx=centre[0], fy=centre[1], fz=centre[2],
+                        vertices="\n".join(" ".join(f"{x:.9g}" for x in v) for v in V),
+                        triangles="\n".join(" ".join(str(i) for i in t) for t in T))
+
+
+def test_moveit_scene_with_a_box_and_a_mesh(cell, checker, tmp_path):
+    """A .scene (new format) with the table as a box and a mesh cube: the table from the scene collides like the
+    YAML's table, and the cube collides with the tool where the TCP of a chosen configuration is."""
+    from binpick_core.collision import CollisionChecker
+    from binpick_core.geometry_io import parse_scene
+    rng = np.random.default_rng(11)
+    q_probe = next(q for q in (np.clip(cell.scan() + rng.normal(0, 0.3, 6), cell.lower, cell.upper) for _ in range(500))
+                   if not checker.in_collision(q) and np.linalg.norm(cell.tcp_pose(q)[:3, 3] - cell.tcp_pose(cell.scan())[:3, 3]) > 0.25)
+    tcp = cell.tcp_pose(q_probe)[:3, 3]
+    path = tmp_path / "cell.scene"
+    path.write_text(_scene_text(tcp))
+    shapes = parse_scene(path.read_text(), "test")
+    assert [s["name"] for s in shapes] == ["table", "fixture"] and shapes[1]["type"] == "mesh"
+    d = copy.deepcopy(THESIS)
+    d["obstacles"] = [o for o in d["obstacles"] if o["name"] != "table"]
+    d["scene"] = {"file": str(path)}
+    c = build_cell(d, cache_dir=tmp_path)
+    ch = CollisionChecker(c)
+    assert any("fixture" in p for p in ch.colliding_pairs(q_probe))  # the mesh is where the scene put it
+    assert not ch.colliding_pairs(c.scan())
+    # away from the cube, the scene's table answers as the YAML's table
+    Q = [q for q in _probe_configurations(cell, 400, 400, seed=8)
+         if np.linalg.norm(cell.tcp_pose(q)[:3, 3] - tcp) > 0.6]
+    assert len(Q) > 300
+    np.testing.assert_array_equal([checker.in_collision(q) for q in Q], [ch.in_collision(q) for q in Q])
+    assert "scene.file" in c.spec.files()
+
+
+def test_scene_old_format_plane_and_errors(tmp_path):
+    from binpick_core.geometry_io import parse_scene
+    old = "old\n* ball\n1\nsphere\n0.2\n1 2 3\n0 0 0 1\n0 0 0 0\n* floor\n1\nplane\n0 0 1 0.5\n0 0 0\n0 0 0 1\n0 0 0 0\n.\n"
+    s = parse_scene(old, "t")
+    assert s[0]["type"] == "sphere" and s[0]["dims"] == (0.2,)
+    np.testing.assert_allclose(s[0]["pose"][:3, 3], [1, 2, 3])
+    np.testing.assert_allclose(s[1]["pose"][:3, 3], [0, 0, -0.5])  # z + 0.5 ≤ 0: the floor's top at z = -0.5
+    for bad, what in (("x\n* a\n1\ncone\n1 1\n0 0 0\n0 0 0 1\n0 0 0 0\n.\n", "cone"),
+                      ("x\n* a\n1\nbox\n1 1\n", "ends early"), ("just text\n", "not a MoveIt .scene")):
+        with pytest.raises(BinpickError, match=what):
+            parse_scene(bad, "cell.scene.file")
+    with pytest.raises(BinpickError, match=r"^cell\.scene\.file: .*no_such\.scene"):
+        build_cell(_spec(scene={"file": str(tmp_path / "no_such.scene")}), cache_dir=tmp_path)
+
+
+def test_shape_fixed_to_a_robot_link_moves_with_it(tmp_path):
+    """An obstacle with ``link`` is part of the robot: it follows the link and is never 'environment'."""
+    d = _spec(obstacles=THESIS["obstacles"] + [{"name": "cable_box", "type": "box", "size": [0.05, 0.05, 0.05],
+                                                "link": "forearm_link", "xyz": [0.0, 0.0, 0.2]}])
+    c = build_cell(d, cache_dir=tmp_path)
+    i = c.geom_links.index("cable_box")
+    assert i not in c.environment and i not in c.static_geoms and "cable_box" in c.attached
+    import pinocchio as pin
+    data, gd = c.model.createData(), pin.GeometryData(c.mesh_model)
+    q = c.scan()
+    pin.updateGeometryPlacements(c.model, data, c.mesh_model, gd, q)
+    fid = c.model.getFrameId("forearm_link")
+    pin.framesForwardKinematics(c.model, data, q)
+    expect = data.oMf[fid].act(np.array([0.0, 0.0, 0.2]))
+    np.testing.assert_allclose(gd.oMg[i].translation, expect, atol=1e-12)
