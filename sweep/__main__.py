@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import sys
 
 
@@ -13,8 +14,18 @@ def main() -> int:
 
     status = {"code": 0}
 
+    # Hydra reports a composition error (an override of a key that does not exist, an unknown group option) on
+    # several lines and exits 1; hold stderr until the config is composed and turn such a report into one line.
+    real_stderr, held = sys.stderr, io.StringIO()
+
+    def release() -> None:
+        if sys.stderr is held:
+            sys.stderr = real_stderr
+            real_stderr.write(held.getvalue())
+
     @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
     def _run(cfg: DictConfig) -> None:
+        release()
         from sweep.config import to_plain
         from sweep.run import run_sweep
         from tasks.spec import SweepSpec
@@ -43,7 +54,21 @@ def main() -> int:
               + (f"; {out['total_wall_time']:.1f} s over the sweep's {out['invocations']} invocations (run.json)"
                  if out["invocations"] > 1 else ""))
 
-    _run()
+    sys.stderr = held
+    try:
+        _run()
+    except SystemExit as e:
+        if sys.stderr is held and e.code not in (0, None):
+            sys.stderr = real_stderr
+            text = held.getvalue().split("Config search path:")[0]
+            lines = [l.strip() for l in text.splitlines()
+                     if l.strip() and not l.strip().startswith(("Set the environment variable HYDRA_FULL_ERROR",
+                                                                "full_key:", "object_type="))]
+            print(f"error: {'; '.join(lines)}", file=sys.stderr)
+            return 2
+        raise
+    finally:
+        release()
     return status["code"]
 
 

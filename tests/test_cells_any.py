@@ -164,3 +164,67 @@ def test_numeric_ik_recovers_the_analytic_branches_on_the_ur5(cell):
         total += len(A)
         found += sum(any(np.abs(a - n).max() < 1e-6 for n in N) for a in A)
     assert found / total >= 0.75, (found, total)
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _run_sweep_cli(*args, timeout=600):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "sweep", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_a_typo_is_one_line_and_exit_2(tmp_path):
+    r = _run_sweep_cli("sweep=tiny", f"output_root={tmp_path}/o", "cell.bin.yaww=0.3")
+    err = [l for l in r.stderr.splitlines() if l.strip()]
+    assert r.returncode == 2 and len(err) == 1 and err[0].startswith("error:") and "cell.bin.yaww" in err[0], r.stderr
+
+
+def test_user_cell_from_an_outside_config_dir(tmp_path):
+    """A cell written as the docs say, in its own --config-dir: a UR10 that starts from the thesis cell, with a
+    mesh obstacle and a mesh tool part; it sweeps (a 1 x 2 bin grid) and its config.json records the meshes."""
+    import json
+    from binpick_core.geometry_io import box_mesh, write_stl
+    (tmp_path / "cell").mkdir()
+    write_stl(str(tmp_path / "crate.stl"), *box_mesh([0.3, 0.3, 0.3]))
+    write_stl(str(tmp_path / "light.stl"), *box_mesh([0.04, 0.04, 0.04]))
+    (tmp_path / "cell" / "my_ur10.yaml").write_text(f"""
+defaults:
+  - ur10
+  - _self_
+name: my_ur10
+obstacles:
+  - {{name: pedestal, type: cylinder, radius: 0.11, length: 0.80, xyz: [0.0, 0.0, -0.4001]}}
+  - {{name: table, type: box, size: [0.80, 1.20, 0.04], xyz: [0.65, 0.0, -0.065]}}
+  - {{name: crate, type: mesh, file: {tmp_path / 'crate.stl'}, xyz: [-0.5, -0.5, 0.0]}}
+tool:
+  parts:
+    - {{name: camera_housing, type: box, size: [0.12, 0.26, 0.11], xyz: [0.0, 0.0, 0.06]}}
+    - {{name: gripper_arm, type: box, size: [0.03, 0.03, 0.16], xyz: [0.0, 0.10, 0.195]}}
+    - {{name: gripper_foot, type: box, size: [0.03, 0.07, 0.03], xyz: [0.0, 0.08, 0.29]}}
+    - {{name: suction_cup, type: cylinder, radius: 0.012, length: 0.02, xyz: [0.0, 0.06, 0.315]}}
+    - {{name: light, type: mesh, file: {tmp_path / 'light.stl'}, xyz: [0.0, -0.15, 0.06]}}
+acm: {{samples: 500, seed: 0}}
+""")
+    out = tmp_path / "out"
+    r = _run_sweep_cli("--config-dir", str(tmp_path), "cell=my_ur10", "sweep=tiny", f"output_root={out}",
+                       "report=false", "sweep.repetitions=1", "sweep.region_overrides.bin.counts=[1,2]")
+    assert r.returncode == 0, r.stderr[-3000:]
+    (cfg_path,) = out.glob("*/config.json")
+    cfg = json.loads(cfg_path.read_text())
+    assert cfg["cell"]["name"] == "my_ur10" and "kinect_post" not in json.dumps(cfg["cell"]["obstacles"])
+    files = cfg["_cell"]["files"]
+    assert files["obstacles[2].file"]["path"].endswith("crate.stl") and len(files["tool.parts[4].file"]["sha256"]) == 64
+    assert any(j["velocity"] == 2.16 for j in cfg["_cell"]["joints"])
+
+
+def test_panda_srdf_state_and_disable_collisions(panda):
+    root = ET.parse(panda.spec.srdf).getroot()
+    state = {j.get("name"): float(j.get("value")) for g in root.iter("group_state") if g.get("name") == "default"
+             for j in g.iter("joint")}
+    np.testing.assert_array_equal(panda.scan("ready")[:7], [state[f"panda_joint{i}"] for i in range(1, 8)])
+    for e in root.iter("disable_collisions"):  # every SRDF pair is disabled, with the SRDF's reason
+        assert panda.acm.disabled[frozenset((e.get("link1"), e.get("link2")))] == e.get("reason")
+    assert panda.projection == (0, 1) and panda.spec.robot.group == "arm"
