@@ -1,6 +1,10 @@
-"""3-D figure of the cell: robot at a configuration, tool, obstacles, bin, bin grid points and TCP frame.
+"""3-D figure of any cell: robot at a configuration, tool parts, obstacles, scene, bin, the swept region's test
+points and the TCP frame; every part labelled by its name in the cell YAML.
 
-    python -m results.cell_figure [out.png]        # default docs/cell.png, robot at the first scan configuration
+    python -m results.cell_figure [--out docs/cell.png] [--config-dir DIR] [Hydra overrides, e.g. cell=panda]
+    python -m results.cell_figure --sweep outputs/<sweep id>     # the cell and regions that sweep used
+
+Check a new cell with it *before* sweeping it.
 
 Everything is drawn from the cell's own collision model (what the checker sees): the URDF links are the coal
 BVH meshes (their triangles), tool parts, obstacles and bin walls the box/cylinder primitives, each placed with
@@ -11,10 +15,14 @@ each, which draws e.g. the table over the robot from some viewpoints.
 
 from __future__ import annotations
 
+import json
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
+
+from binpick_core import BinpickError
 
 # name -> (RGB hex, alpha); robot links use ROBOT
 ROBOT = ("#c3cad3", 1.0)
@@ -114,12 +122,20 @@ def geometry_faces(geom):
     return []
 
 
-def _color_of(name, robot_link):
+PALETTE = ("#4e79a7", "#59a14f", "#b07aa1", "#9c755f", "#edc948", "#76b7b2", "#ff9da7", "#bab0ac")
+
+
+def _color_of(name, robot_link, palette=None):
+    """Thesis parts keep their colours; any other part gets the next palette colour (stable per name)."""
     if robot_link:
         return ROBOT
     if name.startswith("bin_wall"):
         return COLORS["bin_wall"]
-    return COLORS.get(name, ("#8c8c8c", 1.0))
+    if name in COLORS:
+        return COLORS[name]
+    if palette is None:
+        return ("#8c8c8c", 1.0)
+    return palette.setdefault(name, (PALETTE[len(palette) % len(PALETTE)], 1.0))
 
 
 def _shade(rgb, normals, ambient=0.42):
@@ -143,13 +159,13 @@ def _normals(faces):
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-15)
 
 
-def scene_faces(cell, q, alpha_scale=1.0, include_static=True, cache=None):
-    """[(faces in the world frame, RGBA per face)] for every geometry object at configuration q."""
+def scene_faces(cell, q, alpha_scale=1.0, include_static=True, cache=None, palette=None):
+    """[(name, faces in the world frame, RGBA per face)] for every geometry object at configuration q."""
     import pinocchio as pin
     data = cell.model.createData()
     gdata = pin.GeometryData(cell.mesh_model)
     pin.updateGeometryPlacements(cell.model, data, cell.mesh_model, gdata, np.asarray(q, float))
-    tool = {p.name for p in cell.spec.tool_parts}
+    tool = set(cell.attached)
     cache = {} if cache is None else cache
     solids = [(i, gdata.oMg[i].homogeneous, cell.mesh_model.geometryObjects[i].geometry)
               for i in sorted(cell.static_geoms) if include_static]
@@ -169,7 +185,7 @@ def scene_faces(cell, q, alpha_scale=1.0, include_static=True, cache=None):
             faces = [f for f in faces if not any(j != i and _inside(f.mean(axis=0), Mj, gj) for j, Mj, gj in solids)]
         link = cell.geom_links[i]
         robot_link = not static and link not in tool and link != "ee_link"
-        hexc, alpha = _color_of(link, robot_link)
+        hexc, alpha = _color_of(link, robot_link, palette)
         rgb = _shade(_rgb(hexc), _normals(faces))
         rgba = np.column_stack([rgb, np.full(len(faces), alpha * alpha_scale)])
         out.append((link, faces, rgba))
@@ -206,16 +222,29 @@ def _tcp_trace(cell, path, step=0.005):
     return np.array(pts)
 
 
-def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=26.0, azim=-56.0, dpi=150):
+def _region_points(cell, regions):
+    """[(name, points (n × 3) in the base frame, grid text)] of the regions' test points."""
+    from binpick_core.grasps import make_grasp_set
+    out = []
+    for name, r in regions.items():
+        gs = make_grasp_set(r, cell.spec)
+        idx = gs.points.index
+        dims = "×".join(str(int(idx[:, k].max() - idx[:, k].min() + 1)) for k in range(idx.shape[1])
+                        if idx[:, k].max() > idx[:, k].min())
+        out.append((name, gs.points.xyz, f"{dims or 1} points × {len(gs.rotations)} orientations"))
+    return out
+
+
+def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=26.0, azim=-56.0, dpi=150,
+                regions=None):
     """Draw the cell at ``q`` (default: the first scan configuration; with a ``path`` and no q, its start) and
     write ``out`` (PNG). With ``path`` (n × nq joint waypoints) the TCP trace is drawn and the robot at the path's
-    end as a ghost. Returns ``out``."""
+    end as a ghost. ``regions`` (name -> region config, as ``regions:`` in the sweep config): the test points
+    drawn; default the thesis's 14 × 20 bin grid when the cell has a bin. Returns ``out``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg  # Agg canvas, no pyplot: no global backend state
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    from binpick_core.grasps import make_grasp_set
 
     scan_name = None
     if q is None:
@@ -226,16 +255,18 @@ def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=2
             q = cell.scan(scan_name)
     q = np.asarray(q, float)
     B = cell.base_pose.homogeneous  # base frame in the model's world frame (drawing frame)
+    if regions is None:
+        regions = {"bin": {"type": "bin", "counts": [14, 20]}} if cell.spec.bin.enabled else {}
 
-    cache = {}
-    parts = scene_faces(cell, q, cache=cache)
+    cache, palette = {}, {}
+    parts = scene_faces(cell, q, cache=cache, palette=palette)
     if path is not None:
         parts += [(n, f, c) for n, f, c in scene_faces(cell, np.asarray(path, float)[-1], alpha_scale=0.22,
-                                                       include_static=False, cache=cache)]
-    gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
-    grid = (B[:3, :3] @ gs.points.xyz.T).T + B[:3, 3]
-    marks = _grid_marker_faces(grid)
-    parts.append(("grid", marks, np.tile(np.r_[_rgb(GRID_COLOR), 1.0], (len(marks), 1))))
+                                                       include_static=False, cache=cache, palette=palette)]
+    swept = _region_points(cell, regions)
+    for _, pts, _ in swept:
+        marks = _grid_marker_faces((B[:3, :3] @ pts.T).T + B[:3, 3])
+        parts.append(("grid", marks, np.tile(np.r_[_rgb(GRID_COLOR), 1.0], (len(marks), 1))))
 
     faces = [f for _, fs, _ in parts for f in fs]
     colors = np.concatenate([c for _, _, c in parts])
@@ -266,40 +297,31 @@ def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=2
         tr = _tcp_trace(cell, path)
         ax.plot(*tr.T, color=PATH_COLOR, lw=1.8, zorder=4)
 
-    # labels
+    # labels: every tool part, obstacle and scene object by its YAML name, at the top of its faces
     spec = cell.spec
     box = dict(boxstyle="round,pad=0.2", fc="white", ec="#999999", lw=0.5, alpha=0.85)
-
-    def label(p, text, **kw):
-        p = B[:3, :3] @ np.asarray(p, float) + B[:3, 3]
-        ax.text(*p, text, fontsize=8, zorder=10, bbox=box, **kw)
-
-    obs = {o.name: o for o in spec.obstacles}
-    if "pedestal" in obs:
-        o = obs["pedestal"]
-        label(np.array(o.xyz) + [0.0, -o.dims[0] - 0.02, -0.2], "pedestal", ha="right")
-    if "kinect_post" in obs:
-        o = obs["kinect_post"]
-        label(np.array(o.xyz) + [0.0, -o.dims[1] / 2 - 0.02, o.dims[2] / 2 - 0.35], "Kinect post", ha="right")
-    if "kinect_arm" in obs:
-        o = obs["kinect_arm"]
-        label(np.array(o.xyz) + [0.0, 0.0, 0.07], "Kinect arm", ha="center")
-    if "table" in obs:
-        o = obs["table"]
-        label(np.array(o.xyz) + [o.dims[0] / 2 - 0.08, -o.dims[1] / 2 + 0.05, -0.06], "table", ha="center")
+    named = {}
+    for name, fs, _ in parts[:len(parts) - len(swept)]:
+        if name in cell.attached or cell.geom_links.index(name) in cell.environment:
+            if not name.startswith("bin_"):
+                named.setdefault(name, []).extend(fs)
+    for name, fs in named.items():
+        v = np.concatenate(fs)
+        top = v[np.argmax(v[:, 2])]
+        ax.text(*(0.5 * (v.min(0) + v.max(0))[:2]), top[2] + 0.03, name, fontsize=7, zorder=10, bbox=box,
+                ha="center")
     if spec.bin.enabled:
-        c = np.array(spec.bin.center)
+        c = B[:3, :3] @ np.array(spec.bin.center) + B[:3, 3]
         w, l = spec.bin.inner
-        label(c + [w / 2 + 0.03, -l / 2 - 0.05, 0.0], f"bin {w * 100:.0f}×{l * 100:.0f} cm,\n"
-              f"{gs.n_points} grid points", ha="left", va="top")
-    p_tcp = np.linalg.inv(B)[:3, :3] @ (T[:3, 3] - B[:3, 3])
-    label(p_tcp + [0.15, -0.10, 0.25], "camera housing +\nL-shaped suction gripper", ha="left")
-    label(p_tcp + [0.0, 0.05, 0.0], "TCP", ha="left", va="center")
+        ax.text(*(c + [w / 2 + 0.03, -l / 2 - 0.05, spec.bin.wall_height]), f"bin {w * 100:.0f}×{l * 100:.0f} cm",
+                fontsize=8, zorder=10, bbox=box, ha="left", va="top")
+    ax.text(*T[:3, 3], "  TCP", fontsize=8, zorder=10, bbox=box, ha="left", va="center")
+    robot = cell.model.name or "robot"
     import pinocchio as pin
     fk = cell.model.createData()
     pin.forwardKinematics(cell.model, fk, q)
     elbow = fk.oMi[min(3, cell.model.njoints - 1)].translation
-    ax.text(*(elbow + [0.0, 0.0, 0.08]), "UR5", fontsize=9, fontweight="bold", zorder=10, bbox=box, ha="center")
+    ax.text(*(elbow + [0.0, 0.0, 0.08]), robot, fontsize=9, fontweight="bold", zorder=10, bbox=box, ha="center")
 
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
@@ -317,23 +339,22 @@ def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=2
         a._axinfo["grid"]["linewidth"] = 0.5
 
     if title is None:
-        title = f"{spec.name}: UR5 bin-picking cell (our estimate)"
+        title = f"{spec.name}: {robot}, group of {len(cell.planned)} joints"
     qtxt = ", ".join(f"{v:.3f}" for v in q)
-    sub = (f"robot at scan configuration '{scan_name}'" if scan_name else "robot at q") + f" = [{qtxt}] rad"
+    sub = (f"robot at scan configuration '{scan_name}'" if scan_name else "robot at q") + f" = [{qtxt}]"
     if path is not None:
         sub += f"; path of {len(path)} waypoints (end pose as ghost)"
     fig.suptitle(title, fontsize=13, y=0.975)
-    fig.text(0.5, 0.935, sub + f"  —  base frame '{spec.base_frame}', TCP axes x/y/z = red/green/blue",
+    fig.text(0.5, 0.935, sub + f"  —  base frame '{spec.robot.base_frame}', TCP axes x/y/z = red/green/blue",
              ha="center", fontsize=8, color="#444444")
-    handles = [Patch(fc=ROBOT[0], ec="#888", label="UR5 links (collision meshes)"),
-               Patch(fc=COLORS["camera_housing"][0], label="camera housing"),
-               Patch(fc=COLORS["gripper_arm"][0], label="suction gripper"),
-               Patch(fc=COLORS["pedestal"][0], label="pedestal"),
-               Patch(fc=COLORS["kinect_post"][0], label="Kinect mount"),
-               Patch(fc=COLORS["table"][0], label="table"),
-               Patch(fc=COLORS["bin_wall"][0], alpha=0.6, label="bin"),
-               Patch(fc=GRID_COLOR, label=f"bin grid {gs.points.index[:, 0].max() + 1}×"
-                                           f"{gs.points.index[:, 1].max() + 1}")]
+    handles = [Patch(fc=ROBOT[0], ec="#888", label=f"{robot} links (collision meshes)")]
+    for name in named:
+        hexc, alpha = _color_of(name, False, palette)
+        handles.append(Patch(fc=hexc, alpha=alpha, label=name))
+    if spec.bin.enabled:
+        handles.append(Patch(fc=COLORS["bin_wall"][0], alpha=0.6, label="bin"))
+    for name, _, grid in swept:
+        handles.append(Patch(fc=GRID_COLOR, label=f"region '{name}': {grid}"))
     fig.legend(handles=handles, loc="upper left", fontsize=8, frameon=True, framealpha=0.9,
                bbox_to_anchor=(0.03, 0.91), ncol=1)
     d = os.path.dirname(os.path.abspath(out))
@@ -342,12 +363,74 @@ def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=2
     return out
 
 
-def main(argv=None) -> int:
+USAGE = """usage: python -m results.cell_figure [--out PNG] [--config-dir DIR] [OVERRIDE ...]
+       python -m results.cell_figure [--out PNG] --sweep SWEEP_DIR
+
+Draw a cell and the regions a sweep tests, from the same config `python -m sweep` composes:
+  OVERRIDE        Hydra overrides as for `python -m sweep`: cell=panda, cell.bin.yaw=0.3, region=workspace,
+                  sweep=thesis_bin, ...; the regions drawn are the sweep's (sweep.regions, with region_overrides)
+  --config-dir    an extra config folder holding your own cell/<name>.yaml (as for `python -m sweep`)
+  --sweep         a sweep folder: draw the cell and regions of its config.json
+  --out           the PNG to write (default docs/cell.png)
+"""
+
+
+def _compose(overrides, config_dir=None) -> dict:
+    """The config ``python -m sweep <overrides>`` would run, as a plain dict."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+    conf = str(Path(__file__).resolve().parents[1] / "conf")
+    extra = [f"hydra.searchpath=[file://{os.path.abspath(config_dir)}]"] if config_dir else []
+    with initialize_config_dir(config_dir=conf, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=list(overrides) + extra)
+    d = OmegaConf.to_container(cfg, resolve=True)
+    d.pop("hydra", None)
+    return d
+
+
+def _figure(args) -> str:
     from binpick_core.cell import build_cell
+    from tasks.spec import SweepSpec
+    out, config_dir, sweep_dir, overrides = "docs/cell.png", None, None, []
+    it = iter(args)
+    for a in it:
+        if a in ("--out", "--config-dir", "--sweep"):
+            value = next(it, None)
+            if value is None:
+                raise BinpickError(f"{a}: give a value")
+            out, config_dir, sweep_dir = ((value, config_dir, sweep_dir) if a == "--out" else
+                                          (out, value, sweep_dir) if a == "--config-dir" else (out, config_dir, value))
+        elif a.startswith("-"):
+            raise BinpickError(f"{a}: unknown option; see --help")
+        else:
+            overrides.append(a)
+    if sweep_dir is not None:
+        try:
+            with open(os.path.join(sweep_dir, "config.json")) as f:
+                cfg = json.load(f)
+        except OSError as e:
+            raise BinpickError(f"--sweep: cannot read {sweep_dir}/config.json ({e.strerror})") from None
+    else:
+        try:
+            cfg = _compose(overrides, config_dir)
+        except Exception as e:  # Hydra's composition errors: unknown option or key
+            raise BinpickError(f"config: {str(e).splitlines()[0]}") from None
+    spec = SweepSpec.from_dict(cfg)
+    cell = build_cell(spec.cell_spec())
+    regions = {r: spec.raw["regions"][r] for r in spec.sweep["regions"]}
+    return render_cell(cell, q=cell.scan(cfg.get("scan")), out=out, regions=regions)
+
+
+def main(argv=None) -> int:
+    from results.cli import run_checked
     argv = sys.argv[1:] if argv is None else argv
-    out = argv[0] if argv else "docs/cell.png"
-    print(render_cell(build_cell(), out=out))
-    return 0
+    if "--help" in argv or "-h" in argv:
+        print(USAGE)
+        return 0
+    out, code = run_checked(_figure, argv)
+    if code == 0:
+        print(out)
+    return code
 
 
 if __name__ == "__main__":

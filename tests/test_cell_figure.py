@@ -29,3 +29,20 @@ def test_axis_limits_are_the_faces_box():
     ax.add_collection3d(Poly3DCollection(_padded(faces)))
     np.testing.assert_allclose(ax.xy_dataLim.get_points(), [allv.min(0)[:2], allv.max(0)[:2]])
     np.testing.assert_allclose(ax.zz_dataLim.get_points()[:, 0], [allv[:, 2].min(), allv[:, 2].max()])
+
+
+def test_cli_help_renders_nothing_and_bad_input_is_one_line(tmp_path, monkeypatch, capsys):
+    from results.cell_figure import main
+    monkeypatch.chdir(tmp_path)
+    assert main(["--help"]) == 0
+    assert "cell=panda" in capsys.readouterr().out and not list(tmp_path.iterdir())  # no '--help.png'
+    assert main(["--colour"]) == 2 and main(["cell=no_such_cell"]) == 2
+    err = [l for l in capsys.readouterr().err.splitlines() if l]
+    assert len(err) == 2 and all(l.startswith("error:") for l in err) and "no_such_cell" in err[1]
+
+
+def test_cli_draws_any_cell(tmp_path):
+    from results.cell_figure import main
+    out = tmp_path / "panda.png"
+    assert main(["--out", str(out), "cell=panda", "cell.acm.samples=200"]) == 0
+    assert out.stat().st_size > 50_000
