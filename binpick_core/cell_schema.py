@@ -336,3 +336,8 @@ class CellSpec:
     acm_seed = property(lambda self: self.acm.seed)
 
 
+
+
+if __name__ == "__main__":  # python -m binpick_core.cell_schema: the reference in docs/bring-your-own-cell.md
+    from .typed import reference
+    print(reference(CellSpec, "cell"))

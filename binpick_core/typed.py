@@ -21,6 +21,7 @@ docs are generated from the schema, not copied.
 from __future__ import annotations
 
 import dataclasses
+import json
 import types
 import typing
 from dataclasses import MISSING
@@ -141,14 +142,14 @@ def to_dict(obj):
     return obj
 
 
-def _type_name(tp) -> str:
+def _type_name(tp, length=None) -> str:
     if _is_union(tp):
-        return " | ".join("null" if a is _NONE else _type_name(a) for a in typing.get_args(tp))
+        return " or ".join("null" if a is _NONE else _type_name(a, length) for a in typing.get_args(tp))
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if dataclasses.is_dataclass(tp):
         return tp.__name__
     if origin is tuple:
-        return f"list of {_type_name(args[0])}"
+        return f"list of {length} {_type_name(args[0])}s" if length else f"list of {_type_name(args[0])}s"
     if origin is dict:
         return f"map of name → {_type_name(args[1])}"
     return {float: "number", int: "integer", bool: "bool", str: "string"}.get(tp, str(tp))
@@ -158,7 +159,7 @@ def _default_text(f) -> str:
     if f.default is MISSING and f.default_factory is MISSING:
         return "**required**"
     value = f.default if f.default is not MISSING else f.default_factory()
-    return f"`{'null' if value is None else to_dict(value)}`"
+    return f"`{json.dumps(to_dict(value))}`"
 
 
 def reference(cls, path: str) -> str:
@@ -169,7 +170,7 @@ def reference(cls, path: str) -> str:
         if c in seen:
             continue
         seen.add(c)
-        doc = (c.__doc__ or "").strip().split("\n\n")[0].replace("\n", " ")
+        doc = "\n\n".join(" ".join(par.split()) for par in (c.__doc__ or "").strip().split("\n\n"))
         out += [f"### `{p}` ({c.__name__})", "", doc, "", "| field | type | default | meaning |", "|---|---|---|---|"]
         hints = _hints(c)
         for f in dataclasses.fields(c):
@@ -179,7 +180,8 @@ def reference(cls, path: str) -> str:
             extra = f" ({checks.replace('  ', ' ')})" if checks else ""
             if f.metadata.get("choices"):
                 extra += f" (one of {', '.join(f.metadata['choices'])})"
-            out.append(f"| `{f.name}` | {_type_name(tp)}{extra} | {_default_text(f)} | {f.metadata.get('doc', '')} |")
+            out.append(f"| `{f.name}` | {_type_name(tp, f.metadata.get('length'))}{extra} | {_default_text(f)} | "
+                       f"{f.metadata.get('doc', '')} |")
             for sub in _sections(tp):
                 todo.append((sub, f"{p}.{f.name}" + ("[]" if typing.get_origin(tp) is tuple else "")
                              + (".<name>" if typing.get_origin(tp) is dict else "")))

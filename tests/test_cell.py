@@ -450,3 +450,11 @@ def test_shape_fixed_to_a_robot_link_moves_with_it(tmp_path):
     pin.framesForwardKinematics(c.model, data, q)
     expect = data.oMf[fid].act(np.array([0.0, 0.0, 0.2]))
     np.testing.assert_allclose(gd.oMg[i].translation, expect, atol=1e-12)
+
+
+def test_docs_reference_is_generated_from_the_schema():
+    from binpick_core.cell_schema import CellSpec as Schema
+    from binpick_core.typed import reference
+    text = open(os.path.join(os.path.dirname(__file__), "..", "docs", "bring-your-own-cell.md")).read()
+    section = text.split("<!-- BEGIN GENERATED -->\n")[1].split("\n<!-- END GENERATED -->")[0]
+    assert section == reference(Schema, "cell"), "regenerate: python -m binpick_core.cell_schema"
