@@ -244,12 +244,12 @@ class ReachabilityMap:
 
     def bin_spec(self):
         """The bin this map's region covers (from the map's config), or None for non-bin regions/no config."""
-        from .cell import BinSpec, CellSpec
+        from .cell import BinSpec
         cfg = self.config
         reg = (cfg.get("regions") or {}).get(self.region) if self.region else None
         if not cfg or not reg or reg.get("type") != "bin":
             return None
-        b = CellSpec.from_dict(cfg.get("cell") or {}).bin
+        b = BinSpec.from_dict((cfg.get("cell") or {}).get("bin"), "cell.bin")  # (the bin alone: any config)
         return BinSpec.from_dict({**b.to_dict(), **{k: reg[k] for k in ("center", "yaw", "inner") if k in reg}})
 
     def grid_spacing(self) -> float:

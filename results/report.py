@@ -288,7 +288,8 @@ def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_m
             from binpick_core.cell import CellSpec, build_cell
             from results.cell_figure import render_cell
             cell = build_cell(CellSpec.from_dict(cfg.get("cell") or {}))
-            p = render_cell(cell, q=cell.scan(cfg.get("scan")), out=A("cell.png"), dpi=80)
+            p = render_cell(cell, q=cell.scan(cfg.get("scan")), out=A("cell.png"), dpi=80,
+                            regions={r: cfg["regions"][r] for r in names if r in (cfg.get("regions") or {})})
             return th.Artifact(title="The cell at its scan configuration", path=p,
                                caption=f"{cell.spec.name}, cell hash {cell.hash}, drawn from the collision model.")
         R.run("Cell picture", cell_fig)

@@ -638,13 +638,13 @@ def placement_study(m, out: str, planner=None, objective=None, region=None, curr
     from matplotlib.patches import Circle, Polygon
 
     from binpick_core import placement
-    from binpick_core.cell import CellSpec
+    from binpick_core.cell import BinSpec
     plt = _plt()
     if planner is None or objective is None or region is None:
         p, o, r = _default_group(m, region)
         planner, objective, region = planner or p, objective or o, region or r
     if current_bin is None:
-        current_bin = CellSpec.from_dict(map_config(m).get("cell") or {}).bin
+        current_bin = BinSpec.from_dict((map_config(m).get("cell") or {}).get("bin"), "cell.bin")
     pl, levels = placement.place_from_map(m, planner, objective, region, **kw)
     tr = placement.bin_transform(current_bin, pl)
     lm = placement.LevelMap.from_map(m, planner, objective, region, pl.level_iz)
