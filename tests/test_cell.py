@@ -458,3 +458,40 @@ def test_docs_reference_is_generated_from_the_schema():
     text = open(os.path.join(os.path.dirname(__file__), "..", "docs", "bring-your-own-cell.md")).read()
     section = text.split("<!-- BEGIN GENERATED -->\n")[1].split("\n<!-- END GENERATED -->")[0]
     assert section == reference(Schema, "cell"), "regenerate: python -m binpick_core.cell_schema"
+
+
+def test_thesis_yaml_spells_out_every_field():
+    """`--cfg job` shows the whole cell: the YAML holds every field of the schema, recursively."""
+    import yaml
+
+    from binpick_core.cell_schema import THESIS_CELL
+    raw = yaml.safe_load(open(THESIS_CELL))
+
+    def same_keys(a, b, path="cell"):
+        if isinstance(b, dict) and path not in ("cell.scan_configurations", "cell.robot.locked",
+                                                "cell.robot.limits.joints"):
+            assert set(a) == set(b) or path.startswith("cell.tool.parts") or path.startswith("cell.obstacles"), path
+            for k in b:
+                if k in a:
+                    same_keys(a[k], b[k], f"{path}.{k}")
+    same_keys(raw, CellSpec.default().to_dict())
+
+
+def test_group_by_joint_list_or_chain_locks_the_rest(tmp_path):
+    names = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint"]
+    scan5 = THESIS["scan_configurations"]["north"][:5]
+    c = build_cell(_spec(robot={"joints": names, "locked": {"wrist_3_joint": -0.2}},
+                         scan_configurations={"north": scan5}), cache_dir=tmp_path)
+    assert c.planned == (0, 1, 2, 3, 4) and c.lower[5] == c.upper[5] == -0.2
+    np.testing.assert_array_equal(c.scan(), THESIS["scan_configurations"]["north"])
+    np.testing.assert_array_equal(c.lock([0, 1, 2, 3, 4]), [0, 1, 2, 3, 4, -0.2])
+    chain = CellSpec.from_dict(_spec(robot={"chain": ["base_link", "wrist_2_link"], "locked": {"wrist_3_joint": -0.2}},
+                                     scan_configurations={"north": scan5}))
+    assert build_cell(chain, cache_dir=tmp_path).planned == (0, 1, 2, 3, 4)
+    with pytest.raises(BinpickError, match=r"^cell\.robot\.locked: joint 'wrist_3_joint' is outside"):
+        build_cell(_spec(robot={"joints": names}, scan_configurations={"north": scan5}), cache_dir=tmp_path)
+    with pytest.raises(BinpickError, match=r"^cell\.scan_configurations\.north: expected 5 joint values"):
+        build_cell(_spec(robot={"joints": names, "locked": {"wrist_3_joint": -0.2}}), cache_dir=tmp_path)
+    with pytest.raises(BinpickError, match=r"^cell\.robot\.projection"):
+        build_cell(_spec(robot={"joints": names, "locked": {"wrist_3_joint": -0.2}, "projection": ["wrist_3_joint"]},
+                         scan_configurations={"north": scan5}), cache_dir=tmp_path)
