@@ -460,12 +460,12 @@ def test_docs_reference_is_generated_from_the_schema():
     assert section == reference(Schema, "cell"), "regenerate: python -m binpick_core.cell_schema"
 
 
-def test_thesis_yaml_spells_out_every_field():
-    """`--cfg job` shows the whole cell: the YAML holds every field of the schema, recursively."""
-    import yaml
-
-    from binpick_core.cell_schema import THESIS_CELL
-    raw = yaml.safe_load(open(THESIS_CELL))
+@pytest.mark.parametrize("name", ["sintef_ur5", "no_bin", "ur10", "panda"])
+def test_shipped_cells_spell_out_every_field(name):
+    """`--cfg job` shows the whole cell and every field takes a plain override (no `+`): each shipped cell, as
+    composed, holds every field of the schema, recursively."""
+    from sweep_helpers import compose
+    raw = compose([f"cell={name}"])["cell"]
 
     def same_keys(a, b, path="cell"):
         if isinstance(b, dict) and path not in ("cell.scan_configurations", "cell.robot.locked",
@@ -474,7 +474,7 @@ def test_thesis_yaml_spells_out_every_field():
             for k in b:
                 if k in a:
                     same_keys(a[k], b[k], f"{path}.{k}")
-    same_keys(raw, CellSpec.default().to_dict())
+    same_keys(raw, CellSpec.from_dict(raw).to_dict())
 
 
 def test_group_by_joint_list_or_chain_locks_the_rest(tmp_path):
