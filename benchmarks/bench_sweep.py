@@ -70,7 +70,7 @@ def timed_run(overrides, cpus: int):
     import ray
 
     from binpick_core.cell import build_cell
-    from sweep.config import load_spec
+    from tasks.config import load_spec
     from sweep.run import execute, pending_chunks
     spec = load_spec([*overrides, f"output_root={tempfile.mkdtemp(prefix='bench_')}"])
     build_cell(spec.cell_spec())
@@ -98,7 +98,7 @@ def main():
     if not args.no_full:
         import ray
 
-        from sweep.config import load_spec
+        from tasks.config import load_spec
         from sweep.run import run_sweep
         spec = load_spec([f"output_root={tempfile.mkdtemp(prefix='bench_full_')}"])
         with PeakMemory() as pm:

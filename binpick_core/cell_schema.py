@@ -263,7 +263,7 @@ class CellSpec:
 
     @staticmethod
     def from_yaml(path) -> "CellSpec":
-        """A self-contained cell YAML (one with a Hydra ``defaults:`` list is composed by ``sweep.config``)."""
+        """A self-contained cell YAML (one with a Hydra ``defaults:`` list is composed by ``tasks.config``)."""
         import yaml  # PyYAML comes with hydra-core / omegaconf
         try:
             with open(path) as f:
@@ -271,7 +271,7 @@ class CellSpec:
         except OSError as e:
             fail("cell", f"cannot read {str(path)!r}: {e.strerror}")
         if isinstance(d, dict) and "defaults" in d:
-            fail("cell.defaults", f"{path} composes other cells; load it through Hydra (sweep.config.compose)")
+            fail("cell.defaults", f"{path} composes other cells; load it through Hydra (tasks.config.compose)")
         return CellSpec.from_dict(d)
 
     @staticmethod

@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -375,21 +374,9 @@ Draw a cell and the regions a sweep tests, from the same config `python -m sweep
 """
 
 
-def _compose(overrides, config_dir=None) -> dict:
-    """The config ``python -m sweep <overrides>`` would run, as a plain dict."""
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
-    conf = str(Path(__file__).resolve().parents[1] / "conf")
-    extra = [f"hydra.searchpath=[file://{os.path.abspath(config_dir)}]"] if config_dir else []
-    with initialize_config_dir(config_dir=conf, version_base="1.3"):
-        cfg = compose(config_name="config", overrides=list(overrides) + extra)
-    d = OmegaConf.to_container(cfg, resolve=True)
-    d.pop("hydra", None)
-    return d
-
-
 def _figure(args) -> str:
     from binpick_core.cell import build_cell
+    from tasks.config import compose
     from tasks.spec import SweepSpec
     out, config_dir, sweep_dir, overrides = "docs/cell.png", None, None, []
     it = iter(args)
@@ -412,7 +399,7 @@ def _figure(args) -> str:
             raise BinpickError(f"--sweep: cannot read {sweep_dir}/config.json ({e.strerror})") from None
     else:
         try:
-            cfg = _compose(overrides, config_dir)
+            cfg = compose(overrides, config_dir)
         except Exception as e:  # Hydra's composition errors: unknown option or key
             raise BinpickError(f"config: {str(e).splitlines()[0]}") from None
     spec = SweepSpec.from_dict(cfg)

@@ -26,7 +26,7 @@ def main() -> int:
     @hydra.main(version_base="1.3", config_path="pkg://conf", config_name="config")
     def _run(cfg: DictConfig) -> None:
         release()
-        from sweep.config import to_plain
+        from tasks.config import to_plain
         from sweep.run import run_sweep
         from tasks.spec import SweepSpec
         spec = None

@@ -22,7 +22,7 @@ def run(tmp_path_factory, overrides) -> dict:
     import pyarrow.parquet as pq
 
     from results.reduce import load_attempts
-    from sweep.config import load_spec
+    from tasks.config import load_spec
     from sweep.run import run_sweep
     base = tmp_path_factory.getbasetemp() / "interop_sweeps"
     os.makedirs(base, exist_ok=True)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import os
 
-from sweep.config import compose  # noqa: F401  (re-exported for the tests)
+from tasks.config import compose  # noqa: F401  (re-exported for the tests)
 
 
 def tiny_spec(tmp_path, extra=()):
-    from sweep.config import load_spec
+    from tasks.config import load_spec
     return load_spec(["sweep=tiny", f"output_root={tmp_path}", "report=false", *extra])
 
 

@@ -23,7 +23,7 @@ MINI = ("{type:boxes,boxes:[{lo:[0.3,-0.4,-0.2],hi:[0.9,0.0,0.0],counts:[2,2,2],
 
 def _run(overrides):
     from results.reduce import load_attempts
-    from sweep.config import load_spec
+    from tasks.config import load_spec
     from sweep.run import run_sweep
     spec = load_spec(overrides)
     out = run_sweep(spec, progress=False)
@@ -221,7 +221,7 @@ def test_placement_study_on_the_boxes(boxes_sweep, tmp_path):
     gs = make_grasp_set(a.data["region_config"])  # usable as regions.<name>
     assert len(gs) == 14 * 20 * 27
     # ... and the command-line overrides compose into a valid sweep over the new bin
-    from sweep.config import load_spec
+    from tasks.config import load_spec
     spec = load_spec(["sweep=tiny", f"output_root={tmp_path}", *a.data["overrides"]])
     assert spec.sweep["regions"] == ["placed"] and spec.cell_spec().bin.enabled
     np.testing.assert_allclose(spec.cell_spec().bin.corners(), new.corners(), atol=1e-6)
