@@ -11,7 +11,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np
 import pyarrow.parquet as pq
 from scipy.stats import kendalltau
-from sweep.config import load_spec
+from tasks.config import load_spec
 from sweep.run import run_sweep
 from results.reduce import read_attempts
 from binpick_core.reduce import build_map

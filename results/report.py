@@ -358,7 +358,9 @@ class CellPicture(Section):
             from binpick_core.cell import CellSpec, build_cell
             from results.cell_figure import render_cell
             cell = build_cell(CellSpec.from_dict(s.cfg.get("cell") or {}))
-            p = render_cell(cell, q=cell.scan(s.cfg.get("scan")), out=s.asset("cell.png"), dpi=80)
+            names = s.sw.get("regions") or th.regions(s.m)
+            p = render_cell(cell, q=cell.scan(s.cfg.get("scan")), out=s.asset("cell.png"), dpi=80,
+                            regions={r: s.cfg["regions"][r] for r in names if r in (s.cfg.get("regions") or {})})
             return th.Artifact(title="The cell at its scan configuration", path=p,
                                caption=f"{cell.spec.name}, cell hash {cell.hash}, drawn from the collision model.")
         R.run("Cell picture", cell_fig)
