@@ -9,7 +9,6 @@ import tempfile
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np
-import pyarrow.parquet as pq
 from scipy.stats import kendalltau
 from tasks.config import load_spec
 from sweep.run import run_sweep
