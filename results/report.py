@@ -29,6 +29,8 @@ from binpick_core.files import write_text_atomic
 from binpick_core.map import table_metadata
 from binpick_core.planning import check_planner
 from results import thesis as th
+from results import thesis_ch7 as ch7
+from results import thesis_ch8 as ch8
 from results.cli import run_checked
 from results.view import report_link
 
@@ -220,18 +222,18 @@ class PlannersAndObjectives(Section):
             if b:
                 s.best[reg] = (b.data["planner"], b.data["objective"], reg)
         if regions:
-            R.run("Fig 8.1", lambda: th.reachability_bars(m, A("fig8_1_reachability.png")))
+            R.run("Fig 8.1", lambda: ch8.reachability_bars(m, A("fig8_1_reachability.png")))
         for reg in regions:
             if not any(st["reachable"] for st in th.planner_stats(m, reg)):
                 R.skip(f"Fig 8.2 / 8.4 / 8.8 ({reg})", "no reachable test grasp, so no path metrics")
                 continue
-            R.run(f"Fig 8.2 ({reg})", lambda: th.metric_boxplots(m, A(f"fig8_2_boxplots_{reg}.png"), reg),
+            R.run(f"Fig 8.2 ({reg})", lambda: ch8.metric_boxplots(m, A(f"fig8_2_boxplots_{reg}.png"), reg),
                   f"Fig 8.2: box plots, region {reg}")
-            R.run(f"Fig 8.4 ({reg})", lambda: th.exec_vs_length(s.attempts, A(f"fig8_4_exec_vs_length_{reg}.png"), reg),
+            R.run(f"Fig 8.4 ({reg})", lambda: ch8.exec_vs_length(s.attempts, A(f"fig8_4_exec_vs_length_{reg}.png"), reg),
                   f"Fig 8.4: execution time vs path length, region {reg}")
             if reg in s.best:
                 g = s.best[reg]
-                R.run(f"Fig 8.8 ({reg})", lambda: th.histograms(m, A(f"fig8_8_histograms_{reg}.png"), *g),
+                R.run(f"Fig 8.8 ({reg})", lambda: ch8.histograms(m, A(f"fig8_8_histograms_{reg}.png"), *g),
                       f"Fig 8.8: histograms, {' / '.join(g)}")
 
 
@@ -249,27 +251,27 @@ class ReachabilityMaps(Section):
             if g is None:
                 continue
             label = " / ".join(g)
-            R.run(f"Fig 7.20 ({reg})", lambda: th.combined_levels(m, os.path.join(s.assets, f"levels_{reg}"), *g),
+            R.run(f"Fig 7.20 ({reg})", lambda: ch7.combined_levels(m, os.path.join(s.assets, f"levels_{reg}"), *g),
                   f"Fig 7.20: path reachability map, {label}")
             if g[0] != th.IK:
-                R.run(f"Fig 7.21 ({reg})", lambda: th.ik_vs_path(m, A(f"fig7_21_ik_vs_path_{reg}.png"), *g),
+                R.run(f"Fig 7.21 ({reg})", lambda: ch7.ik_vs_path(m, A(f"fig7_21_ik_vs_path_{reg}.png"), *g),
                       f"Fig 7.21: path map vs IK map, region {reg}")
             if len(s.reps) >= 2:
                 R.run(f"Fig 7.13/7.14 ({reg})",
-                      lambda: th.nondeterminism(attempts, A(f"fig7_13_nondeterminism_{reg}.png"), *g),
+                      lambda: ch7.nondeterminism(attempts, A(f"fig7_13_nondeterminism_{reg}.png"), *g),
                       f"Fig 7.13 / 7.14: non-determinism, {label}")
-                R.run(f"Fig 7.26 ({reg})", lambda: th.saturation(attempts, A(f"fig7_26_saturation_{reg}.png"), *g,
+                R.run(f"Fig 7.26 ({reg})", lambda: ch7.saturation(attempts, A(f"fig7_26_saturation_{reg}.png"), *g,
                                                                   weights=s.cfg.get("weights")),
                       f"Fig 7.26: 1 vs {len(s.reps)} repetitions, {label}")
             else:
                 R.skip(f"Fig 7.13/7.14, Fig 7.26 ({reg})", "need ≥ 2 repetitions; the sweep has 1")
             kind, nbox, _ = _region_info(s.cfg, reg)
             if kind == "boxes" and nbox == 2:
-                R.run(f"Table 7.2 ({reg})", lambda: th.level_table(m, attempts, *g))
+                R.run(f"Table 7.2 ({reg})", lambda: ch7.level_table(m, attempts, *g))
             else:
                 R.skip(f"Table 7.2 ({reg})", f"needs a boxes region with 2 boxes (voxels); {reg} is "
                                              f"{kind}{f' with {nbox} box(es)' if kind == 'boxes' else ''}")
-            R.run(f"Table 7.3 ({reg})", lambda: th.orientation_table(m, attempts, *g),
+            R.run(f"Table 7.3 ({reg})", lambda: ch7.orientation_table(m, attempts, *g),
                   f"Table 7.3 / B.1: approach directions, {label}")
 
 
@@ -289,7 +291,7 @@ class BinPlacement(Section):
                 R.skip(f"Placement ({reg})", "no path-planner map for the region")
                 continue
             try:
-                a = th.placement_study(s.m, s.asset(f"placement_{reg}.png"), *g)
+                a = ch7.placement_study(s.m, s.asset(f"placement_{reg}.png"), *g)
             except BinpickError as e:
                 R.skip(f"Placement ({reg})", str(e))
                 continue
@@ -345,6 +347,9 @@ class CellPicture(Section):
     title = "Cell"
 
     def render(self, s, R):
+        if not s.cfg.get("cell"):
+            R.skip("3-D viewer, cell picture", "the sweep records no cell (no config.json): nothing to draw")
+            return
         R.run("3-D viewer", lambda: R.add(report_link(s.root, s.asset("viewer.html"))))  # static meshcat page, offline
         if not s.options["cell_picture"]:
             R.skip("Cell picture", "disabled")

@@ -98,11 +98,11 @@ def tiny_sweeps(local_ray, tmp_path_factory):
 
 
 def test_ur10_tiny_sweep_and_the_fig84_bound(tiny_sweeps, ur10):
-    from results import thesis
+    from results import thesis_ch8 as ch8
     from results.reduce import load_attempts
     spec, out = tiny_sweeps["ur10"]
     m = pq.read_table(out["map"])
-    vmax, amax = thesis._robot_limits(m)  # from the map's resolved cell
+    vmax, amax = ch8._robot_limits(m)  # from the map's resolved cell
     np.testing.assert_array_equal(vmax, [2.16, 2.16, 3.15, 3.2, 3.2, 3.2])
     rows = load_attempts(spec.root, exclude=("goal",)).to_pylist()
     ok = [r for r in rows if r["outcome"] == "success"]
@@ -111,7 +111,7 @@ def test_ur10_tiny_sweep_and_the_fig84_bound(tiny_sweeps, ur10):
     for r in ok:
         Q = np.array(r["path"])
         assert r["execution_time"] == pytest.approx(execution_time(Q, v, 3.14159265), rel=1e-12)
-        assert r["execution_time"] >= thesis.min_execution_time(r["path_length"], vmax=vmax, amax=amax) - 1e-12
+        assert r["execution_time"] >= ch8.min_execution_time(r["path_length"], vmax=vmax, amax=amax) - 1e-12
     cfg = m.schema.metadata[b"config"].decode()
     assert "ur10_joint_limited_robot.urdf" in cfg and '"sha256"' in cfg  # the map says which cell it is of
 

@@ -13,6 +13,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from results import thesis as th
+from results import thesis_ch7 as ch7
+from results import thesis_ch8 as ch8
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # 2 boxes of 2 x 2 x 2 points sharing the face y = 0 (index_offset puts it in a common grid), 3 spins straight down
@@ -64,7 +66,7 @@ def sel(c, p=None, o=None, r=None):
 # ---- ch. 8 figures -----------------------------------------------------------------------------------
 def test_fig_8_1_bar_heights_are_the_map_reachability(bin_sweep, tmp_path):
     m = bin_sweep["map"]
-    a = th.reachability_bars(m, str(tmp_path / "f81.png"))
+    a = ch8.reachability_bars(m, str(tmp_path / "f81.png"))
     assert os.path.getsize(a.path) > 0
     c = cols(m)
     expected = {g: 100 * c["reachable"][sel(c, *g)].mean() for g in set(zip(c["planner"], c["objective"], c["region"]))}
@@ -87,7 +89,7 @@ def test_best_planner_follows_its_rule(bin_sweep):
 
 def test_fig_8_2_boxes_are_the_map_metric_distributions(bin_sweep, tmp_path):
     m = bin_sweep["map"]
-    a = th.metric_boxplots(m, str(tmp_path / "f82.png"))
+    a = ch8.metric_boxplots(m, str(tmp_path / "f82.png"))
     assert os.path.getsize(a.path) > 0
     c = cols(m)
     assert len(a.data["stats"]) == 4 * 3
@@ -99,7 +101,7 @@ def test_fig_8_2_boxes_are_the_map_metric_distributions(bin_sweep, tmp_path):
 
 def test_fig_8_4_fit_and_lower_envelope(bin_sweep, tmp_path):
     at = bin_sweep["attempts"]
-    a = th.exec_vs_length(at, str(tmp_path / "f84.png"))
+    a = ch8.exec_vs_length(at, str(tmp_path / "f84.png"))
     assert os.path.getsize(a.path) > 0
     c = cols(at)
     for (p, o), fit in a.data["fits"].items():
@@ -113,12 +115,12 @@ def test_fig_8_4_fit_and_lower_envelope(bin_sweep, tmp_path):
         env = np.array(fit["envelope"])
         assert np.all(T >= np.interp(L, env[:, 0], env[:, 1]) - 1e-9)
         assert fit["min_margin"] >= -1e-9
-        assert np.all(T >= th.min_execution_time(L) - 1e-9)
+        assert np.all(T >= ch8.min_execution_time(L) - 1e-9)
 
 
 def test_fig_8_8_histograms(bin_sweep, tmp_path):
     m = bin_sweep["map"]
-    a = th.histograms(m, str(tmp_path / "f88.png"), "RRTConnect", "length", "bin")
+    a = ch8.histograms(m, str(tmp_path / "f88.png"), "RRTConnect", "length", "bin")
     assert os.path.getsize(a.path) > 0
     c = cols(m)
     n = c["reachable"][sel(c, "RRTConnect", "length", "bin")].sum()
@@ -128,7 +130,7 @@ def test_fig_8_8_histograms(bin_sweep, tmp_path):
 # ---- ch. 7 figures and tables ------------------------------------------------------------------------
 def test_fig_7_13_successes_per_repetition(bin_sweep, tmp_path):
     at = bin_sweep["attempts"]
-    a = th.nondeterminism(at, str(tmp_path / "f713.png"), "LBKPIECE1", "length", "bin")
+    a = ch7.nondeterminism(at, str(tmp_path / "f713.png"), "LBKPIECE1", "length", "bin")
     assert os.path.getsize(a.path) > 0
     c = cols(at)
     s = sel(c, "LBKPIECE1", "length", "bin")
@@ -139,7 +141,7 @@ def test_fig_7_13_successes_per_repetition(bin_sweep, tmp_path):
 
 def test_fig_7_26_one_vs_all_repetitions(bin_sweep, tmp_path):
     m, at = bin_sweep["map"], bin_sweep["attempts"]
-    a = th.saturation(at, str(tmp_path / "f726.png"), "RRTConnect", "length", "bin")
+    a = ch7.saturation(at, str(tmp_path / "f726.png"), "RRTConnect", "length", "bin")
     assert os.path.getsize(a.path) > 0
     c, cm = cols(at), cols(m)
     s = sel(c, "RRTConnect", "length", "bin")
@@ -151,7 +153,7 @@ def test_fig_7_26_one_vs_all_repetitions(bin_sweep, tmp_path):
 
 def test_fig_7_21_and_7_20_on_the_boxes(boxes_sweep, tmp_path):
     m = boxes_sweep["map"]
-    a = th.ik_vs_path(m, str(tmp_path / "f721.png"), "RRTConnect", "length", "mini", iz=1)
+    a = ch7.ik_vs_path(m, str(tmp_path / "f721.png"), "RRTConnect", "length", "mini", iz=1)
     assert os.path.getsize(a.path) > 0
     c = cols(m)
     lv = sel(c, "RRTConnect", "length", "mini") & (c["iz"] == 1)
@@ -160,14 +162,14 @@ def test_fig_7_21_and_7_20_on_the_boxes(boxes_sweep, tmp_path):
     ik = sel(c, "IK", "length", "mini") & (c["iz"] == 1)
     assert a.data["ik_free_avg"] == pytest.approx(100 * c["reachable"][ik].mean())
     assert a.data["path_avg"] <= a.data["ik_free_avg"] + 1e-9 <= a.data["ik_avg"] + 2e-9  # path map is conservative
-    lev = th.combined_levels(m, str(tmp_path / "levels"), "RRTConnect", "length", "mini")
+    lev = ch7.combined_levels(m, str(tmp_path / "levels"), "RRTConnect", "length", "mini")
     assert lev.data["levels"] == 2 and all(os.path.getsize(p) > 0 for p in lev.paths)
     assert os.path.basename(lev.path).startswith("levels_")
 
 
 def test_table_7_2_left_right_total(boxes_sweep):
     m, at = boxes_sweep["map"], boxes_sweep["attempts"]
-    t = th.level_table(m, at, "RRTConnect", "length", "mini")
+    t = ch7.level_table(m, at, "RRTConnect", "length", "mini")
     assert [r["z"] for r in t.rows] == pytest.approx([0.0, -0.2])
     c, ca = cols(m), cols(at)
     for r in t.rows:
@@ -183,12 +185,12 @@ def test_table_7_2_left_right_total(boxes_sweep):
             assert r[f"{name}_pct"] == pytest.approx(100 * np.mean(list(ok.values())))
     assert "| level z [m] | left (box 1) [%] | right (box 0) [%] | total [%] |" in t.markdown
     with pytest.raises(ValueError, match="2 boxes"):
-        th.level_table(boxes_sweep["map"], boxes_sweep["attempts"], "IK", "length", "nope")
+        ch7.level_table(boxes_sweep["map"], boxes_sweep["attempts"], "IK", "length", "nope")
 
 
 def test_table_7_3_orientations(boxes_sweep):
     m, at = boxes_sweep["map"], boxes_sweep["attempts"]
-    a = th.orientation_table(m, at, "RRTConnect", "length", "mini")
+    a = ch7.orientation_table(m, at, "RRTConnect", "length", "mini")
     c = cols(m)
     iz = a.data["level"]["iz"]
     assert len(a.rows) == 3 and [r["spin_deg"] for r in a.rows] == [0, 120, 240]
@@ -203,7 +205,7 @@ def test_placement_study_on_the_boxes(boxes_sweep, tmp_path):
     from binpick_core.grasps import make_grasp_set
     from binpick_core.placement import level_averages
     m = boxes_sweep["map"]
-    a = th.placement_study(m, str(tmp_path / "placement.png"), "RRTConnect", "length", "mini", step=0.02,
+    a = ch7.placement_study(m, str(tmp_path / "placement.png"), "RRTConnect", "length", "mini", step=0.02,
                            yaw_step_deg=10)
     assert os.path.getsize(a.path) > 0
     pl = a.data["placement"]
