@@ -106,6 +106,10 @@ def _convert(tp, value, path: str, meta: dict):
     raise TypeError(f"typed: unsupported annotation {tp!r} at {path}")  # a schema bug, not bad input
 
 
+def _join(path: str, name: str) -> str:
+    return f"{path}.{name}" if path else name  # the top level of the config has no prefix
+
+
 def from_dict(cls, d, path: str):
     """Build section ``cls`` from mapping ``d`` (see the module doc); ``path`` names it in errors."""
     if d is None:
@@ -115,10 +119,10 @@ def from_dict(cls, d, path: str):
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(d) - set(fields), key=str)
     if unknown:
-        fail(f"{path}.{unknown[0]}", f"unknown field; known fields are {sorted(fields)}")
+        fail(_join(path, unknown[0]), f"unknown field; known fields are {sorted(fields)}")
     hints, kwargs = _hints(cls), {}
     for name, f in fields.items():
-        where = f"{path}.{name}"
+        where = _join(path, name)
         if name not in d:
             if f.default is MISSING and f.default_factory is MISSING:
                 fail(where, "required field is missing")
@@ -152,21 +156,24 @@ def _type_name(tp, length=None) -> str:
         return f"list of {length} {_type_name(args[0])}s" if length else f"list of {_type_name(args[0])}s"
     if origin is dict:
         return f"map of name → {_type_name(args[1])}"
-    return {float: "number", int: "integer", bool: "bool", str: "string"}.get(tp, str(tp))
+    return {float: "number", int: "integer", bool: "bool", str: "string", typing.Any: "section"}.get(tp, str(tp))
 
 
-def _default_text(f) -> str:
+def _default_text(f, values) -> str:
+    if values is not None and f.name in values:  # the value the composed config gives (conf/ is its home)
+        return f"`{json.dumps(to_dict(values[f.name]))}`"
     if f.default is MISSING and f.default_factory is MISSING:
         return "**required**"
     value = f.default if f.default is not MISSING else f.default_factory()
     return f"`{json.dumps(to_dict(value))}`"
 
 
-def reference(cls, path: str) -> str:
-    """Markdown reference of section ``cls`` and every section it contains (one table per section)."""
-    out, seen, todo = [], set(), [(cls, path)]
+def reference(cls, path: str, values: dict | None = None) -> str:
+    """Markdown reference of section ``cls`` and every section it contains (one table per section). ``values``
+    (a composed config of that section) fills the default column where the value lives in the YAML."""
+    out, seen, todo = [], set(), [(cls, path, values)]
     while todo:
-        c, p = todo.pop(0)
+        c, p, vals = todo.pop(0)
         if c in seen:
             continue
         seen.add(c)
@@ -180,11 +187,16 @@ def reference(cls, path: str) -> str:
             extra = f" ({checks.replace('  ', ' ')})" if checks else ""
             if f.metadata.get("choices"):
                 extra += f" (one of {', '.join(f.metadata['choices'])})"
-            out.append(f"| `{f.name}` | {_type_name(tp, f.metadata.get('length'))}{extra} | {_default_text(f)} | "
+            subs = _sections(tp)
+            shown = None if subs or tp is typing.Any else vals  # a section's value is its own table
+            default = "(its table below)" if subs else _default_text(f, shown)
+            out.append(f"| `{f.name}` | {_type_name(tp, f.metadata.get('length'))}{extra} | {default} | "
                        f"{f.metadata.get('doc', '')} |")
-            for sub in _sections(tp):
+            for sub in subs:
+                sub_vals = vals.get(f.name) if isinstance(vals, dict) and typing.get_origin(tp) not in (tuple, dict) \
+                    else None
                 todo.append((sub, f"{p}.{f.name}" + ("[]" if typing.get_origin(tp) is tuple else "")
-                             + (".<name>" if typing.get_origin(tp) is dict else "")))
+                             + (".<name>" if typing.get_origin(tp) is dict else ""), sub_vals))
         out.append("")
     return "\n".join(out)
 

@@ -17,18 +17,17 @@ import os
 from dataclasses import dataclass
 from importlib import metadata
 
-from binpick_core import BinpickError, check_keys, checked_number
+from binpick_core import BinpickError, checked_number
 from binpick_core.cell import CellSpec, joint_table
 from binpick_core.files import join_root, normalize_root
 from binpick_core.grasps import make_grasp_set
-from binpick_core.reduce import PHI4_MODES
-from binpick_core.planning import PlanSettings, check_objective, check_planner
+from binpick_core.planning import PlanSettings
+from binpick_core.typed import from_dict
+from tasks.settings import RunSettings
 
 # Never part of the sweep id: where and how it runs, and the reducer's cost weights (re-weighting re-reduces the
 # shards; it does not re-plan them).
 RUNTIME_ONLY = ("ray", "output_root", "report", "weights", "reduce")
-RAY_KEYS = ("address", "num_cpus", "max_retries", "max_in_flight", "connect_timeout")
-REDUCE_KEYS = ("allow_partial",)
 SCHEMA_VERSION = 4  # 4: n_checks column
 # The libraries whose numbers an attempt depends on: an upgrade re-plans instead of reusing old shards.
 PLANNING_PACKAGES = ("ompl", "pin", "coal", "numpy", "ur-analytic-ik")
@@ -57,34 +56,6 @@ def _fail(field: str, msg: str):
     raise BinpickError(f"{field}: {msg}")
 
 
-def _check_ray(r: dict) -> None:
-    check_keys(r, RAY_KEYS, "ray")
-    if r.get("address") is not None and not isinstance(r["address"], str):
-        _fail("ray.address", f'give null (start Ray here), "auto" or "ray://host:10001", got {r["address"]!r}')
-    for k in ("num_cpus", "max_in_flight"):  # null: all cores / 2 x cluster CPUs
-        if r.get(k) is not None:
-            checked_number(r[k], f"ray.{k}", integer=True, minimum=1)
-    checked_number(r.get("max_retries", 3), "ray.max_retries", integer=True, minimum=0)
-    if r.get("connect_timeout") is not None:
-        checked_number(r["connect_timeout"], "ray.connect_timeout", above=0)
-
-
-def _check_runtime(cfg: dict) -> None:
-    """Where and how the sweep runs and is reduced (not part of the sweep id). A local ``output_root`` is made
-    absolute here, on the driver, before anything is shipped to workers."""
-    root = cfg.get("output_root") or "outputs"
-    if not isinstance(root, str):
-        _fail("output_root", f"give a folder path or a URI (s3://bucket/prefix), got {root!r}")
-    cfg["output_root"] = normalize_root(root)
-    red = cfg.get("reduce") or {}
-    check_keys(red, REDUCE_KEYS, "reduce")
-    if not isinstance(red.get("allow_partial", False), bool):
-        _fail("reduce.allow_partial", f"must be true or false, got {red['allow_partial']!r}")
-    w = cfg.get("weights") or {}
-    if w.get("phi4", "time") not in PHI4_MODES:
-        _fail("weights.phi4", f"give one of {sorted(PHI4_MODES)} (what beta weighs), got {w['phi4']!r}")
-
-
 def _check_region_heights(regions: dict) -> None:
     """A bin region's grasp points are ``height`` above the inner bottom: below it they are inside the floor."""
     for name, r in regions.items():
@@ -100,29 +71,10 @@ class SweepSpec:
     @staticmethod
     def from_dict(cfg: dict) -> "SweepSpec":
         cfg = copy.deepcopy(cfg)
-        sw = cfg.get("sweep") or _fail("sweep", "missing section")
-        for key in ("planners", "objectives", "regions"):
-            v = sw.get(key)
-            if not isinstance(v, list) or not v:
-                _fail(f"sweep.{key}", f"give a non-empty list, got {v!r}")
-            if len(set(v)) != len(v):
-                _fail(f"sweep.{key}", f"has duplicates: {v}")
-        for p in sw["planners"]:
-            try:
-                check_planner(p)
-            except BinpickError as e:
-                _fail("sweep.planners", str(e).split(": ", 1)[1])
-        for o in sw["objectives"]:
-            try:
-                check_objective(o)
-            except BinpickError as e:
-                _fail("sweep.objectives", str(e).split(": ", 1)[1])
-        checked_number(sw.get("repetitions"), "sweep.repetitions", integer=True, minimum=1)
-        checked_number(sw.get("chunk_size"), "sweep.chunk_size", integer=True, minimum=1)
-        checked_number(sw.get("time_limit"), "sweep.time_limit", above=0)
-        checked_number(cfg.get("seed"), "seed", integer=True, minimum=0)
-        _check_ray(cfg.get("ray") or {})
-        _check_runtime(cfg)
+        # every run-level field's type, range and spelling, by the one rule of binpick_core.typed
+        from_dict(RunSettings, {k: v for k, v in cfg.items() if not k.startswith("_") and k != "hydra"}, "")
+        sw = cfg["sweep"]
+        cfg["output_root"] = normalize_root(cfg.get("output_root") or "outputs")  # absolute, on the driver
         regions = cfg.get("regions") or {}
         overrides = sw.get("region_overrides") or {}
         for name in list(overrides):
@@ -139,10 +91,6 @@ class SweepSpec:
         cfg["regions"] = resolved
         _check_region_heights(resolved)
         sw.pop("region_overrides", None)
-        w = cfg.get("weights") or {}
-        check_keys(w, ("alpha", "beta", "delta", "phi4"), "weights")
-        for k in ("alpha", "beta", "delta"):
-            checked_number(w.get(k), f"weights.{k}", minimum=0)
         spec = SweepSpec(cfg)
         spec.plan_settings()  # validates planning.*
         cell_spec = spec.cell_spec()  # validates cell.*
