@@ -17,6 +17,7 @@ import numpy as np
 
 from . import BinpickError, checked_number
 from .collision import CollisionChecker
+from .exact_filter import CHECKERS, make_checker  # planning.checker
 from .ik import IKSolver
 from .metrics import (execution_time, first_collision, joint_sweep_radii, min_clearance, moveit_waypoint_count,
                       path_length)
@@ -102,6 +103,8 @@ class PlanSettings:
     min_waypoints: int = 10  # MoveIt's minimum_waypoint_count
     path_clearance: bool = True  # compute the min robot-to-environment clearance along the path (exact meshes)
     keep_path: bool = False  # return the waypoints
+    checker: str = "exact"  # "filtered": the exact filter in front of coal (binpick_core/exact_filter.py), same
+    #                         verdicts; compiled with numba on first use (docs/performance.md)
 
     def __post_init__(self):
         for f in ("time_limit", "resolution", "dense_check_mm", "simplify_time_cap"):
@@ -109,6 +112,8 @@ class PlanSettings:
         for f in ("motion_check_mm", "repair_check_mm"):  # 0 switches them off
             checked_number(getattr(self, f), f"planning.{f}", minimum=0)
         checked_number(self.min_waypoints, "planning.min_waypoints", integer=True, minimum=2)
+        if self.checker not in CHECKERS:
+            raise BinpickError(f"planning.checker: must be one of {sorted(CHECKERS)}, got {self.checker!r}")
         for f in ("simplify", "path_clearance", "keep_path"):
             if not isinstance(getattr(self, f), bool):
                 raise BinpickError(f"planning.{f}: must be true or false, got {getattr(self, f)!r}")
@@ -168,7 +173,7 @@ class PathPlanner:
         self._ob, self._ou = ob, ou
         self.cell = cell
         self.settings = settings or PlanSettings()
-        self.checker = CollisionChecker(cell)
+        self.checker = make_checker(cell, self.settings.checker)
         self.ik = IKSolver(cell, self.checker)
         self.radii = joint_sweep_radii(cell)
         self.vmax = np.full(cell.nq, cell.spec.max_velocity)

@@ -1,0 +1,423 @@
+"""An exact filter in front of coal: cheap proofs that a pair is apart, coal only on the pairs left.
+
+:class:`FilteredChecker` gives the same verdict as :class:`~binpick_core.collision.CollisionChecker` (coal: hulls
+first, then meshes) at every state, because it only ever skips a pair with a *proof* that the pair is apart:
+
+* **Sphere covers** (:func:`sphere_cover`), built from each geometry's own data with enclosure by construction:
+  a mesh's triangles are grouped, and each group's sphere has radius = the largest distance from its centre to a
+  vertex of the group's triangles (a sphere holding a triangle's three vertices holds the triangle: both are
+  convex); a box or cylinder is cut into sub-boxes, each inside the sphere through its corners; anything else is
+  its local AABB cut the same way. A pair is apart when every sphere of one cover is farther than the sum of the
+  radii (+ ``MARGIN``) from every sphere of the other; a fixed box obstacle is tested exactly as a box.
+* **Certificate tables** (:class:`Certificates`) for pairs whose relative pose depends on at most two revolute
+  joints (read from the kinematic tree, so any robot): over cells of those joints (``CELL_WIDTH`` rad), a cell is
+  *proven free* when coal's hull distance at its centre exceeds the largest distance any point of the pair can
+  travel inside the cell (Σ over the joints of the reach from the joint's axis × half the cell width: a point at
+  distance ρ from an axis moves ≤ ρ·|Δq| when the joint turns by Δq). This clears pairs the spheres cannot
+  separate, e.g. on the UR5 upper arm–base, forearm–wrist 2, which sit ~1.4 cm apart in most poses. Cells are
+  proven lazily, the first time a state falls in them, and cached on disk by cell hash like the ACM.
+
+What is left (a few % of states, a few pairs each) goes to coal exactly as the exact checker does it, per pair:
+hull test, then the mesh test if the hulls touch. The tests are compiled (binpick_core/filter_kernels.py, numba).
+"""
+
+from __future__ import annotations
+
+import atexit
+import hashlib
+import io
+import weakref
+
+import numpy as np
+
+from .collision import CollisionChecker, cache_root
+from .files import write_atomic
+
+MARGIN = 1e-5  # m: a pair is cleared only when apart by more (FK round-off, coal's tolerances are ≪ this)
+CERT_EPS = 1e-5  # m: extra slack on a certificate (GJK's distance tolerance is 1e-9 relative)
+CELL_WIDTH = 0.01  # rad, certificate cells
+MESH_SPHERES = 64  # spheres per mesh cover
+MAX_EDGE = 0.01  # m, mesh triangles are cut into pieces with edges at most this long before grouping
+BOX_PIECE = 0.03  # m, largest side of the sub-boxes a primitive is cut into
+MAX_CELLS_PER_JOINT = 4096
+_FORMAT = 1  # certificate file format / proof version: bump when the proof changes
+
+
+def _mesh_arrays(geom):
+    V = np.asarray(geom.vertices(), float).reshape(-1, 3)
+    T = np.array([[geom.tri_indices(i)[j] for j in range(3)] for i in range(geom.num_tris)], int).reshape(-1, 3)
+    return V, T
+
+
+def _split_triangles(V, T, max_edge=MAX_EDGE):
+    """Corners (t × 3 × 3) of the triangles of a mesh, each cut into m² congruent triangles with edges ≤
+    ``max_edge`` (the pieces tile the triangle exactly: a long thin triangle would otherwise need a sphere half
+    its length)."""
+    P = V[T]
+    L = np.linalg.norm(P - np.roll(P, 1, axis=1), axis=2).max(1)
+    m_of = np.maximum(1, np.ceil(L / max_edge).astype(int))
+    out = []
+    for m in np.unique(m_of):
+        tri = P[m_of == m]
+        bary = []  # barycentric weights (of corners b, c) of every piece's corners
+        for i in range(m):
+            for j in range(m - i):
+                bary.append([(i, j), (i + 1, j), (i, j + 1)])
+                if i + j < m - 1:
+                    bary.append([(i + 1, j), (i + 1, j + 1), (i, j + 1)])
+        w = np.array(bary, float) / m  # pieces × 3 × 2
+        u, v = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+        out.append((tri[:, None, None, 0] + w[None, ..., 0, None] * u[:, None, None] + w[None, ..., 1, None] * v[:, None, None])
+                   .reshape(-1, 3, 3))
+    return np.concatenate(out)
+
+
+def _cluster(points, k, iterations=12, sample=4000):
+    """k-means labels of ``points`` (farthest-point start, centres fitted on a regular subsample: deterministic)."""
+    k = min(k, len(points))
+    fit = points[::max(1, len(points) // sample)]
+    centres = [fit[0]]
+    d = np.linalg.norm(fit - fit[0], axis=1)
+    for _ in range(1, k):
+        centres.append(fit[int(np.argmax(d))])
+        d = np.minimum(d, np.linalg.norm(fit - centres[-1], axis=1))
+    C = np.array(centres)
+    for _ in range(iterations):
+        lab = np.argmin(((fit[:, None] - C[None]) ** 2).sum(-1), axis=1)
+        for c in range(k):
+            if np.any(lab == c):
+                C[c] = fit[lab == c].mean(0)
+    return np.argmin(((points[:, None] - C[None]) ** 2).sum(-1), axis=1)
+
+
+def _enclosing(P):
+    """A sphere holding every point of P: the better of two centres, radius = the largest distance to a point."""
+    best = None
+    for c in (P.mean(0), 0.5 * (P.min(0) + P.max(0))):
+        r = float(np.sqrt(((P - c) ** 2).sum(1).max()))
+        if best is None or r < best[1]:
+            best = (c, r)
+    c, r = best
+    return c, r * (1 + 1e-12) + 1e-12  # rounding of the norm must not shrink it
+
+
+def _box_pieces(lo, hi, keep=None):
+    """Spheres through the corners of the sub-boxes of [lo, hi] (sides ≤ BOX_PIECE); ``keep(blo, bhi)`` may drop
+    sub-boxes that miss the shape."""
+    n = np.maximum(1, np.ceil((hi - lo) / BOX_PIECE).astype(int))
+    step = (hi - lo) / n
+    out = []
+    for i in range(n[0]):
+        for j in range(n[1]):
+            for k in range(n[2]):
+                blo = lo + step * np.array([i, j, k])
+                bhi = blo + step
+                if keep is None or keep(blo, bhi):
+                    out.append((0.5 * (blo + bhi), float(np.linalg.norm(0.5 * (bhi - blo))) * (1 + 1e-12)))
+    return out
+
+
+def sphere_cover(geom, n_mesh=MESH_SPHERES):
+    """Spheres (centres k × 3, radii k) in the geometry's own frame whose union holds the geometry."""
+    import coal
+    if isinstance(geom, coal.BVHModelBase):
+        P = _split_triangles(*_mesh_arrays(geom))  # t × 3 corners × 3
+        lab = _cluster(P.mean(1), n_mesh)
+        S = [_enclosing(P[lab == c].reshape(-1, 3)) for c in np.unique(lab)]
+    elif isinstance(geom, coal.Sphere):
+        S = [(np.zeros(3), float(geom.radius) * (1 + 1e-12))]
+    elif isinstance(geom, coal.Box):
+        h = np.asarray(geom.halfSide, float)
+        S = _box_pieces(-h, h)
+    elif isinstance(geom, coal.Cylinder):
+        r, hl = float(geom.radius), float(geom.halfLength)
+
+        def meets_disc(blo, bhi):  # the sub-box's closest point to the axis is inside the radius
+            return np.linalg.norm(np.clip(0.0, blo[:2], bhi[:2])) <= r
+        S = _box_pieces(np.array([-r, -r, -hl]), np.array([r, r, hl]), meets_disc)
+    else:  # any other shape lies in its local AABB
+        geom.computeLocalAABB()
+        S = _box_pieces(np.asarray(geom.aabb_local.min_, float), np.asarray(geom.aabb_local.max_, float))
+    return np.array([c for c, _ in S], float).reshape(-1, 3), np.array([r for _, r in S], float)
+
+
+def cover_encloses(geom, centres, radii, n_inside=0) -> bool:
+    """Independent check of a cover: every vertex of a mesh (the corners of a box, points of a cylinder) lies
+    in some sphere. Used by the tests; the construction is the proof."""
+    import coal
+    if isinstance(geom, coal.BVHModelBase):
+        P = _mesh_arrays(geom)[0]
+    elif isinstance(geom, coal.Box):
+        h = np.asarray(geom.halfSide, float)
+        g = np.linspace(-1, 1, 7)
+        P = np.array([[x, y, z] for x in g for y in g for z in g]) * h
+    elif isinstance(geom, coal.Cylinder):
+        r, hl = float(geom.radius), float(geom.halfLength)
+        a = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+        P = np.array([[rr * np.cos(t), rr * np.sin(t), z] for rr in (0, r / 2, r) for t in a
+                      for z in np.linspace(-hl, hl, 5)])
+    else:
+        return True
+    d = np.linalg.norm(P[:, None] - centres[None], axis=2) - radii[None]
+    return bool(np.all(d.min(1) <= 0.0))
+
+
+def _ancestors(model, j):
+    out = []
+    while j > 0:
+        out.append(j)
+        j = model.parents[j]
+    return out
+
+
+def pair_joints(model, ja, jb):
+    """Joints the relative pose of two bodies depends on (those on the tree path between them), each with the
+    body whose side it is on (0: a, 1: b)."""
+    A, B = _ancestors(model, ja), _ancestors(model, jb)
+    return [(j, 0) for j in A if j not in B] + [(j, 1) for j in B if j not in A]
+
+
+def _reach(model, k, j, cover_reach):
+    """Bound on the distance from joint k's origin (on its axis) to any point of a body of joint j below k."""
+    r, c = cover_reach, j
+    while c != k:
+        r += float(np.linalg.norm(model.jointPlacements[c].translation))
+        c = model.parents[c]
+    return r
+
+
+class Certificates:
+    """Lazily proven "free in this cell" bits per pair of ≤ 2 revolute joints, shared by the checker's kernel.
+
+    States per cell (int8): 0 not yet computed, 1 proven free, 2 not proven. Only proofs are ever written, so
+    files from concurrent workers are merged by taking any computed state."""
+
+    def __init__(self, cell, checker, pairs, joint_frame_reach, cache_dir=None):
+        import pinocchio as pin
+        self._pin = pin
+        model = cell.model
+        self.cell, self.model = cell, model
+        self.data = model.createData()
+        self.hull_data = pin.GeometryData(cell.hull_model)
+        for req in self.hull_data.distanceRequests:
+            req.gjk_tolerance = 1e-9
+        self.tab_of_pair = np.full(len(pairs), -1, np.int64)
+        rows, sizes = [], []
+        gos = cell.mesh_model.geometryObjects
+        for k, (a, b) in enumerate(pairs):
+            js = pair_joints(model, gos[a].parentJoint, gos[b].parentJoint)
+            if not 1 <= len(js) <= 2 or any(model.joints[j].shortname() not in _REVOLUTE for j, _ in js):
+                continue
+            idx = [model.joints[j].idx_q for j, _ in js]
+            lo, hi = cell.lower[idx], cell.upper[idx]
+            if not np.all(np.isfinite(lo) & np.isfinite(hi)):
+                continue
+            n = np.ceil((hi - lo) / CELL_WIDTH).astype(int)
+            if np.any(n > MAX_CELLS_PER_JOINT):
+                continue
+            side_geom = (a, b)
+            bound = sum(_reach(model, j, gos[side_geom[s]].parentJoint, joint_frame_reach[side_geom[s]])
+                        for j, s in js) * CELL_WIDTH / 2
+            self.tab_of_pair[k] = len(rows)
+            rows.append((k, idx, lo, n, bound))
+            sizes.append(int(np.prod(n)))
+        self.rows = rows
+        T = len(rows)
+        self.j1 = np.array([r[1][0] for r in rows], np.int64)
+        self.j2 = np.array([r[1][1] if len(r[1]) > 1 else -1 for r in rows], np.int64)
+        self.lo1 = np.array([r[2][0] for r in rows], float)
+        self.lo2 = np.array([r[2][1] if len(r[1]) > 1 else 0.0 for r in rows], float)
+        self.w = np.full(T, CELL_WIDTH)
+        self.n1 = np.array([r[3][0] for r in rows], np.int64)
+        self.n2 = np.array([r[3][1] if len(r[1]) > 1 else 1 for r in rows], np.int64)
+        self.off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)[:T] if T else np.zeros(0, np.int64)
+        self.states = np.zeros(int(sum(sizes)), np.int8)
+        self.bound = np.array([r[4] for r in rows], float)
+        links = cell.geom_links
+        self.names = [f"{links[pairs[r[0]][0]]}|{links[pairs[r[0]][1]]}" for r in rows]
+        key = hashlib.sha256(repr((_FORMAT, CELL_WIDTH, CERT_EPS, MARGIN, self.names,
+                                   [(list(r[1]), r[3].tolist(), round(r[4], 12)) for r in rows])).encode())
+        self.path = cache_root(cache_dir) / f"certificates_{cell.hash}_{key.hexdigest()[:12]}.npz"
+        self.computed = 0  # cells proven (or not) by this process
+        self._unsaved = 0
+        self._load()
+
+    def _load(self):
+        if not self.path.is_file():
+            return
+        try:
+            with np.load(self.path) as z:
+                disk = z["states"]
+            if disk.shape == self.states.shape and disk.dtype == np.int8 and disk.max(initial=0) <= 2:
+                self.states[:] = np.where(self.states == 0, disk, self.states)
+        except Exception:  # a damaged cache is recomputed, not trusted
+            pass
+
+    def save(self):
+        """Merge this process's cells into the cache file (atomically)."""
+        if not self._unsaved:
+            return
+        self._load()
+        buf = io.BytesIO()
+        np.savez_compressed(buf, states=self.states, names=np.array(self.names))
+        write_atomic(self.path, lambda f: f.write(buf.getvalue()))
+        self._unsaved = 0
+
+    def prove(self, k, cell_index, q):
+        """Compute one cell of pair k (index into the checker's pairs), from the state q that fell in it."""
+        pin = self._pin
+        ti = int(self.tab_of_pair[k])
+        i1, i2 = divmod(int(cell_index), int(self.n2[ti]))
+        qc = np.array(q, float)
+        qc[self.j1[ti]] = self.lo1[ti] + (i1 + 0.5) * CELL_WIDTH
+        if self.j2[ti] >= 0:
+            qc[self.j2[ti]] = self.lo2[ti] + (i2 + 0.5) * CELL_WIDTH
+        pin.updateGeometryPlacements(self.model, self.data, self.cell.hull_model, self.hull_data, qc)
+        pin.computeDistance(self.cell.hull_model, self.hull_data, int(k))
+        d = self.hull_data.distanceResults[int(k)].min_distance
+        self.states[self.off[ti] + cell_index] = 1 if d - self.bound[ti] > CERT_EPS else 2
+        self.computed += 1
+        self._unsaved += 1
+        if self._unsaved >= 20000:
+            self.save()
+
+
+_REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
+
+
+class FilteredChecker(CollisionChecker):
+    """:class:`CollisionChecker` with the exact filter in front of :meth:`in_collision` (same verdicts)."""
+
+    def __init__(self, cell, cache_dir=None):
+        super().__init__(cell)
+        from . import filter_kernels as fk
+        self._fk = fk
+        pin, gos = self._pin, cell.mesh_model.geometryObjects
+        ng = len(gos)
+        self.geom_joint = np.array([go.parentJoint for go in gos], np.int64)
+        centres, radii, start, end, reach = [], [], [], [], []
+        self.box_of = np.full(ng, -1, np.int64)
+        boxes = []
+        import coal
+        for g, go in enumerate(gos):
+            M, geom = go.placement, go.geometry
+            box = None
+            if isinstance(geom, coal.Box):  # boxes are tested as boxes (exact)
+                box = np.asarray(geom.halfSide, float)
+            elif g in cell.static_geoms and isinstance(geom, coal.Cylinder):  # a fixed cylinder: its box
+                box = np.array([geom.radius, geom.radius, geom.halfLength], float)
+            if box is not None:
+                self.box_of[g] = len(boxes)
+                boxes.append((M.rotation, M.translation, box))  # in the joint's frame
+                C, r = np.asarray(M.translation, float)[None], np.array([float(np.linalg.norm(box))])
+            else:
+                C, r = sphere_cover(geom)
+                C = C @ M.rotation.T + M.translation  # into the joint's frame
+            start.append(sum(len(x) for x in radii))
+            centres.append(C)
+            radii.append(r)
+            end.append(start[-1] + len(r))
+            reach.append(float(np.max(np.linalg.norm(C, axis=1) + r)))
+        self.sph_c, self.sph_r = np.vstack(centres), np.concatenate(radii)
+        self.sph_start, self.sph_end = np.array(start, np.int64), np.array(end, np.int64)
+        self.covers = {g: (centres[g], radii[g]) for g in range(ng) if self.box_of[g] < 0}
+        self.bs_c = np.empty((ng, 3))
+        self.bs_r = np.empty(ng)
+        for g in range(ng):  # bounding sphere of the cover (of a box: the sphere through its corners)
+            c, R = centres[g], radii[g]
+            mid = 0.5 * ((c - R[:, None]).min(0) + (c + R[:, None]).max(0))
+            self.bs_c[g], self.bs_r[g] = mid, float(np.max(np.linalg.norm(c - mid, axis=1) + R)) * (1 + 1e-12)
+        self.box_R = np.array([b[0] for b in boxes], float).reshape(-1, 3, 3)
+        self.box_t = np.array([b[1] for b in boxes], float).reshape(-1, 3)
+        self.box_h = np.array([b[2] for b in boxes], float).reshape(-1, 3)
+        self.pa = np.array([a for a, _ in self.pairs], np.int64)
+        self.pb = np.array([b for _, b in self.pairs], np.int64)
+        self.certs = Certificates(cell, self, self.pairs, reach, cache_dir)
+        atexit.register(_save_certificates, weakref.ref(self.certs))
+        self._pack()
+        self.flagged_states = 0  # states that needed coal on some pair
+        self.flagged_pairs = 0
+
+    def _pack(self):
+        """Lay the kernel's arrays out as filter_kernels.check_packed reads them."""
+        nj, ng, np_ = self.model.njoints, len(self.geom_joint), len(self.pairs)
+        if self._chain is not None:
+            parents, iq, PR, Pt, K, _ = self._chain
+            axis = np.array([[k[2, 1], k[0, 2], k[1, 0]] for k in K], float)
+        else:  # joint transforms from pinocchio (see flag)
+            parents, iq = [-1] * (nj - 1), [0] * (nj - 1)
+            PR, Pt, axis = np.zeros((nj - 1, 3, 3)), np.zeros((nj - 1, 3)), np.zeros((nj - 1, 3))
+        c = self.certs
+        floats = [PR, Pt, axis, self.bs_c, self.bs_r, self.sph_c, self.sph_r, self.box_R, self.box_t, self.box_h,
+                  c.lo1, c.lo2, c.w, [MARGIN]]
+        ints = [parents, iq, self.geom_joint, self.sph_start, self.sph_end, self.box_of, self.pa, self.pb,
+                c.tab_of_pair, c.j1, c.j2, c.n1, c.n2, c.off]
+        nb, ns = len(self.box_h), len(self.sph_r)
+        scratch = [nj * 9, nj * 3, ns * 3, nb * 9, nb * 3]
+        iscratch = [ng, np_, np_, np_]
+
+        def flat(parts, dtype):
+            parts = [np.asarray(x, dtype).ravel() for x in parts]
+            return (np.concatenate(parts) if parts else np.zeros(0, dtype),
+                    np.concatenate([[0], np.cumsum([len(x) for x in parts])]).astype(np.int64))
+        self._F, self._LF = flat(floats, float)
+        self._I, self._LI = flat(ints, np.int64)
+        self._S, self._LS = np.zeros(sum(scratch)), np.concatenate([[0], np.cumsum(scratch)]).astype(np.int64)
+        self._SI = np.zeros(sum(iscratch), np.int64)
+        self._LSI = np.concatenate([[0], np.cumsum(iscratch)]).astype(np.int64)
+        self._Rt = self._S[:nj * 9].reshape(nj, 3, 3), self._S[nj * 9:nj * 12].reshape(nj, 3)
+        self._flagged = self._SI[ng:ng + np_]
+        self._upair, self._ucell = self._SI[ng + np_:ng + 2 * np_], self._SI[ng + 2 * np_:]
+
+    def flag(self, q):
+        """(number of flagged pairs, number of unknown certificate cells) at q; the pairs are in ``_flagged``,
+        the cells in ``_upair`` / ``_ucell``."""
+        if self._chain is None:
+            R, t = self._Rt
+            self._pin.forwardKinematics(self.model, self.data, q)
+            R[0], t[0] = np.eye(3), 0.0
+            for j in range(1, self.model.njoints):
+                R[j], t[j] = self.data.oMi[j].rotation, self.data.oMi[j].translation
+        return self._fk.check_packed(q, self._F, self._LF, self._I, self._LI, self._S, self._LS, self._SI,
+                                     self._LSI, self.certs.states)
+
+    def in_collision(self, q) -> bool:
+        """Exact (the same verdict as :meth:`CollisionChecker.in_collision`): coal only on the flagged pairs."""
+        pin = self._pin
+        self.checks += 1
+        q = np.asarray(q, dtype=float)
+        nf, nu = self.flag(q)
+        for u in range(nu):
+            self.certs.prove(int(self._upair[u]), int(self._ucell[u]), q)
+        if nf == 0:
+            return False
+        self.flagged_states += 1
+        self.flagged_pairs += nf
+        cell = self.cell
+        pin.updateGeometryPlacements(self.model, self.data, cell.hull_model, self.hull_data, q)
+        meshes_placed = False
+        for k in self._flagged[:nf].tolist():
+            if pin.computeCollision(cell.hull_model, self.hull_data, k):
+                if not meshes_placed:  # (the joint placements of data are those of q)
+                    pin.updateGeometryPlacements(self.model, self.data, cell.mesh_model, self.mesh_data)
+                    meshes_placed = True
+                if pin.computeCollision(cell.mesh_model, self.mesh_data, k):
+                    return True
+        return False
+
+
+def _save_certificates(ref):
+    certs = ref()
+    if certs is not None:
+        try:
+            certs.save()
+        except OSError:
+            pass  # a read-only cache costs the next run time, not correctness
+
+
+CHECKERS = {"exact": CollisionChecker, "filtered": FilteredChecker}
+
+
+def make_checker(cell, kind: str = "filtered"):
+    """The collision checker named by ``planning.checker``."""
+    return CHECKERS[kind](cell)

@@ -1,0 +1,118 @@
+"""The exact filter (planning.checker=filtered): covers enclose their meshes, certificates are sound, and the
+filtered checker's verdict equals coal's exact one on > 20k states (uniform, near the scan pose, on the collision
+boundary, and the states a planner checks)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from binpick_core import BinpickError
+from binpick_core.exact_filter import FilteredChecker, _mesh_arrays, pair_joints
+from binpick_core.grasps import make_grasp_set
+from binpick_core.planning import PathPlanner, PlanSettings
+from test_collision import _configs
+
+
+@pytest.fixture(scope="module")
+def filtered(cell, tmp_path_factory):
+    return FilteredChecker(cell, cache_dir=tmp_path_factory.mktemp("certs"))
+
+
+def test_every_cover_encloses_its_mesh(cell, filtered, rng):
+    """Independent of the construction: every vertex, and random points on every triangle, lie in a sphere."""
+    gos = cell.mesh_model.geometryObjects
+    assert filtered.covers, "no mesh covers at all"
+    for g, (C, r) in filtered.covers.items():
+        M = gos[g].placement
+        geom = gos[g].geometry
+        if not hasattr(geom, "num_tris"):
+            continue
+        V, T = _mesh_arrays(geom)
+        w = rng.dirichlet(np.ones(3), (len(T), 4))  # 4 random points per triangle
+        P = np.vstack([V, np.einsum("tkc,tcx->tkx", w, V[T]).reshape(-1, 3)])
+        P = P @ M.rotation.T + M.translation  # the cover lives in the joint's frame
+        d = np.min(np.linalg.norm(P[:, None] - C[None], axis=2) - r[None], axis=1)
+        assert d.max() <= 0.0, f"{cell.geom_links[g]}: a point {d.max():.2e} m outside its cover"
+        assert r.max() < 0.06  # tight enough to be of use
+
+
+def test_pair_joints_follow_the_tree(cell):
+    m = cell.model
+    names = {m.names[j]: j for j in range(m.njoints)}
+    fore, w2 = names["elbow_joint"], names["wrist_2_joint"]
+    assert sorted(j for j, _ in pair_joints(m, fore, w2)) == [names["wrist_1_joint"], w2]
+    assert sorted(j for j, _ in pair_joints(m, 0, names["shoulder_lift_joint"])) == [1, 2]
+
+
+def _planner_states(cell, n_grasps=3):
+    """States OMPL's planners really check (recorded from seeded attempts)."""
+    pp = PathPlanner(cell, PlanSettings(time_limit=1.0))
+    seen, exact = [], pp.checker.in_collision
+    pp.checker.in_collision = lambda q: (seen.append(np.array(q, float)), exact(q))[1]
+    gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
+    for g in np.random.default_rng(3).choice(len(gs), 12, replace=False)[:n_grasps * 4]:
+        pp.plan(gs.pose(int(g)), "RRTConnect", "length", seed=int(g))
+        if len(seen) > 8000:
+            break
+    return np.array(seen)
+
+
+def test_same_verdicts_as_coal(cell, checker, filtered):
+    Q = np.vstack([_configs(cell, checker, 12000, 3000, 400, seed=11), _planner_states(cell)])
+    assert len(Q) >= 20000
+    want = np.array([checker.in_collision(q) for q in Q])
+    got = np.array([filtered.in_collision(q) for q in Q])
+    assert 0.1 < want.mean() < 0.9  # both verdicts are well represented
+    diff = np.flatnonzero(want != got)
+    assert diff.size == 0, f"{diff.size} of {len(Q)} verdicts differ, first at q = {Q[diff[0]].tolist()}"
+    again = np.array([filtered.in_collision(q) for q in Q[:3000]])  # with the certificates now computed
+    assert np.array_equal(again, want[:3000])
+    assert filtered.flagged_states < 0.9 * filtered.checks  # the filter does clear states
+    assert (filtered.certs.states == 1).sum() > 1000  # and the certificates prove cells
+
+
+def test_proven_cells_are_free_on_the_meshes(cell, filtered, rng):
+    """Random states inside cells proven free: the pair's exact mesh distance is positive there (coal distance
+    on the meshes, not the hull distance at the centre the proof used)."""
+    c = filtered.certs
+    gd = pin.GeometryData(cell.mesh_model)
+    data = cell.model.createData()
+    checked = 0
+    for ti, (k, idx, lo, n, _) in enumerate(c.rows):
+        proven = np.flatnonzero(c.states[c.off[ti]:c.off[ti] + int(np.prod(n))] == 1)
+        for cell_index in rng.choice(proven, min(40, len(proven)), replace=False) if len(proven) else []:
+            i = np.unravel_index(cell_index, n) if len(n) > 1 else (cell_index,)
+            q = rng.uniform(cell.lower, cell.upper)
+            q[idx] = lo + (np.array(i) + rng.uniform(0, 1, len(idx))) * 0.01
+            pin.updateGeometryPlacements(cell.model, data, cell.mesh_model, gd, q)
+            pin.computeDistance(cell.mesh_model, gd, int(k))
+            assert gd.distanceResults[int(k)].min_distance > 0.0, (c.names[ti], q.tolist())
+            checked += 1
+    assert checked > 200
+
+
+def test_certificates_are_cached(cell, filtered, tmp_path):
+    filtered.certs.path = tmp_path / filtered.certs.path.name
+    filtered.certs._unsaved = 1
+    filtered.certs.save()
+    again = FilteredChecker(cell, cache_dir=tmp_path)
+    assert again.certs.path == filtered.certs.path
+    assert np.array_equal(again.certs.states, filtered.certs.states)
+
+
+def test_planning_checker_setting(cell, tmp_path, monkeypatch):
+    monkeypatch.setenv("BINPICK_CACHE", str(tmp_path))  # the planner's certificates go to the default cache
+    with pytest.raises(BinpickError, match="planning.checker"):
+        PlanSettings(checker="fast")
+    gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
+    runs = {}
+    for kind in ("exact", "filtered"):
+        pp = PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True, checker=kind))
+        runs[kind] = [pp.plan(gs.pose(g), "RRTConnect", "length", seed=g) for g in (7, 101, 250)]
+    assert isinstance(PathPlanner(cell, PlanSettings(checker="filtered")).checker, FilteredChecker)
+    for a, b in zip(runs["exact"], runs["filtered"]):  # same verdicts, same seeds: the same paths
+        assert a.outcome == b.outcome
+        if a.path is not None:
+            assert np.array_equal(a.path, b.path)
