@@ -11,7 +11,7 @@ first, then meshes) at every state, because it only ever skips a pair with a *pr
   radii (+ ``MARGIN``) from every sphere of the other; a fixed box obstacle is tested exactly as a box.
 * **Certificate tables** (:class:`Certificates`) for pairs whose relative pose depends on at most two revolute
   joints (read from the kinematic tree, so any robot): over cells of those joints (``CELL_WIDTH`` rad), a cell is
-  *proven free* when coal's hull distance at its centre exceeds the largest distance any point of the pair can
+  *proven free* when coal's hull (else mesh) distance at its centre exceeds the largest distance any point of the pair can
   travel inside the cell (Σ over the joints of the reach from the joint's axis × half the cell width: a point at
   distance ρ from an axis moves ≤ ρ·|Δq| when the joint turns by Δq). This clears pairs the spheres cannot
   separate, e.g. on the UR5 upper arm–base, forearm–wrist 2, which sit ~1.4 cm apart in most poses. Cells are
@@ -37,10 +37,11 @@ MARGIN = 1e-5  # m: a pair is cleared only when apart by more (FK round-off, coa
 CERT_EPS = 1e-5  # m: extra slack on a certificate (GJK's distance tolerance is 1e-9 relative)
 CELL_WIDTH = 0.01  # rad, certificate cells
 MESH_SPHERES = 64  # spheres per mesh cover
+GROUPS = 8  # a cover's spheres are tested in this many groups first
 MAX_EDGE = 0.01  # m, mesh triangles are cut into pieces with edges at most this long before grouping
 BOX_PIECE = 0.03  # m, largest side of the sub-boxes a primitive is cut into
 MAX_CELLS_PER_JOINT = 4096
-_FORMAT = 1  # certificate file format / proof version: bump when the proof changes
+_FORMAT = 2  # certificate file format / proof version: bump when the proof changes
 
 
 def _mesh_arrays(geom):
@@ -199,8 +200,10 @@ class Certificates:
         self.cell, self.model = cell, model
         self.data = model.createData()
         self.hull_data = pin.GeometryData(cell.hull_model)
-        for req in self.hull_data.distanceRequests:
-            req.gjk_tolerance = 1e-9
+        self.mesh_data = pin.GeometryData(cell.mesh_model)
+        for gd in (self.hull_data, self.mesh_data):
+            for req in gd.distanceRequests:
+                req.gjk_tolerance = 1e-9
         self.tab_of_pair = np.full(len(pairs), -1, np.int64)
         rows, sizes = [], []
         gos = cell.mesh_model.geometryObjects
@@ -272,10 +275,16 @@ class Certificates:
         qc[self.j1[ti]] = self.lo1[ti] + (i1 + 0.5) * CELL_WIDTH
         if self.j2[ti] >= 0:
             qc[self.j2[ti]] = self.lo2[ti] + (i2 + 0.5) * CELL_WIDTH
-        pin.updateGeometryPlacements(self.model, self.data, self.cell.hull_model, self.hull_data, qc)
-        pin.computeDistance(self.cell.hull_model, self.hull_data, int(k))
-        d = self.hull_data.distanceResults[int(k)].min_distance
-        self.states[self.off[ti] + cell_index] = 1 if d - self.bound[ti] > CERT_EPS else 2
+        proven = False
+        for gm, gd in ((self.cell.hull_model, self.hull_data), (self.cell.mesh_model, self.mesh_data)):
+            # the hull distance (cheap) bounds the mesh distance from below; the meshes' own distance proves
+            # more cells where the hulls overlap (UR5 forearm–wrist 2: 77 % of planner states vs 99.7 %)
+            pin.updateGeometryPlacements(self.model, self.data, gm, gd, qc)
+            pin.computeDistance(gm, gd, int(k))
+            if gd.distanceResults[int(k)].min_distance - self.bound[ti] > CERT_EPS:
+                proven = True
+                break
+        self.states[self.off[ti] + cell_index] = 1 if proven else 2
         self.computed += 1
         self._unsaved += 1
         if self._unsaved >= 20000:
@@ -291,11 +300,12 @@ class FilteredChecker(CollisionChecker):
     def __init__(self, cell, cache_dir=None):
         super().__init__(cell)
         from . import filter_kernels as fk
-        self._fk = fk
+        self._kern = fk
         pin, gos = self._pin, cell.mesh_model.geometryObjects
         ng = len(gos)
         self.geom_joint = np.array([go.parentJoint for go in gos], np.int64)
         centres, radii, start, end, reach = [], [], [], [], []
+        groups, geo_g = [], []  # (centre, radius, first sphere, end sphere); per geometry its group range
         self.box_of = np.full(ng, -1, np.int64)
         boxes = []
         import coal
@@ -313,12 +323,28 @@ class FilteredChecker(CollisionChecker):
             else:
                 C, r = sphere_cover(geom)
                 C = C @ M.rotation.T + M.translation  # into the joint's frame
+                lab = _cluster(C, GROUPS) if len(r) > GROUPS else np.zeros(len(r), int)
+                order = np.argsort(lab, kind="stable")  # spheres of a group contiguous
+                C, r, lab = C[order], r[order], lab[order]
+                for h in np.unique(lab):
+                    m = lab == h
+                    gc = C[m].mean(0)
+                    groups.append((gc, float(np.max(np.linalg.norm(C[m] - gc, axis=1) + r[m])) * (1 + 1e-12),
+                                   sum(len(x) for x in radii) + int(np.flatnonzero(m)[0]),
+                                   sum(len(x) for x in radii) + int(np.flatnonzero(m)[-1]) + 1))
+            geo_g.append((geo_g[-1][1] if geo_g else 0, len(groups)))
             start.append(sum(len(x) for x in radii))
             centres.append(C)
             radii.append(r)
             end.append(start[-1] + len(r))
             reach.append(float(np.max(np.linalg.norm(C, axis=1) + r)))
         self.sph_c, self.sph_r = np.vstack(centres), np.concatenate(radii)
+        self.grp_c = np.array([g[0] for g in groups], float).reshape(-1, 3)
+        self.grp_r = np.array([g[1] for g in groups], float)
+        self.grp_start = np.array([g[2] for g in groups], np.int64)
+        self.grp_end = np.array([g[3] for g in groups], np.int64)
+        self.geo_g0 = np.array([g[0] for g in geo_g], np.int64)
+        self.geo_g1 = np.array([g[1] for g in geo_g], np.int64)
         self.sph_start, self.sph_end = np.array(start, np.int64), np.array(end, np.int64)
         self.covers = {g: (centres[g], radii[g]) for g in range(ng) if self.box_of[g] < 0}
         self.bs_c = np.empty((ng, 3))
@@ -349,11 +375,12 @@ class FilteredChecker(CollisionChecker):
             PR, Pt, axis = np.zeros((nj - 1, 3, 3)), np.zeros((nj - 1, 3)), np.zeros((nj - 1, 3))
         c = self.certs
         floats = [PR, Pt, axis, self.bs_c, self.bs_r, self.sph_c, self.sph_r, self.box_R, self.box_t, self.box_h,
-                  c.lo1, c.lo2, c.w, [MARGIN]]
+                  c.lo1, c.lo2, c.w, [MARGIN], self.grp_c, self.grp_r]
         ints = [parents, iq, self.geom_joint, self.sph_start, self.sph_end, self.box_of, self.pa, self.pb,
-                c.tab_of_pair, c.j1, c.j2, c.n1, c.n2, c.off]
+                c.tab_of_pair, c.j1, c.j2, c.n1, c.n2, c.off, self.grp_start, self.grp_end, self.geo_g0,
+                self.geo_g1]
         nb, ns = len(self.box_h), len(self.sph_r)
-        scratch = [nj * 9, nj * 3, ns * 3, nb * 9, nb * 3]
+        scratch = [nj * 9, nj * 3, ns * 3, nb * 9, nb * 3, len(self.grp_r) * 3]
         iscratch = [ng, np_, np_, np_]
 
         def flat(parts, dtype):
@@ -378,7 +405,7 @@ class FilteredChecker(CollisionChecker):
             R[0], t[0] = np.eye(3), 0.0
             for j in range(1, self.model.njoints):
                 R[j], t[j] = self.data.oMi[j].rotation, self.data.oMi[j].translation
-        return self._fk.check_packed(q, self._F, self._LF, self._I, self._LI, self._S, self._LS, self._SI,
+        return self._kern.check_packed(q, self._F, self._LF, self._I, self._LI, self._S, self._LS, self._SI,
                                      self._LSI, self.certs.states)
 
     def in_collision(self, q) -> bool:

@@ -53,6 +53,16 @@ def _to_world(R, t, j, c, out):
 
 
 @njit(cache=True, inline="always")
+def _spheres_apart(c1, r1, c2, r2, margin):
+    r = r1 + r2 + margin
+    d2 = 0.0
+    for x in range(3):
+        e = c1[x] - c2[x]
+        d2 += e * e
+    return d2 > r * r
+
+
+@njit(cache=True, inline="always")
 def _point_box_dist2(p, bR, bt, bh):
     """Squared distance from world point p to an oriented box (rotation bR, centre bt, half sides bh)."""
     d2 = 0.0
@@ -97,11 +107,13 @@ def _boxes_apart(Ra, ta, ha, Rb, tb, hb, margin, C, A, T):
 @njit(cache=True)
 def flag_pairs(q, R, t, geom_joint, bs_c, bs_r, sph_start, sph_end, sph_c, sph_r, box_of, box_R, box_t, box_h,
                pa, pb, ptab, tab_j1, tab_j2, tab_lo1, tab_lo2, tab_w, tab_n1, tab_n2, tab_off, tables, margin,
-               sph_w, sph_done, box_wR, box_wt, flagged, unknown_pair, unknown_cell):
+               sph_w, sph_done, box_wR, box_wt, flagged, unknown_pair, unknown_cell,
+               grp_c, grp_r, grp_start, grp_end, geo_g0, geo_g1, grp_w):
     """Indices (into the active pairs) of the pairs no cheap test proves apart at q, and the certificate cells
     consulted but not yet computed. Returns (number flagged, number unknown); results in ``flagged`` etc.
 
-    A geometry is a box (``box_of[g]`` ≥ 0; its box in its joint's frame) or a cover of spheres. Tests, cheapest
+    A geometry is a box (``box_of[g]`` ≥ 0; its box in its joint's frame) or a cover of spheres in groups
+    (``geo_g0[g]:geo_g1[g]``, each group's sphere holding its spheres ``grp_start:grp_end``). Tests, cheapest
     first, each a proof of separation by more than ``margin``: the pair's bounding spheres, the certificate table
     of the pair's two joints, then the exact pair test: box–box (separating axes), spheres–box, spheres–spheres."""
     ng = geom_joint.shape[0]
@@ -167,8 +179,11 @@ def flag_pairs(q, R, t, geom_joint, bs_c, bs_r, sph_start, sph_end, sph_c, sph_r
             flagged[nf] = k
             nf += 1
             continue
-        for g in (a, b):
+        for g in (a, b):  # world centres of the covers' groups and spheres, once per state
             if sph_done[g] == 0 and box_of[g] < 0:
+                for h in range(geo_g0[g], geo_g1[g]):
+                    _to_world(R, t, geom_joint[g], grp_c[h], pw)
+                    grp_w[h, 0], grp_w[h, 1], grp_w[h, 2] = pw[0], pw[1], pw[2]
                 for s in range(sph_start[g], sph_end[g]):
                     _to_world(R, t, geom_joint[g], sph_c[s], pw)
                     sph_w[s, 0], sph_w[s, 1], sph_w[s, 2] = pw[0], pw[1], pw[2]
@@ -176,29 +191,34 @@ def flag_pairs(q, R, t, geom_joint, bs_c, bs_r, sph_start, sph_end, sph_c, sph_r
         apart = True
         if box_of[b] >= 0:
             bi = box_of[b]
-            for s in range(sph_start[a], sph_end[a]):
-                r = sph_r[s] + margin
-                if _point_box_dist2(sph_w[s], box_wR[bi], box_wt[bi], box_h[bi]) <= r * r:
-                    apart = False
+            for h in range(geo_g0[a], geo_g1[a]):
+                r = grp_r[h] + margin
+                if _point_box_dist2(grp_w[h], box_wR[bi], box_wt[bi], box_h[bi]) > r * r:
+                    continue
+                for s in range(grp_start[h], grp_end[h]):
+                    r = sph_r[s] + margin
+                    if _point_box_dist2(sph_w[s], box_wR[bi], box_wt[bi], box_h[bi]) <= r * r:
+                        apart = False
+                        break
+                if not apart:
                     break
         else:
-            for s in range(sph_start[a], sph_end[a]):
-                # a sphere of a clear of b's bounding sphere is clear of all of b's spheres
-                r = sph_r[s] + bs_r[b] + margin
-                d2 = 0.0
-                for x in range(3):
-                    e = sph_w[s, x] - bw[b, x]
-                    d2 += e * e
-                if d2 > r * r:
+            for h in range(geo_g0[a], geo_g1[a]):
+                if _spheres_apart(grp_w[h], grp_r[h], bw[b], bs_r[b], margin):
                     continue
-                for u in range(sph_start[b], sph_end[b]):
-                    r = sph_r[s] + sph_r[u] + margin
-                    d2 = 0.0
-                    for x in range(3):
-                        e = sph_w[s, x] - sph_w[u, x]
-                        d2 += e * e
-                    if d2 <= r * r:
-                        apart = False
+                for e in range(geo_g0[b], geo_g1[b]):
+                    if _spheres_apart(grp_w[h], grp_r[h], grp_w[e], grp_r[e], margin):
+                        continue
+                    for s in range(grp_start[h], grp_end[h]):
+                        if _spheres_apart(sph_w[s], sph_r[s], grp_w[e], grp_r[e], margin):
+                            continue
+                        for u in range(grp_start[e], grp_end[e]):
+                            if not _spheres_apart(sph_w[s], sph_r[s], sph_w[u], sph_r[u], margin):
+                                apart = False
+                                break
+                        if not apart:
+                            break
+                    if not apart:
                         break
                 if not apart:
                     break
@@ -223,6 +243,7 @@ def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables):
     ng = LI[3] - LI[2]
     nb = (LF[9] - LF[8]) // 3
     ns = LF[7] - LF[6]
+    nh = LF[16] - LF[15]
     parents, iq = _part(I, LI, 0), _part(I, LI, 1)
     PR = _part(F, LF, 0).reshape((nj - 1, 3, 3))
     Pt = _part(F, LF, 1).reshape((nj - 1, 3))
@@ -238,4 +259,6 @@ def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables):
                       _part(I, LI, 9), _part(I, LI, 10), _part(F, LF, 10), _part(F, LF, 11), _part(F, LF, 12),
                       _part(I, LI, 11), _part(I, LI, 12), _part(I, LI, 13), tables, F[LF[13]],
                       _part(S, LS, 2).reshape((ns, 3)), _part(SI, LSI, 0), _part(S, LS, 3).reshape((nb, 3, 3)),
-                      _part(S, LS, 4).reshape((nb, 3)), _part(SI, LSI, 1), _part(SI, LSI, 2), _part(SI, LSI, 3))
+                      _part(S, LS, 4).reshape((nb, 3)), _part(SI, LSI, 1), _part(SI, LSI, 2), _part(SI, LSI, 3),
+                      _part(F, LF, 14).reshape((nh, 3)), _part(F, LF, 15), _part(I, LI, 14), _part(I, LI, 15),
+                      _part(I, LI, 16), _part(I, LI, 17), _part(S, LS, 5).reshape((nh, 3)))
