@@ -380,7 +380,7 @@ class FilteredChecker(CollisionChecker):
                 c.tab_of_pair, c.j1, c.j2, c.n1, c.n2, c.off, self.grp_start, self.grp_end, self.geo_g0,
                 self.geo_g1]
         nb, ns = len(self.box_h), len(self.sph_r)
-        scratch = [nj * 9, nj * 3, ns * 3, nb * 9, nb * 3, len(self.grp_r) * 3]
+        scratch = [nj * 9, nj * 3, ns * 3, nb * 9, nb * 3, len(self.grp_r) * 3, ng * 3, 24]
         iscratch = [ng, np_, np_, np_]
 
         def flat(parts, dtype):
@@ -393,6 +393,13 @@ class FilteredChecker(CollisionChecker):
         self._SI = np.zeros(sum(iscratch), np.int64)
         self._LSI = np.concatenate([[0], np.cumsum(iscratch)]).astype(np.int64)
         self._Rt = self._S[:nj * 9].reshape(nj, 3, 3), self._S[nj * 9:nj * 12].reshape(nj, 3)
+        L = self._LS  # fixed geometry (joint 0: its frame is the world) is placed once, here
+        box_wR, box_wt = self._S[L[3]:L[4]].reshape(nb, 3, 3), self._S[L[4]:L[5]].reshape(nb, 3)
+        bw = self._S[L[6]:L[7]].reshape(ng, 3)
+        for g in np.flatnonzero(self.geom_joint == 0):
+            bw[g] = self.bs_c[g]
+            if self.box_of[g] >= 0:
+                box_wR[self.box_of[g]], box_wt[self.box_of[g]] = self.box_R[self.box_of[g]], self.box_t[self.box_of[g]]
         self._flagged = self._SI[ng:ng + np_]
         self._upair, self._ucell = self._SI[ng + np_:ng + 2 * np_], self._SI[ng + 2 * np_:]
 
@@ -406,7 +413,7 @@ class FilteredChecker(CollisionChecker):
             for j in range(1, self.model.njoints):
                 R[j], t[j] = self.data.oMi[j].rotation, self.data.oMi[j].translation
         return self._kern.check_packed(q, self._F, self._LF, self._I, self._LI, self._S, self._LS, self._SI,
-                                     self._LSI, self.certs.states)
+                                       self._LSI, self.certs.states, self._chain is not None)
 
     def in_collision(self, q) -> bool:
         """Exact (the same verdict as :meth:`CollisionChecker.in_collision`): coal only on the flagged pairs."""

@@ -1,9 +1,14 @@
-"""Compiled kernels of the exact collision filter (binpick_core/exact_filter.py): chain FK and the per-pair tests.
+"""Compiled kernel of the exact collision filter (binpick_core/exact_filter.py): chain FK and the per-pair tests.
 
-numba, cached on disk (``cache=True``): compiled once per machine (≈ seconds), then loaded in well under a second
-by every worker. The kernels only ever *clear* a pair when a conservative test proves it apart; every other pair is
-returned to the exact checker, so a bug here can cost time, never a verdict that the exact checker would not give —
-as long as the tests are conservative, which tests/test_exact_filter.py checks against coal.
+numba, cached on disk (``cache=True``): compiled once per machine (seconds), then loaded in a fraction of a second
+by every worker. The kernel only ever *clears* a pair when a conservative test proves it apart; every other pair
+is handed back to coal, so the verdicts are coal's — as long as the tests are conservative, which
+tests/test_exact_filter.py checks against coal on > 20k states.
+
+All data comes in a few flat arrays (constants ``F``/``I``, scratch ``S``/``SI``) with the offsets of their parts
+(``LF``, ``LI``, ``LS``, ``LSI``; laid out by ``FilteredChecker._pack``) and is indexed by hand: numba's call cost
+grows with the number of array arguments (35 arrays: ~8 µs per call from Python), and so does taking views of a
+packed array inside the kernel (~30 ns each).
 """
 
 from __future__ import annotations
@@ -11,209 +16,226 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True, fastmath=False)
-def chain_fk(q, parents, iq, PR, Pt, axis, R, t):
-    """World rotation ``R[j]`` and origin ``t[j]`` of every joint of a chain of revolute joints (j = 0: world)."""
-    nj = R.shape[0]
-    for a in range(3):
-        for b in range(3):
-            R[0, a, b] = 1.0 if a == b else 0.0
-        t[0, a] = 0.0
-    loc = np.empty((3, 3))
-    rot = np.empty((3, 3))
-    for j in range(1, nj):
-        p = parents[j - 1]
-        ang = q[iq[j - 1]]
-        c, s = np.cos(ang), np.sin(ang)
-        x, y, z = axis[j - 1, 0], axis[j - 1, 1], axis[j - 1, 2]
-        C = 1.0 - c
-        rot[0, 0] = c + x * x * C
-        rot[0, 1] = x * y * C - z * s
-        rot[0, 2] = x * z * C + y * s
-        rot[1, 0] = y * x * C + z * s
-        rot[1, 1] = c + y * y * C
-        rot[1, 2] = y * z * C - x * s
-        rot[2, 0] = z * x * C - y * s
-        rot[2, 1] = z * y * C + x * s
-        rot[2, 2] = c + z * z * C
-        for a in range(3):
-            for b in range(3):
-                loc[a, b] = PR[j - 1, a, 0] * rot[0, b] + PR[j - 1, a, 1] * rot[1, b] + PR[j - 1, a, 2] * rot[2, b]
-        for a in range(3):
-            t[j, a] = t[p, a] + R[p, a, 0] * Pt[j - 1, 0] + R[p, a, 1] * Pt[j - 1, 1] + R[p, a, 2] * Pt[j - 1, 2]
-            for b in range(3):
-                R[j, a, b] = R[p, a, 0] * loc[0, b] + R[p, a, 1] * loc[1, b] + R[p, a, 2] * loc[2, b]
+# parts of F (floats), I (ints), S (float scratch), SI (int scratch), in FilteredChecker._pack's order
+F_PR, F_PT, F_AXIS, F_BS_C, F_BS_R, F_SPH_C, F_SPH_R, F_BOX_R, F_BOX_T, F_BOX_H, F_LO1, F_LO2, F_W, F_MARGIN, \
+    F_GRP_C, F_GRP_R = range(16)
+I_PARENTS, I_IQ, I_GJOINT, I_SPH_START, I_SPH_END, I_BOX_OF, I_PA, I_PB, I_PTAB, I_J1, I_J2, I_N1, I_N2, I_OFF, \
+    I_GRP_START, I_GRP_END, I_GEO_G0, I_GEO_G1 = range(18)
+S_R, S_T, S_SPH_W, S_BOX_WR, S_BOX_WT, S_GRP_W, S_BW, S_TMP = range(8)
+SI_DONE, SI_FLAGGED, SI_UPAIR, SI_UCELL = range(4)
 
 
 @njit(cache=True, inline="always")
-def _to_world(R, t, j, c, out):
+def _to_world(S, oR, ot, j, X, ox, out, oo):
+    """out[oo:oo+3] = R_j · X[ox:ox+3] + t_j (R, t of joint j in S at oR, ot)."""
+    r = oR + 9 * j
     for a in range(3):
-        out[a] = R[j, a, 0] * c[0] + R[j, a, 1] * c[1] + R[j, a, 2] * c[2] + t[j, a]
+        out[oo + a] = (S[r + 3 * a] * X[ox] + S[r + 3 * a + 1] * X[ox + 1] + S[r + 3 * a + 2] * X[ox + 2]
+                       + S[ot + 3 * j + a])
 
 
 @njit(cache=True, inline="always")
-def _spheres_apart(c1, r1, c2, r2, margin):
+def _spheres_apart(X, o1, r1, Y, o2, r2, margin):
     r = r1 + r2 + margin
-    d2 = 0.0
-    for x in range(3):
-        e = c1[x] - c2[x]
-        d2 += e * e
-    return d2 > r * r
+    d0, d1, d2 = X[o1] - Y[o2], X[o1 + 1] - Y[o2 + 1], X[o1 + 2] - Y[o2 + 2]
+    return d0 * d0 + d1 * d1 + d2 * d2 > r * r
 
 
 @njit(cache=True, inline="always")
-def _point_box_dist2(p, bR, bt, bh):
-    """Squared distance from world point p to an oriented box (rotation bR, centre bt, half sides bh)."""
+def _point_box_dist2(X, op, S, oR, ot, F, oh):
+    """Squared distance from point X[op:op+3] to the oriented box with rotation S[oR:oR+9] (row-major), centre
+    S[ot:ot+3], half sides F[oh:oh+3]."""
     d2 = 0.0
+    p0, p1, p2 = X[op] - S[ot], X[op + 1] - S[ot + 1], X[op + 2] - S[ot + 2]
     for a in range(3):
-        u = (p[0] - bt[0]) * bR[0, a] + (p[1] - bt[1]) * bR[1, a] + (p[2] - bt[2]) * bR[2, a]
-        e = abs(u) - bh[a]
+        u = p0 * S[oR + a] + p1 * S[oR + 3 + a] + p2 * S[oR + 6 + a]
+        e = abs(u) - F[oh + a]
         if e > 0.0:
             d2 += e * e
     return d2
 
 
 @njit(cache=True, inline="always")
-def _boxes_apart(Ra, ta, ha, Rb, tb, hb, margin, C, A, T):
-    """Separating-axis test of two oriented boxes, apart by more than ``margin`` along some axis (exact for boxes:
-    two boxes apart always have a separating axis among these 15). C, A, T: scratch."""
+def _boxes_apart(S, oRa, ota, F, oha, oRb, otb, ohb, margin, W, ow):
+    """Separating-axis test of two oriented boxes (rotations row-major in S, half sides in F): apart by more
+    than ``margin`` along one of the 15 axes (exact for boxes). W[ow:ow+21]: scratch."""
+    oC, oA, oT = ow, ow + 9, ow + 18
     for i in range(3):
-        T[i] = (tb[0] - ta[0]) * Ra[0, i] + (tb[1] - ta[1]) * Ra[1, i] + (tb[2] - ta[2]) * Ra[2, i]
+        W[oT + i] = ((S[otb] - S[ota]) * S[oRa + i] + (S[otb + 1] - S[ota + 1]) * S[oRa + 3 + i]
+                     + (S[otb + 2] - S[ota + 2]) * S[oRa + 6 + i])
         for j in range(3):
-            C[i, j] = Ra[0, i] * Rb[0, j] + Ra[1, i] * Rb[1, j] + Ra[2, i] * Rb[2, j]
-            A[i, j] = abs(C[i, j]) + 1e-12
+            c = S[oRa + i] * S[oRb + j] + S[oRa + 3 + i] * S[oRb + 3 + j] + S[oRa + 6 + i] * S[oRb + 6 + j]
+            W[oC + 3 * i + j] = c
+            W[oA + 3 * i + j] = abs(c) + 1e-12
     for i in range(3):  # a's axes
-        rb = hb[0] * A[i, 0] + hb[1] * A[i, 1] + hb[2] * A[i, 2]
-        if abs(T[i]) > ha[i] + rb + margin:
+        rb = F[ohb] * W[oA + 3 * i] + F[ohb + 1] * W[oA + 3 * i + 1] + F[ohb + 2] * W[oA + 3 * i + 2]
+        if abs(W[oT + i]) > F[oha + i] + rb + margin:
             return True
     for j in range(3):  # b's axes
-        ra = ha[0] * A[0, j] + ha[1] * A[1, j] + ha[2] * A[2, j]
-        if abs(T[0] * C[0, j] + T[1] * C[1, j] + T[2] * C[2, j]) > ra + hb[j] + margin:
+        ra = F[oha] * W[oA + j] + F[oha + 1] * W[oA + 3 + j] + F[oha + 2] * W[oA + 6 + j]
+        if abs(W[oT] * W[oC + j] + W[oT + 1] * W[oC + 3 + j] + W[oT + 2] * W[oC + 6 + j]) > ra + F[ohb + j] + margin:
             return True
     for i in range(3):  # cross products a_i × b_j (not unit: the margin scales with their length)
         i1, i2 = (i + 1) % 3, (i + 2) % 3
         for j in range(3):
             j1, j2 = (j + 1) % 3, (j + 2) % 3
-            ra = ha[i1] * A[i2, j] + ha[i2] * A[i1, j]
-            rb = hb[j1] * A[i, j2] + hb[j2] * A[i, j1]
-            proj = abs(T[i2] * C[i1, j] - T[i1] * C[i2, j])
-            s2 = 1.0 - C[i, j] * C[i, j]
+            ra = F[oha + i1] * W[oA + 3 * i2 + j] + F[oha + i2] * W[oA + 3 * i1 + j]
+            rb = F[ohb + j1] * W[oA + 3 * i + j2] + F[ohb + j2] * W[oA + 3 * i + j1]
+            proj = abs(W[oT + i2] * W[oC + 3 * i1 + j] - W[oT + i1] * W[oC + 3 * i2 + j])
+            s2 = 1.0 - W[oC + 3 * i + j] * W[oC + 3 * i + j]
             if s2 > 1e-9 and proj > ra + rb + margin * np.sqrt(s2):
                 return True
     return False
 
 
 @njit(cache=True)
-def flag_pairs(q, R, t, geom_joint, bs_c, bs_r, sph_start, sph_end, sph_c, sph_r, box_of, box_R, box_t, box_h,
-               pa, pb, ptab, tab_j1, tab_j2, tab_lo1, tab_lo2, tab_w, tab_n1, tab_n2, tab_off, tables, margin,
-               sph_w, sph_done, box_wR, box_wt, flagged, unknown_pair, unknown_cell,
-               grp_c, grp_r, grp_start, grp_end, geo_g0, geo_g1, grp_w):
-    """Indices (into the active pairs) of the pairs no cheap test proves apart at q, and the certificate cells
-    consulted but not yet computed. Returns (number flagged, number unknown); results in ``flagged`` etc.
+def chain_fk(q, F, LF, I, LI, S, LS):
+    """World rotation and origin of every joint of a chain of revolute joints (joint 0: the world) into S."""
+    nj = LI[I_PARENTS + 1] - LI[I_PARENTS] + 1
+    oR, ot = LS[S_R], LS[S_T]
+    for a in range(9):
+        S[oR + a] = 1.0 if a % 4 == 0 else 0.0
+    for a in range(3):
+        S[ot + a] = 0.0
+    rot = np.empty(9)
+    loc = np.empty(9)
+    for j in range(1, nj):
+        p = I[LI[I_PARENTS] + j - 1]
+        ang = q[I[LI[I_IQ] + j - 1]]
+        ax = LF[F_AXIS] + 3 * (j - 1)
+        x, y, z = F[ax], F[ax + 1], F[ax + 2]
+        c, s = np.cos(ang), np.sin(ang)
+        C = 1.0 - c
+        rot[0], rot[1], rot[2] = c + x * x * C, x * y * C - z * s, x * z * C + y * s
+        rot[3], rot[4], rot[5] = y * x * C + z * s, c + y * y * C, y * z * C - x * s
+        rot[6], rot[7], rot[8] = z * x * C - y * s, z * y * C + x * s, c + z * z * C
+        pr = LF[F_PR] + 9 * (j - 1)
+        for a in range(3):
+            for b in range(3):
+                loc[3 * a + b] = F[pr + 3 * a] * rot[b] + F[pr + 3 * a + 1] * rot[3 + b] + F[pr + 3 * a + 2] * rot[6 + b]
+        pt = LF[F_PT] + 3 * (j - 1)
+        rp, rj = oR + 9 * p, oR + 9 * j
+        for a in range(3):
+            S[ot + 3 * j + a] = (S[ot + 3 * p + a] + S[rp + 3 * a] * F[pt] + S[rp + 3 * a + 1] * F[pt + 1]
+                                 + S[rp + 3 * a + 2] * F[pt + 2])
+            for b in range(3):
+                S[rj + 3 * a + b] = (S[rp + 3 * a] * loc[b] + S[rp + 3 * a + 1] * loc[3 + b]
+                                     + S[rp + 3 * a + 2] * loc[6 + b])
 
-    A geometry is a box (``box_of[g]`` ≥ 0; its box in its joint's frame) or a cover of spheres in groups
-    (``geo_g0[g]:geo_g1[g]``, each group's sphere holding its spheres ``grp_start:grp_end``). Tests, cheapest
-    first, each a proof of separation by more than ``margin``: the pair's bounding spheres, the certificate table
-    of the pair's two joints, then the exact pair test: box–box (separating axes), spheres–box, spheres–spheres."""
-    ng = geom_joint.shape[0]
-    pw = np.empty(3)
-    bw = np.empty((ng, 3))
-    sC, sA, sT = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
+
+@njit(cache=True)
+def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
+    """The pairs (indices into the active pairs, in SI's flagged part) no cheap test proves apart at q, and the
+    certificate cells consulted but not yet computed (SI's upair/ucell parts). Returns (n flagged, n unknown).
+
+    A geometry is a box (box_of[g] ≥ 0, its box in its joint's frame) or a cover of spheres in groups (each
+    group's sphere holds its spheres). Tests, cheapest first, each a proof of separation by more than the margin:
+    the pair's bounding spheres (a bounding sphere against a box), the certificate table of the pair's joints,
+    then box–box (separating axes), spheres–box or spheres–spheres (groups first)."""
+    if run_fk:
+        chain_fk(q, F, LF, I, LI, S, LS)
+    ng = LI[I_GJOINT + 1] - LI[I_GJOINT]
+    npairs = LI[I_PA + 1] - LI[I_PA]
+    margin = F[LF[F_MARGIN]]
+    oR, ot = LS[S_R], LS[S_T]
+    oBW, oTMP = LS[S_BW], LS[S_TMP]
+    gj, box_of = LI[I_GJOINT], LI[I_BOX_OF]
+    oXR, oXt, oXh = LS[S_BOX_WR], LS[S_BOX_WT], LF[F_BOX_H]
+    done = LSI[SI_DONE]
+    # world bounding spheres and boxes of the moving geometry (fixed geometry was placed once by _pack)
     for g in range(ng):
-        _to_world(R, t, geom_joint[g], bs_c[g], pw)
-        bw[g, 0], bw[g, 1], bw[g, 2] = pw[0], pw[1], pw[2]
-        sph_done[g] = 0
-        bi = box_of[g]
+        SI[done + g] = 0
+        j = I[gj + g]
+        if j == 0:
+            continue
+        _to_world(S, oR, ot, j, F, LF[F_BS_C] + 3 * g, S, oBW + 3 * g)
+        bi = I[box_of + g]
         if bi >= 0:
-            j = geom_joint[g]
-            _to_world(R, t, j, box_t[bi], pw)
+            _to_world(S, oR, ot, j, F, LF[F_BOX_T] + 3 * bi, S, oXt + 3 * bi)
+            r, br = oR + 9 * j, LF[F_BOX_R] + 9 * bi
             for x in range(3):
-                box_wt[bi, x] = pw[x]
                 for y in range(3):
-                    box_wR[bi, x, y] = R[j, x, 0] * box_R[bi, 0, y] + R[j, x, 1] * box_R[bi, 1, y] + R[j, x, 2] * box_R[bi, 2, y]
+                    S[oXR + 9 * bi + 3 * x + y] = (S[r + 3 * x] * F[br + y] + S[r + 3 * x + 1] * F[br + 3 + y]
+                                                   + S[r + 3 * x + 2] * F[br + 6 + y])
     nf = 0
     nu = 0
-    for k in range(pa.shape[0]):
-        a, b = pa[k], pb[k]
-        if box_of[a] >= 0 and box_of[b] < 0:  # keep a box on b's side
+    oBR = LF[F_BS_R]
+    oSw, oSr, oSc = LS[S_SPH_W], LF[F_SPH_R], LF[F_SPH_C]
+    oGw, oGr, oGc = LS[S_GRP_W], LF[F_GRP_R], LF[F_GRP_C]
+    oPA, oPB, oPT = LI[I_PA], LI[I_PB], LI[I_PTAB]  # (hoisted: the compiler cannot prove I and SI apart)
+    for k in range(npairs):
+        a, b = I[oPA + k], I[oPB + k]
+        if I[box_of + a] >= 0 and I[box_of + b] < 0:  # keep a box on b's side
             a, b = b, a
+        ba, bb = I[box_of + a], I[box_of + b]
         # 1. bounding spheres (a's against b's box when b is one)
-        if box_of[b] >= 0:
-            bi = box_of[b]
-            r = bs_r[a] + margin
-            if _point_box_dist2(bw[a], box_wR[bi], box_wt[bi], box_h[bi]) > r * r:
+        if bb >= 0:
+            r = F[oBR + a] + margin
+            if _point_box_dist2(S, oBW + 3 * a, S, oXR + 9 * bb, oXt + 3 * bb, F, oXh + 3 * bb) > r * r:
                 continue
-        else:
-            r = bs_r[a] + bs_r[b] + margin
-            d2 = 0.0
-            for x in range(3):
-                e = bw[a, x] - bw[b, x]
-                d2 += e * e
-            if d2 > r * r:
-                continue
+        elif _spheres_apart(S, oBW + 3 * a, F[oBR + a], S, oBW + 3 * b, F[oBR + b], margin):
+            continue
         # 2. certificate table
-        ti = ptab[k]
+        ti = I[oPT + k]
         if ti >= 0:
-            i1 = int(np.floor((q[tab_j1[ti]] - tab_lo1[ti]) / tab_w[ti]))
+            w = F[LF[F_W] + ti]
+            i1 = int(np.floor((q[I[LI[I_J1] + ti]] - F[LF[F_LO1] + ti]) / w))
+            n2 = I[LI[I_N2] + ti]
+            ok = 0 <= i1 < I[LI[I_N1] + ti]
             i2 = 0
-            ok = 0 <= i1 < tab_n1[ti]
-            if tab_j2[ti] >= 0:
-                i2 = int(np.floor((q[tab_j2[ti]] - tab_lo2[ti]) / tab_w[ti]))
-                ok = ok and 0 <= i2 < tab_n2[ti]
+            if I[LI[I_J2] + ti] >= 0:
+                i2 = int(np.floor((q[I[LI[I_J2] + ti]] - F[LF[F_LO2] + ti]) / w))
+                ok = ok and 0 <= i2 < n2
             if ok:
-                cell = i1 * tab_n2[ti] + i2
-                state = tables[tab_off[ti] + cell]
+                cell = i1 * n2 + i2
+                state = tables[I[LI[I_OFF] + ti] + cell]
                 if state == 1:
                     continue
-                if state == 0 and nu < unknown_pair.shape[0]:
-                    unknown_pair[nu] = k
-                    unknown_cell[nu] = cell
+                if state == 0 and nu < npairs:
+                    SI[LSI[SI_UPAIR] + nu] = k
+                    SI[LSI[SI_UCELL] + nu] = cell
                     nu += 1
-        # 3. the pair's exact representation
-        if box_of[a] >= 0:  # both boxes
-            ia, ib = box_of[a], box_of[b]
-            if _boxes_apart(box_wR[ia], box_wt[ia], box_h[ia], box_wR[ib], box_wt[ib], box_h[ib], margin,
-                            sC, sA, sT):
+        # 3. the pair's own representations
+        if ba >= 0:  # two boxes
+            if _boxes_apart(S, oXR + 9 * ba, oXt + 3 * ba, F, oXh + 3 * ba, oXR + 9 * bb, oXt + 3 * bb, oXh + 3 * bb,
+                            margin, S, oTMP):
                 continue
-            flagged[nf] = k
+            SI[LSI[SI_FLAGGED] + nf] = k
             nf += 1
             continue
         for g in (a, b):  # world centres of the covers' groups and spheres, once per state
-            if sph_done[g] == 0 and box_of[g] < 0:
-                for h in range(geo_g0[g], geo_g1[g]):
-                    _to_world(R, t, geom_joint[g], grp_c[h], pw)
-                    grp_w[h, 0], grp_w[h, 1], grp_w[h, 2] = pw[0], pw[1], pw[2]
-                for s in range(sph_start[g], sph_end[g]):
-                    _to_world(R, t, geom_joint[g], sph_c[s], pw)
-                    sph_w[s, 0], sph_w[s, 1], sph_w[s, 2] = pw[0], pw[1], pw[2]
-                sph_done[g] = 1
+            if SI[done + g] == 0 and I[box_of + g] < 0:
+                j = I[gj + g]
+                for h in range(I[LI[I_GEO_G0] + g], I[LI[I_GEO_G1] + g]):
+                    _to_world(S, oR, ot, j, F, oGc + 3 * h, S, oGw + 3 * h)
+                for s in range(I[LI[I_SPH_START] + g], I[LI[I_SPH_END] + g]):
+                    _to_world(S, oR, ot, j, F, oSc + 3 * s, S, oSw + 3 * s)
+                SI[done + g] = 1
         apart = True
-        if box_of[b] >= 0:
-            bi = box_of[b]
-            for h in range(geo_g0[a], geo_g1[a]):
-                r = grp_r[h] + margin
-                if _point_box_dist2(grp_w[h], box_wR[bi], box_wt[bi], box_h[bi]) > r * r:
+        if bb >= 0:
+            for h in range(I[LI[I_GEO_G0] + a], I[LI[I_GEO_G1] + a]):
+                r = F[oGr + h] + margin
+                if _point_box_dist2(S, oGw + 3 * h, S, oXR + 9 * bb, oXt + 3 * bb, F, oXh + 3 * bb) > r * r:
                     continue
-                for s in range(grp_start[h], grp_end[h]):
-                    r = sph_r[s] + margin
-                    if _point_box_dist2(sph_w[s], box_wR[bi], box_wt[bi], box_h[bi]) <= r * r:
+                for s in range(I[LI[I_GRP_START] + h], I[LI[I_GRP_END] + h]):
+                    r = F[oSr + s] + margin
+                    if _point_box_dist2(S, oSw + 3 * s, S, oXR + 9 * bb, oXt + 3 * bb, F, oXh + 3 * bb) <= r * r:
                         apart = False
                         break
                 if not apart:
                     break
         else:
-            for h in range(geo_g0[a], geo_g1[a]):
-                if _spheres_apart(grp_w[h], grp_r[h], bw[b], bs_r[b], margin):
+            for h in range(I[LI[I_GEO_G0] + a], I[LI[I_GEO_G1] + a]):
+                if _spheres_apart(S, oGw + 3 * h, F[oGr + h], S, oBW + 3 * b, F[oBR + b], margin):
                     continue
-                for e in range(geo_g0[b], geo_g1[b]):
-                    if _spheres_apart(grp_w[h], grp_r[h], grp_w[e], grp_r[e], margin):
+                for e in range(I[LI[I_GEO_G0] + b], I[LI[I_GEO_G1] + b]):
+                    if _spheres_apart(S, oGw + 3 * h, F[oGr + h], S, oGw + 3 * e, F[oGr + e], margin):
                         continue
-                    for s in range(grp_start[h], grp_end[h]):
-                        if _spheres_apart(sph_w[s], sph_r[s], grp_w[e], grp_r[e], margin):
+                    for s in range(I[LI[I_GRP_START] + h], I[LI[I_GRP_END] + h]):
+                        if _spheres_apart(S, oSw + 3 * s, F[oSr + s], S, oGw + 3 * e, F[oGr + e], margin):
                             continue
-                        for u in range(grp_start[e], grp_end[e]):
-                            if not _spheres_apart(sph_w[s], sph_r[s], sph_w[u], sph_r[u], margin):
+                        for u in range(I[LI[I_GRP_START] + e], I[LI[I_GRP_END] + e]):
+                            if not _spheres_apart(S, oSw + 3 * s, F[oSr + s], S, oSw + 3 * u, F[oSr + u], margin):
                                 apart = False
                                 break
                         if not apart:
@@ -224,41 +246,6 @@ def flag_pairs(q, R, t, geom_joint, bs_c, bs_r, sph_start, sph_end, sph_c, sph_r
                     break
         if apart:
             continue
-        flagged[nf] = k
+        SI[LSI[SI_FLAGGED] + nf] = k
         nf += 1
     return nf, nu
-
-
-@njit(cache=True)
-def _part(X, L, i):
-    return X[L[i]:L[i + 1]]
-
-
-@njit(cache=True)
-def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables):
-    """:func:`chain_fk` + :func:`flag_pairs` in one call on packed arrays (numba's call overhead grows with the
-    number of array arguments: ~35 separate ones cost ~8 µs, more than the tests). The layout is built by
-    ``exact_filter.FilteredChecker._pack``: F/I constant floats/ints, S/SI scratch, L* the offsets of each part."""
-    nj = LI[1] - LI[0] + 1  # parents has nj - 1 entries
-    ng = LI[3] - LI[2]
-    nb = (LF[9] - LF[8]) // 3
-    ns = LF[7] - LF[6]
-    nh = LF[16] - LF[15]
-    parents, iq = _part(I, LI, 0), _part(I, LI, 1)
-    PR = _part(F, LF, 0).reshape((nj - 1, 3, 3))
-    Pt = _part(F, LF, 1).reshape((nj - 1, 3))
-    axis = _part(F, LF, 2).reshape((nj - 1, 3))
-    R = _part(S, LS, 0).reshape((nj, 3, 3))
-    t = _part(S, LS, 1).reshape((nj, 3))
-    if parents.shape[0] > 0 and parents[0] >= 0:  # (parents[0] = -1: joint transforms given in R, t)
-        chain_fk(q, parents, iq, PR, Pt, axis, R, t)
-    return flag_pairs(q, R, t, _part(I, LI, 2), _part(F, LF, 3).reshape((ng, 3)), _part(F, LF, 4),
-                      _part(I, LI, 3), _part(I, LI, 4), _part(F, LF, 5).reshape((ns, 3)), _part(F, LF, 6),
-                      _part(I, LI, 5), _part(F, LF, 7).reshape((nb, 3, 3)), _part(F, LF, 8).reshape((nb, 3)),
-                      _part(F, LF, 9).reshape((nb, 3)), _part(I, LI, 6), _part(I, LI, 7), _part(I, LI, 8),
-                      _part(I, LI, 9), _part(I, LI, 10), _part(F, LF, 10), _part(F, LF, 11), _part(F, LF, 12),
-                      _part(I, LI, 11), _part(I, LI, 12), _part(I, LI, 13), tables, F[LF[13]],
-                      _part(S, LS, 2).reshape((ns, 3)), _part(SI, LSI, 0), _part(S, LS, 3).reshape((nb, 3, 3)),
-                      _part(S, LS, 4).reshape((nb, 3)), _part(SI, LSI, 1), _part(SI, LSI, 2), _part(SI, LSI, 3),
-                      _part(F, LF, 14).reshape((nh, 3)), _part(F, LF, 15), _part(I, LI, 14), _part(I, LI, 15),
-                      _part(I, LI, 16), _part(I, LI, 17), _part(S, LS, 5).reshape((nh, 3)))
