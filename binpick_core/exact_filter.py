@@ -36,6 +36,10 @@ from .files import write_atomic
 MARGIN = 1e-5  # m: a pair is cleared only when apart by more (FK round-off, coal's tolerances are ≪ this)
 CERT_EPS = 1e-5  # m: extra slack on a certificate (GJK's distance tolerance is 1e-9 relative)
 CELL_WIDTH = 0.01  # rad, certificate cells
+BLOCK = 8  # cells per joint of the blocks tried first
+TABLE_SAMPLES = 400  # uniform states to decide which tables pay
+TABLE_PAYS = 0.05  # ... a table where the spheres flag a free pair in at least this fraction of them
+MESH_TRY = 0.03  # m: a cell is tried on the meshes only when the hulls overlap by less
 MESH_SPHERES = 64  # spheres per mesh cover
 GROUPS = 8  # a cover's spheres are tested in this many groups first
 MAX_EDGE = 0.01  # m, mesh triangles are cut into pieces with edges at most this long before grouping
@@ -241,6 +245,7 @@ class Certificates:
         key = hashlib.sha256(repr((_FORMAT, CELL_WIDTH, CERT_EPS, MARGIN, self.names,
                                    [(list(r[1]), r[3].tolist(), round(r[4], 12)) for r in rows])).encode())
         self.path = cache_root(cache_dir) / f"certificates_{cell.hash}_{key.hexdigest()[:12]}.npz"
+        self._coarse = {}  # per table: its blocks' states (this process only)
         self.computed = 0  # cells proven (or not) by this process
         self._unsaved = 0
         self._load()
@@ -266,28 +271,73 @@ class Certificates:
         write_atomic(self.path, lambda f: f.write(buf.getvalue()))
         self._unsaved = 0
 
-    def prove(self, k, cell_index, q):
-        """Compute one cell of pair k (index into the checker's pairs), from the state q that fell in it."""
+    def fill(self, tables=None):
+        """Prove every cell not yet computed of the used tables (block by block), then save. Once per cell hash:
+        afterwards no attempt pays for a proof."""
+        q = 0.5 * (self.cell.lower + self.cell.upper)
+        for k in np.flatnonzero(self.tab_of_pair >= 0) if tables is None else tables:
+            ti = int(self.tab_of_pair[k])
+            n1, n2 = int(self.n1[ti]), int(self.n2[ti])
+            fine = self.states[self.off[ti]:self.off[ti] + n1 * n2].reshape(n1, n2)
+            step2 = BLOCK if self.j2[ti] >= 0 else 1
+            for b1 in range(0, n1, BLOCK):
+                for b2 in range(0, n2, step2):
+                    block = fine[b1:b1 + BLOCK, b2:b2 + step2]
+                    for i1, i2 in np.argwhere(block == 0):  # (the first proof may settle the whole block)
+                        if fine[b1 + i1, b2 + i2] == 0:
+                            self.prove(int(k), (b1 + i1) * n2 + b2 + i2, q)
+        self._unsaved = max(self._unsaved, 1)
+        self.save()
+
+    def _apart(self, k, qc, bound, meshes: bool) -> bool:
+        """Coal's distance of pair k at qc exceeds ``bound`` (+ CERT_EPS): on the hulls (cheap, a lower bound of
+        the meshes' distance), then if ``meshes`` on the meshes, which prove more where the hulls overlap (UR5
+        forearm–wrist 2: 77 % of planner states on the hulls, 99.7 % on the meshes)."""
         pin = self._pin
-        ti = int(self.tab_of_pair[k])
-        i1, i2 = divmod(int(cell_index), int(self.n2[ti]))
-        qc = np.array(q, float)
-        qc[self.j1[ti]] = self.lo1[ti] + (i1 + 0.5) * CELL_WIDTH
-        if self.j2[ti] >= 0:
-            qc[self.j2[ti]] = self.lo2[ti] + (i2 + 0.5) * CELL_WIDTH
-        proven = False
-        for gm, gd in ((self.cell.hull_model, self.hull_data), (self.cell.mesh_model, self.mesh_data)):
-            # the hull distance (cheap) bounds the mesh distance from below; the meshes' own distance proves
-            # more cells where the hulls overlap (UR5 forearm–wrist 2: 77 % of planner states vs 99.7 %)
+        for gm, gd in ((self.cell.hull_model, self.hull_data), (self.cell.mesh_model, self.mesh_data))[:1 + meshes]:
             pin.updateGeometryPlacements(self.model, self.data, gm, gd, qc)
             pin.computeDistance(gm, gd, int(k))
-            if gd.distanceResults[int(k)].min_distance - self.bound[ti] > CERT_EPS:
-                proven = True
-                break
-        self.states[self.off[ti] + cell_index] = 1 if proven else 2
-        self.computed += 1
-        self._unsaved += 1
-        if self._unsaved >= 20000:
+            d = gd.distanceResults[int(k)].min_distance
+            if d - bound > CERT_EPS:
+                return True
+            if d < -MESH_TRY:  # hulls deep in each other: the meshes' distance (~100 µs) rarely proves it
+                return False
+        return False
+
+    def _centre(self, ti, q, c1, c2, width):
+        qc = np.array(q, float)
+        qc[self.j1[ti]] = self.lo1[ti] + c1 * width
+        if self.j2[ti] >= 0:
+            qc[self.j2[ti]] = self.lo2[ti] + c2 * width
+        return qc
+
+    def prove(self, k, cell_index, q):
+        """Compute one cell of pair k (index into the checker's pairs), from the state q that fell in it. Its
+        block of BLOCK × BLOCK cells is tried first (hulls only, BLOCK × the bound): where the pair is far apart,
+        one distance proves the whole block."""
+        ti = int(self.tab_of_pair[k])
+        n1, n2 = int(self.n1[ti]), int(self.n2[ti])
+        i1, i2 = divmod(int(cell_index), n2)
+        two = self.j2[ti] >= 0
+        b1, b2 = i1 // BLOCK, (i2 // BLOCK if two else 0)
+        nb2 = -(-n2 // BLOCK) if two else 1
+        coarse = self._coarse.setdefault(ti, np.zeros(-(-n1 // BLOCK) * nb2, np.int8))
+        fine = self.states[self.off[ti]:self.off[ti] + n1 * n2].reshape(n1, n2)
+        ci = b1 * nb2 + b2
+        if coarse[ci] == 0:
+            qc = self._centre(ti, q, BLOCK * (b1 + 0.5), BLOCK * (b2 + 0.5), CELL_WIDTH)
+            coarse[ci] = 1 if self._apart(k, qc, self.bound[ti] * BLOCK, meshes=False) else 2
+            if coarse[ci] == 1:
+                block = fine[b1 * BLOCK:(b1 + 1) * BLOCK, (b2 * BLOCK if two else 0):((b2 + 1) * BLOCK if two else 1)]
+                self.computed += int((block == 0).sum())
+                self._unsaved += int((block == 0).sum())
+                block[block == 0] = 1
+        if fine[i1, i2] == 0:
+            qc = self._centre(ti, q, i1 + 0.5, i2 + 0.5, CELL_WIDTH)
+            fine[i1, i2] = 1 if self._apart(k, qc, self.bound[ti], meshes=True) else 2
+            self.computed += 1
+            self._unsaved += 1
+        if self._unsaved >= 200000:
             self.save()
 
 
@@ -361,8 +411,33 @@ class FilteredChecker(CollisionChecker):
         self.certs = Certificates(cell, self, self.pairs, reach, cache_dir)
         atexit.register(_save_certificates, weakref.ref(self.certs))
         self._pack()
+        self._keep_paying_tables()
         self.flagged_states = 0  # states that needed coal on some pair
         self.flagged_pairs = 0
+
+    def _keep_paying_tables(self, samples=TABLE_SAMPLES):
+        """Use a table only for pairs the spheres often fail to separate although they are apart: on ``samples``
+        seeded uniform states, with the tables off, count per pair "flagged but free" (coal). Proving cells
+        costs ~10–100 µs each, so a table must save coal calls often to pay (UR5: base–upper arm, upper
+        arm–pedestal, forearm–wrist 2 and a few more out of 22 candidates)."""
+        ptab = self._I[self._LI[1 + 7]:self._LI[1 + 8]]  # I's part 8: the pair -> table map
+        assert len(ptab) == len(self.pairs)
+        cand = ptab.copy()
+        ptab[:] = -1
+        free = np.zeros(len(self.pairs), int)
+        pin, cell = self._pin, self.cell
+        for q in np.random.default_rng(0).uniform(cell.lower, cell.upper, (samples, self.model.nq)):
+            nf, _ = self.flag(q)
+            if not nf:
+                continue
+            pin.updateGeometryPlacements(self.model, self.data, cell.mesh_model, self.mesh_data, q)
+            for k in self._flagged[:nf].tolist():
+                if cand[k] >= 0 and not pin.computeCollision(cell.mesh_model, self.mesh_data, k):
+                    free[k] += 1
+        keep = (cand >= 0) & (free >= TABLE_PAYS * samples)
+        ptab[keep] = cand[keep]
+        self.certs.tab_of_pair[:] = np.where(keep, cand, -1)
+        self.tables_used = [self.certs.names[t] for t in cand[keep]]
 
     def _pack(self):
         """Lay the kernel's arrays out as filter_kernels.check_packed reads them."""
@@ -417,14 +492,18 @@ class FilteredChecker(CollisionChecker):
 
     def in_collision(self, q) -> bool:
         """Exact (the same verdict as :meth:`CollisionChecker.in_collision`): coal only on the flagged pairs."""
-        pin = self._pin
         self.checks += 1
         q = np.asarray(q, dtype=float)
         nf, nu = self.flag(q)
+        return self._finish(q, nf, nu)
+
+    def _finish(self, q, nf, nu) -> bool:
+        """Prove the unknown certificate cells met at q, then run coal on the ``nf`` flagged pairs."""
         for u in range(nu):
             self.certs.prove(int(self._upair[u]), int(self._ucell[u]), q)
         if nf == 0:
             return False
+        pin = self._pin
         self.flagged_states += 1
         self.flagged_pairs += nf
         cell = self.cell
@@ -438,6 +517,70 @@ class FilteredChecker(CollisionChecker):
                 if pin.computeCollision(cell.mesh_model, self.mesh_data, k):
                     return True
         return False
+
+    def motion_in_collision(self, a, b, n) -> bool:
+        """OMPL's DiscreteMotionValidator in one call: ``b``, then the interior states ``a + (b − a)·k/n`` in its
+        order, up to the first in collision; the kernel runs through the states that need no Python."""
+        Q = _motion_states(np.asarray(a, float), np.asarray(b, float), int(n))
+        kern, i = self._kern, 0
+        while True:
+            i, nf, nu = kern.motion_scan(Q, i, self._F, self._LF, self._I, self._LI, self._S, self._LS, self._SI,
+                                         self._LSI, self.certs.states, self._chain is not None)
+            if i < 0:
+                self.checks += len(Q)
+                return False
+            if self._chain is None:  # (no compiled FK: per state, as in_collision)
+                return any(self.in_collision(q) for q in Q)
+            if self._finish(Q[i], nf, nu):
+                self.checks += i + 1
+                return True
+            i += 1
+
+
+_ORDERS: dict = {}
+
+
+def ompl_order(n: int) -> np.ndarray:
+    """Fractions k/n of the interior states OMPL's DiscreteMotionValidator checks, in its order: a FIFO queue of
+    index ranges, starting with [1, n − 1], each range's midpoint first, then its two halves."""
+    if n not in _ORDERS:
+        out, queue, head = [], [(1, n - 1)] if n >= 2 else [], 0
+        while head < len(queue):
+            lo, hi = queue[head]
+            head += 1
+            mid = (lo + hi) // 2
+            out.append(mid / n)  # (double) mid / (double) nd, as OMPL
+            if lo < mid:
+                queue.append((lo, mid - 1))
+            if hi > mid:
+                queue.append((mid + 1, hi))
+        _ORDERS[n] = np.array(out, float)
+    return _ORDERS[n]
+
+
+def _motion_states(a, b, n):
+    t = ompl_order(n)
+    Q = np.empty((len(t) + 1, len(a)))
+    Q[0] = b  # OMPL checks the end state first
+    Q[1:] = a + (b - a) * t[:, None]  # RealVectorStateSpace::interpolate: from + (to − from)·t
+    return Q
+
+
+# Planners that call checkMotion(s1, s2, lastValid): the ompl 2.0.1 bindings forward that call to a Python
+# validator's two-argument checkMotion and never fill lastValid, which changes these planners (docs/performance.md).
+USES_LAST_VALID = frozenset({"KPIECE1", "LBKPIECE1", "BKPIECE1"})
+
+
+def motion_validator(si, checker: FilteredChecker):
+    """A Python MotionValidator making one :meth:`FilteredChecker.motion_in_collision` call per motion, with the
+    same verdicts as OMPL's DiscreteMotionValidator (same states; the order only changes the work)."""
+    from ompl import base as ob
+    space, nq = si.getStateSpace(), checker.model.nq
+
+    class PerMotion(ob.MotionValidator):
+        def checkMotion(self, s1, s2, *_):
+            return not checker.motion_in_collision(s1[0:nq], s2[0:nq], space.validSegmentCount(s1, s2))
+    return PerMotion(si)
 
 
 def _save_certificates(ref):

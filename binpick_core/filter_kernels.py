@@ -249,3 +249,14 @@ def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
         SI[LSI[SI_FLAGGED] + nf] = k
         nf += 1
     return nf, nu
+
+
+@njit(cache=True)
+def motion_scan(Q, start, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
+    """:func:`check_packed` on the states Q[start:] in turn, up to the first that needs Python (coal on a flagged
+    pair or a certificate to prove): (its index or -1, n flagged, n unknown)."""
+    for i in range(start, Q.shape[0]):
+        nf, nu = check_packed(Q[i], F, LF, I, LI, S, LS, SI, LSI, tables, run_fk)
+        if nf > 0 or nu > 0:
+            return i, nf, nu
+    return -1, 0, 0

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import BinpickError, checked_number
 from .collision import CollisionChecker
-from .exact_filter import CHECKERS, make_checker  # planning.checker
+from .exact_filter import CHECKERS, USES_LAST_VALID, make_checker, motion_validator  # planning.checker
 from .ik import IKSolver
 from .metrics import (execution_time, first_collision, joint_sweep_radii, min_clearance, moveit_waypoint_count,
                       path_length)
@@ -105,6 +105,8 @@ class PlanSettings:
     keep_path: bool = False  # return the waypoints
     checker: str = "exact"  # "filtered": the exact filter in front of coal (binpick_core/exact_filter.py), same
     #                         verdicts; compiled with numba on first use (docs/performance.md)
+    per_motion: bool = False  # with checker=filtered: one validator call per motion (OMPL's states, same
+    #                           verdicts) except for planners that use lastValid (KPIECE family: OMPL's validator)
 
     def __post_init__(self):
         for f in ("time_limit", "resolution", "dense_check_mm", "simplify_time_cap"):
@@ -114,7 +116,9 @@ class PlanSettings:
         checked_number(self.min_waypoints, "planning.min_waypoints", integer=True, minimum=2)
         if self.checker not in CHECKERS:
             raise BinpickError(f"planning.checker: must be one of {sorted(CHECKERS)}, got {self.checker!r}")
-        for f in ("simplify", "path_clearance", "keep_path"):
+        if self.per_motion and self.checker != "filtered":
+            raise BinpickError("planning.per_motion: needs planning.checker=filtered")
+        for f in ("simplify", "path_clearance", "keep_path", "per_motion"):
             if not isinstance(getattr(self, f), bool):
                 raise BinpickError(f"planning.{f}: must be true or false, got {getattr(self, f)!r}")
 
@@ -188,9 +192,11 @@ class PathPlanner:
         self.space, self.nq = space, n
         st = self.settings
         self.si = self._space_information(st.resolution, st.motion_check_mm)
+        self.si_motion = (self._space_information(st.resolution, 0.0, per_motion=True)  # planning.per_motion
+                          if st.per_motion and st.motion_check_mm == 0 else self.si)
         self.si_repair = self._space_information(st.resolution, st.repair_check_mm) if st.repair_check_mm > 0 else None
 
-    def _space_information(self, resolution: float, swept_mm: float):
+    def _space_information(self, resolution: float, swept_mm: float, per_motion: bool = False):
         """SpaceInformation with our exact validity checker, and OMPL's discrete motion validation at
         ``resolution`` rad, or (``swept_mm`` > 0) motion validation with a Cartesian spacing."""
         ob, checker, nq, space = self._ob, self.checker, self.nq, self.space
@@ -229,6 +235,9 @@ class PathPlanner:
         keep = [validity]  # the C++ side does not own Python objects: keep them alive with si
         if swept_mm > 0:
             keep.append(SweptMotionValidator(si))
+            si.setMotionValidator(keep[-1])
+        elif per_motion:  # (set before the first setup: a second setup draws new random projections)
+            keep.append(motion_validator(si, checker))
             si.setMotionValidator(keep[-1])
         si.setup()
         self._keep = getattr(self, "_keep", []) + keep
@@ -314,7 +323,8 @@ class PathPlanner:
         st = self.settings
         att = Attempt("error", seed, len(goals), len(goals))
         try:
-            found = self._solve(self.si, goals, planner, objective, seed, start, att)
+            si = self.si if planner in USES_LAST_VALID else self.si_motion
+            found = self._solve(si, goals, planner, objective, seed, start, att)
             if found is None:
                 att.outcome = "not_found"
                 return att

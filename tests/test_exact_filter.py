@@ -82,7 +82,7 @@ def test_proven_cells_are_free_on_the_meshes(cell, filtered, rng):
     checked = 0
     for ti, (k, idx, lo, n, _) in enumerate(c.rows):
         proven = np.flatnonzero(c.states[c.off[ti]:c.off[ti] + int(np.prod(n))] == 1)
-        for cell_index in rng.choice(proven, min(40, len(proven)), replace=False) if len(proven) else []:
+        for cell_index in rng.choice(proven, min(80, len(proven)), replace=False) if len(proven) else []:
             i = np.unravel_index(cell_index, n) if len(n) > 1 else (cell_index,)
             q = rng.uniform(cell.lower, cell.upper)
             q[idx] = lo + (np.array(i) + rng.uniform(0, 1, len(idx))) * 0.01
@@ -113,6 +113,42 @@ def test_planning_checker_setting(cell, tmp_path, monkeypatch):
         runs[kind] = [pp.plan(gs.pose(g), "RRTConnect", "length", seed=g) for g in (7, 101, 250)]
     assert isinstance(PathPlanner(cell, PlanSettings(checker="filtered")).checker, FilteredChecker)
     for a, b in zip(runs["exact"], runs["filtered"]):  # same verdicts, same seeds: the same paths
+        assert a.outcome == b.outcome
+        if a.path is not None:
+            assert np.array_equal(a.path, b.path)
+
+
+def test_ompl_order_is_the_discrete_motion_validators():
+    """OMPL 2.0.1's DiscreteMotionValidator: FIFO of ranges [1, n-1], midpoint (lo + hi) / 2 first."""
+    from binpick_core.exact_filter import ompl_order
+    assert (ompl_order(8) * 8).round().astype(int).tolist() == [4, 2, 6, 1, 3, 5, 7]
+    assert sorted((ompl_order(37) * 37).round().astype(int).tolist()) == list(range(1, 37))
+    assert len(ompl_order(1)) == 0
+
+
+def test_per_motion_validator_same_verdicts(cell, tmp_path, monkeypatch):
+    """One call per motion gives OMPL's verdict on every motion, and RRTConnect the same paths."""
+    monkeypatch.setenv("BINPICK_CACHE", str(tmp_path))
+    exact = PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True))
+    fast = PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True, checker="filtered", per_motion=True))
+    assert fast.si_motion is not fast.si
+    rng = np.random.default_rng(5)
+    scan = cell.scan()
+    s1, s2, t1, t2 = exact.si.allocState(), exact.si.allocState(), fast.si.allocState(), fast.si.allocState()
+    want, got = [], []
+    for _ in range(1500):
+        a = np.clip(scan + rng.normal(0, 0.6, cell.nq), cell.lower, cell.upper)
+        b = np.clip(a + rng.normal(0, 0.4, cell.nq), cell.lower, cell.upper)
+        for s, q in ((s1, a), (s2, b), (t1, a), (t2, b)):
+            s[0:cell.nq] = q.tolist()
+        want.append(exact.si.checkMotion(s1, s2))
+        got.append(fast.si_motion.checkMotion(t1, t2))
+    assert 0.2 < np.mean(want) < 0.95
+    assert want == got
+    gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
+    for g in (7, 101, 250):
+        a = exact.plan(gs.pose(g), "RRTConnect", "length", seed=g)
+        b = fast.plan(gs.pose(g), "RRTConnect", "length", seed=g)
         assert a.outcome == b.outcome
         if a.path is not None:
             assert np.array_equal(a.path, b.path)
