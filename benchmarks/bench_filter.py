@@ -157,6 +157,7 @@ def main(argv=None):
     certs = filt.checker.certs
     t = time.process_time()
     certs.fill()
+    cells_filled = certs.computed
     print(f"certificate tables used: {filt.checker.tables_used}; filling them (once per cell hash, then cached): "
           f"{time.process_time() - t:.1f} CPU s, {certs.computed} cells, "
           + ", ".join(f"{certs.names[certs.tab_of_pair[k]]} {np.mean(certs.states[certs.off[certs.tab_of_pair[k]]:certs.off[certs.tab_of_pair[k]] + certs.n1[certs.tab_of_pair[k]] * certs.n2[certs.tab_of_pair[k]]] == 1):.0%}"
@@ -179,7 +180,7 @@ def main(argv=None):
     pairs = args.pairs.split(",")
     attempts_section({"exact": exact, "filtered": filt, "per_motion": motion}, gs, ids, pairs, record)
     del exact.checker.in_collision
-    cells_in_attempts = certs.computed
+    cells_in_attempts = certs.computed - cells_filled
 
     P = np.array(seen)
     P = P[np.random.default_rng(args.seed).permutation(len(P))[:args.states]]
@@ -187,7 +188,7 @@ def main(argv=None):
     U = rng.uniform(cell.lower, cell.upper, (args.random, cell.nq))
     print(f"\n# 1. per check (CPU µs; the filter's certificate cells proven so far: {certs.computed}, "
           f"{prove_cpu[0]:.1f} CPU s, {prove_cpu[0] / max(certs.computed, 1) * 1e6:.0f} µs per cell, "
-          f"{cells_in_attempts} of them during section 3)")
+          f"{cells_in_attempts} of them after the fill)")
     print(f"{'states':28s} {'n':>7s} {'colliding':>9s} {'exact':>7s} {'filtered':>8s} {'ratio':>6s}  coal runs on"
           f"  verdict differences")
     total = 0
