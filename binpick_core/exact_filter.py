@@ -29,6 +29,7 @@ import io
 import weakref
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .collision import CollisionChecker, cache_root
 from .files import write_atomic
@@ -88,11 +89,11 @@ def _cluster(points, k, iterations=12, sample=4000):
         d = np.minimum(d, np.linalg.norm(fit - centres[-1], axis=1))
     C = np.array(centres)
     for _ in range(iterations):
-        lab = np.argmin(((fit[:, None] - C[None]) ** 2).sum(-1), axis=1)
+        lab = cKDTree(C).query(fit)[1]
         for c in range(k):
             if np.any(lab == c):
                 C[c] = fit[lab == c].mean(0)
-    return np.argmin(((points[:, None] - C[None]) ** 2).sum(-1), axis=1)
+    return cKDTree(C).query(points)[1]  # (any labelling keeps the covers exact: radii come from the members)
 
 
 def _enclosing(P):
