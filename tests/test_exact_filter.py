@@ -106,6 +106,8 @@ def test_planning_checker_setting(cell, tmp_path, monkeypatch):
     monkeypatch.setenv("BINPICK_CACHE", str(tmp_path))  # the planner's certificates go to the default cache
     with pytest.raises(BinpickError, match="planning.checker"):
         PlanSettings(checker="fast")
+    with pytest.raises(BinpickError, match="planning.per_motion"):
+        PlanSettings(per_motion=True)  # the per-motion validator is the filter's
     gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
     runs = {}
     for kind in ("exact", "filtered"):
