@@ -26,12 +26,11 @@ from typing import Any
 import numpy as np
 
 from . import BinpickError
-from .cell_schema import BinSpec, CellSpec, ShapeSpec, pose_matrix, rpy_matrix
+from .cell_schema import BinSpec, CellSpec, ShapeSpec
 from .geometry_io import package_roots, parse_scene, resolve, robot_data_share, scene_geometry, shape_geometry
 from .typed import fail
 
-__all__ = ["BinSpec", "Cell", "CellSpec", "ShapeSpec", "build_cell", "pose_matrix", "robot_data_share",
-           "rpy_matrix"]
+__all__ = ["BinSpec", "Cell", "CellSpec", "ShapeSpec", "build_cell", "robot_data_share"]
 
 
 @dataclass(frozen=True, eq=False)

@@ -17,28 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .geometry import pose_matrix
 from .typed import fail, option
 
 THESIS_CELL = Path(__file__).resolve().parents[1] / "conf" / "cell" / "sintef_ur5.yaml"
 SHAPE_TYPES = ("box", "cylinder", "sphere", "plane", "mesh")
 _SHAPE_FIELDS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",), "plane": (),
                  "mesh": ("file",)}
-
-
-def rpy_matrix(rpy) -> np.ndarray:
-    """URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
-
-
-def pose_matrix(xyz=(0, 0, 0), rpy=(0, 0, 0)) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = rpy_matrix(rpy)
-    T[:3, 3] = xyz
-    return T
 
 
 @dataclass(frozen=True)
