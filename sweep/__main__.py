@@ -45,7 +45,7 @@ def main() -> int:
             raw = to_plain(cfg)
             raw["_command"] = "`" + " ".join(["python -m sweep", *map(shlex.quote, HydraConfig.get().overrides.task)]) + "`"
             spec = SweepSpec.from_dict(raw)
-            out = run_sweep(spec)
+            out = run_sweep(spec, snapshot=_hydra_snapshot(cfg))
         except BinpickError as e:
             _debug()
             print(f"error: {e}", file=sys.stderr)
@@ -97,6 +97,15 @@ def main() -> int:
         release()
         _shutdown_ray()
     return status["code"]
+
+
+def _hydra_snapshot(cfg) -> dict:
+    """What Hydra's ``.hydra/`` holds: the composed config and the command line's overrides."""
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+    overrides = list(HydraConfig.get().overrides.task)
+    return {"config.yaml": OmegaConf.to_yaml(cfg, resolve=True),
+            "overrides.yaml": OmegaConf.to_yaml(OmegaConf.create(overrides))}
 
 
 def _debug() -> None:

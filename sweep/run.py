@@ -64,10 +64,17 @@ def _probe_address(address: str, timeout: float) -> None:
                            f"the cluster (`ray start --head`) or fix ray.address / ray.connect_timeout") from None
 
 
+_OWN_RAY: dict = {}  # the ray.* settings of the Ray this driver started (a multirun's later jobs may differ)
+
+
 def _init_ray(ray_cfg: dict):
     import ray
+    wanted = (ray_cfg.get("address"), ray_cfg.get("num_cpus"))
     if ray.is_initialized():
-        return ray
+        if _OWN_RAY.get("settings", wanted) == wanted:
+            return ray  # ours with these settings, or one the caller started (tests, notebooks): use it
+        ray.shutdown()  # ours, started for another job of a multirun with other ray.* settings
+    _OWN_RAY["settings"] = wanted
     address = ray_cfg.get("address")
     kwargs = dict(include_dashboard=False, log_to_driver=True, configure_logging=False)
     try:
@@ -240,7 +247,23 @@ def _clean_storage(storage: Storage) -> None:
     storage.delete("map.parquet")
 
 
-def run_sweep(spec: SweepSpec, progress: bool = True) -> dict:
+def _point_latest(spec: SweepSpec) -> None:
+    """``<output_root>/LATEST`` names the last sweep run there (and a ``latest`` symlink on a local disk)."""
+    parent = Storage(spec.output_root)
+    parent.write_text("LATEST", spec.sweep_id + "\n")
+    if parent.local:
+        link = os.path.join(spec.output_root, "latest")
+        try:
+            tmp = f"{link}.{os.getpid()}.tmp"
+            os.symlink(spec.sweep_id, tmp)
+            os.replace(tmp, link)
+        except OSError:
+            pass  # a file system without symlinks still has LATEST
+
+
+def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = None) -> dict:
+    """Plan what is missing, reduce, report. ``snapshot``: files for ``<root>/.hydra/`` (the CLI passes Hydra's
+    composed config and the overrides, as a Hydra app keeps them next to its outputs)."""
     from binpick_core.cell import build_cell
     from results.reduce import reduce_sweep, warn_extra
 
@@ -258,6 +281,9 @@ def run_sweep(spec: SweepSpec, progress: bool = True) -> dict:
         try:
             _clean_storage(storage)
             storage.write_text("config.json", json.dumps(spec.raw, indent=2, sort_keys=True, default=str))
+            for name, text in (snapshot or {}).items():
+                storage.write_text(f".hydra/{name}", text)
+            _point_latest(spec)
         except OSError as e:
             raise BinpickError(f"output_root: cannot write to {storage.label()} ({_first_line(e)})") from None
         extra = []
