@@ -29,19 +29,33 @@ from . import BinpickError
 from .files import write_text_atomic
 
 
+CONSTANT_SAMPLES = 100  # of the ACM's samples, the first this many also measure robot–environment distances
+CONSTANT_TOL = 1e-6  # m: a pair whose distance spreads less than this over them has a constant distance
+
+
 @dataclass
 class AllowedCollisionMatrix:
-    """Disabled link pairs with the reason (Adjacent, Default, Always, Never, User)."""
+    """Disabled link pairs with the reason (Adjacent, Default, Always, Never, User), and the robot–environment
+    pairs whose distance is the same in every sampled configuration (e.g. shoulder_link–pedestal: the shoulder
+    turns about the pedestal's axis). Those stay collision-checked but are left out of the clearance, which they
+    would otherwise cap at their constant value. Written as ``<constant_distance link1 link2 distance/>``."""
     disabled: dict = field(default_factory=dict)  # frozenset({a, b}) -> reason
+    constant: dict = field(default_factory=dict)  # frozenset({robot link, obstacle}) -> distance [m]
+
+    def constant_distance(self, a: str, b: str) -> bool:
+        return frozenset((a, b)) in self.constant
 
     def allowed(self, a: str, b: str) -> bool:
         return frozenset((a, b)) in self.disabled
 
     def to_srdf(self, robot_name: str = "robot") -> str:
-        root = ET.Element("robot", name=robot_name)
+        root = ET.Element("robot", name=robot_name, constant_samples=str(CONSTANT_SAMPLES))
         for pair, reason in sorted(self.disabled.items(), key=lambda kv: sorted(kv[0])):
             a, b = sorted(pair)
             ET.SubElement(root, "disable_collisions", link1=a, link2=b, reason=reason)
+        for pair, d in sorted(self.constant.items(), key=lambda kv: sorted(kv[0])):
+            a, b = sorted(pair)
+            ET.SubElement(root, "constant_distance", link1=a, link2=b, distance=repr(float(d)))
         ET.indent(root)
         return ET.tostring(root, encoding="unicode") + "\n"
 
@@ -61,6 +75,12 @@ class AllowedCollisionMatrix:
                     raise BinpickError(f"{where}: link {n!r} in <disable_collisions> is not in the cell; "
                                        f"links are {sorted(known_links)}")
             acm.disabled[frozenset((a, b))] = el.get("reason", "User")
+        for el in root.iter("constant_distance"):
+            a, b = el.get("link1"), el.get("link2")
+            try:
+                acm.constant[frozenset((a, b))] = float(el.get("distance"))
+            except (TypeError, ValueError):
+                raise BinpickError(f"{where}: <constant_distance> needs link1, link2 and a numeric distance") from None
         return acm
 
 
@@ -141,8 +161,23 @@ def compute_acm(cell, samples: int | None = None, seed: int | None = None) -> Al
     default = hits(pin.neutral(cell.model))
     rng = np.random.default_rng(seed)
     count = np.zeros(len(todo), int)
-    for _ in range(samples):
-        count += hits(rng.uniform(cell.lower, cell.upper))
+    env = [(i, j) for i, j in pairs if (i in robot) != (j in robot)]
+    dm = cell.mesh_model.copy()
+    dm.removeAllCollisionPairs()
+    for i, j in env:
+        dm.addCollisionPair(pin.CollisionPair(i, j))
+    dd = pin.GeometryData(dm)
+    lo, hi = np.full(len(env), np.inf), np.full(len(env), -np.inf)
+    for n in range(samples):
+        q = rng.uniform(cell.lower, cell.upper)
+        count += hits(q)
+        if n < CONSTANT_SAMPLES:  # the same samples measure the robot–environment distances
+            pin.computeDistances(cell.model, data, dm, dd, q)
+            d = np.fromiter((r.min_distance for r in dd.distanceResults), float, len(env))
+            lo, hi = np.minimum(lo, d), np.maximum(hi, d)
+    for k, (i, j) in enumerate(env):
+        if hi[k] - lo[k] < CONSTANT_TOL and lo[k] > 0:
+            acm.constant[link_pair(i, j)] = float(lo[k])
     for k, (i, j) in enumerate(todo):
         both_robot = i in robot and j in robot
         if count[k] == samples:
@@ -159,16 +194,40 @@ def cache_root(cache_dir=None) -> Path:
 
 
 def load_or_compute_acm(cell, cache_dir=None) -> AllowedCollisionMatrix:
-    """ACM from ``<cache>/acm_<cell hash>.srdf``, computed and written atomically when missing."""
+    """ACM from ``<cache>/acm_<cell hash>.srdf``, computed and written atomically when missing or older than
+    the constant-distance pairs (no ``constant_samples`` mark)."""
     path = cache_root(cache_dir) / f"acm_{cell.hash}.srdf"
     if path.is_file():
         try:
-            return AllowedCollisionMatrix.from_srdf(path.read_text(), set(cell.geom_links), str(path))
+            text = path.read_text()
+            if f'constant_samples="{CONSTANT_SAMPLES}"' in text:
+                return AllowedCollisionMatrix.from_srdf(text, set(cell.geom_links), str(path))
         except BinpickError:
             pass  # a damaged cache is recomputed, not trusted
     acm = compute_acm(cell)
     write_text_atomic(path, acm.to_srdf(cell.spec.name))
     return acm
+
+
+def collision_report(cell) -> str:
+    """The cell's collision report: what is checked, what the ACM disables and why, and the constant-distance
+    pairs that are checked but left out of the clearance."""
+    acm, links = cell.acm, cell.geom_links
+    pairs = active_pairs(cell)
+    robot = _robot_geoms(cell)
+    n_env = sum((i in robot) != (j in robot) for i, j in pairs)
+    lines = [f"collision report: cell {cell.spec.name} ({cell.hash})",
+             f"  active pairs: {len(pairs)} ({n_env} robot-environment, {len(pairs) - n_env} self)"]
+    by_reason: dict = {}
+    for pair, reason in acm.disabled.items():
+        by_reason.setdefault(reason, []).append("-".join(sorted(pair)))
+    for reason in sorted(by_reason):
+        lines.append(f"  disabled ({reason}, {len(by_reason[reason])}): " + ", ".join(sorted(by_reason[reason])))
+    const = sorted(("-".join(sorted(p)), d) for p, d in acm.constant.items())
+    lines.append(f"  constant distance, left out of the clearance ({len(const)}; spread < {CONSTANT_TOL * 1e3:g} mm "
+                 f"over {CONSTANT_SAMPLES} of the ACM's samples): "
+                 + (", ".join(f"{p} {d * 1000:.2f} mm" for p, d in const) or "none"))
+    return "\n".join(lines)
 
 
 def active_pairs(cell) -> list[tuple[int, int]]:
@@ -282,7 +341,11 @@ class CollisionChecker:
             boxes[o] = (w.min(0), w.max(0))
         self._sphere_joint = np.array([gos[g].parentJoint for g, _ in spheres], int)
         self._sphere_centre = np.array([gos[g].placement.act(c) for g, c in spheres]).reshape(-1, 3)  # joint frame
+        # clearance leaves out the pairs whose distance cannot change (the ACM's constant-distance pairs)
+        links, constant = cell.geom_links, getattr(cell.acm, "constant", {})
+        env = [e for e in env if frozenset((links[e[1]], links[e[2]])) not in constant]
         self._env = [k for k, _, _ in env]
+        self.clearance_pairs = tuple(self._env)  # indices into self.pairs: what clearance measures
         self._env_sphere = np.array([moving.index(r) for _, r, _ in env], int)
         self._env_radius = np.array([radius[r] for _, r, _ in env])
         self._env_lo = np.array([boxes[o][0] for _, _, o in env]).reshape(-1, 3)

@@ -68,33 +68,58 @@ def execution_time(Q, vmax, amax) -> float:
     return float(sum(segment_time(d, vmax, amax) for d in straight_segments(Q)))
 
 
-def joint_sweep_radii(cell) -> np.ndarray:
-    """Upper bound r_j [m] on how far any robot geometry can be from joint j's origin, so that a joint step
-    Δq moves no robot point more than Σ_j r_j·|Δq_j| (triangle inequality along the chain)."""
-    model = cell.model
-    gm = cell.mesh_model
-    radius = np.zeros(model.njoints)  # per joint: farthest geometry rigidly attached to it
-    for go in gm.geometryObjects:
+def _geometry_points(go) -> np.ndarray:
+    """Points whose convex hull contains the geometry, in its joint's frame: a mesh's vertices, else the corners
+    of its local AABB."""
+    g = go.geometry
+    if hasattr(g, "vertices"):
+        P = np.asarray(g.vertices(), float)
+    else:
+        g.computeLocalAABB()
+        lo, hi = np.asarray(g.aabb_local.min_), np.asarray(g.aabb_local.max_)
+        P = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    return P @ np.asarray(go.placement.rotation).T + np.asarray(go.placement.translation)
+
+
+def _joint_axis(model, j):
+    """Unit rotation axis of revolute joint j in its own frame, or None."""
+    import pinocchio as pin
+    jm = model.joints[j]
+    jd = jm.createData()
+    jm.calc(jd, pin.neutral(model))
+    S = np.asarray(jd.S).ravel()
+    if jm.nq != 1 or np.any(S[:3]) or not np.isclose(np.linalg.norm(S[3:]), 1.0):
+        return None
+    return S[3:]
+
+
+def geometry_sweep_radii(cell) -> np.ndarray:
+    """(n_geometries × nq) bounds r[g, j] [m] on how fast any point of geometry g moves per unit of joint j's
+    velocity (0 when joint j does not move g): a joint-space step Δq moves no point of g more than
+    Σ_j r[g, j]·|Δq_j| (|ṗ| ≤ Σ_j |ω_j × (p − o_j)|·|q̇_j|). For g's own joint: the largest distance of g from
+    the joint's axis (exact, constant); for joints further up: the distance from their origin, bounded by the
+    chain's link offsets (triangle inequality). Geometries fixed in the world have zero rows."""
+    model, gm = cell.model, cell.mesh_model
+    r = np.zeros((len(gm.geometryObjects), model.nq))
+    for g, go in enumerate(gm.geometryObjects):
         if go.parentJoint == 0:
             continue
-        g = go.geometry
-        g.computeLocalAABB()
-        # aabb_radius is measured from the local AABB's centre, which meshes do not have at their origin
-        centre = go.placement.translation + go.placement.rotation @ np.asarray(g.aabb_center)
-        radius[go.parentJoint] = max(radius[go.parentJoint], np.linalg.norm(centre) + g.aabb_radius)
-    r = np.zeros(model.nq)
-    for j in range(1, model.njoints):
-        best = 0.0
-        for k in range(j, model.njoints):
-            # chain from j to k: k must descend from j
-            chain, kk = 0.0, k
-            while kk > j:
-                chain += np.linalg.norm(model.jointPlacements[kk].translation)
-                kk = model.parents[kk]
-            if kk == j:
-                best = max(best, chain + radius[k])
-        r[model.joints[j].idx_q] = best
+        P, j = _geometry_points(go), go.parentJoint
+        reach = float(np.linalg.norm(P, axis=1).max())
+        w = _joint_axis(model, j)
+        r[g, model.joints[j].idx_q] = reach if w is None else float(np.linalg.norm(P - np.outer(P @ w, w), axis=1).max())
+        while model.parents[j] > 0:  # up the chain: the offset to j's parent adds to the lever
+            reach += float(np.linalg.norm(model.jointPlacements[j].translation))
+            j = model.parents[j]
+            r[g, model.joints[j].idx_q] = reach
     return r
+
+
+def joint_sweep_radii(cell) -> np.ndarray:
+    """Upper bound r_j [m] on how fast any robot point moves per unit of joint j's velocity, so that a joint
+    step Δq moves no robot point more than Σ_j r_j·|Δq_j| (:func:`geometry_sweep_radii`, maximised over
+    geometries)."""
+    return geometry_sweep_radii(cell).max(axis=0)
 
 
 def dense_states(Q: np.ndarray, radii: np.ndarray, max_move: float):

@@ -5,8 +5,14 @@ the IK solver are built once; each attempt gets a fresh SimpleSetup + planner cr
 ``RNG.setSeed(seed)``, so an attempt is replayed exactly from its seed.
 
 Outcomes: ``success``, ``no_ik`` (no IK branch inside the joint limits), ``goal_in_collision`` (branches
-exist, all collide), ``not_found`` (no exact solution within the time limit), ``path_invalid`` (the dense
-re-check of the returned path found a collision) and ``error`` (with the message).
+exist, all collide), ``not_found`` (no exact solution within the time limit), ``path_invalid`` (the returned
+path fails its check, even after the repair) and ``error`` (with the message).
+
+The check of a returned path (``certify``, default): every segment is certified continuously by conservative
+advancement (:mod:`binpick_core.certify`: no configuration on the path penetrates any checked pair by more than
+0.01 mm, and every configuration it evaluated is exactly free), which also gives the path's continuous minimum
+clearance. ``certify=false``: the older dense re-check (states ``dense_check_mm`` apart) and the clearance at the
+waypoints.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import BinpickError, checked_number
+from .certify import PathCertifier
 from .collision import CollisionChecker
 from .ik import IKSolver
 from .metrics import (execution_time, first_collision, joint_sweep_radii, min_clearance, moveit_waypoint_count,
@@ -94,9 +101,11 @@ class PlanSettings:
     time_limit: float = 5.0  # s, the thesis's
     resolution: float = 0.03  # rad, longest joint-space segment of OMPL's discrete motion validation
     motion_check_mm: float = 0.0  # > 0: swept-distance motion validation instead (slower, SweptMotionValidator)
-    dense_check_mm: float = 5.0  # re-check of the returned path, finer than the motion validation
+    certify: bool = True  # certify the returned path continuously (binpick_core.certify) instead of dense_check_mm
+    dense_check_mm: float = 5.0  # re-check of the returned path, finer than the motion validation (certify off)
     repair_check_mm: float = 5.0  # > 0: a path failing the re-check is re-simplified, then if need be re-planned,
-    #                               with swept-distance motion checks at this spacing (0: report path_invalid)
+    #                               with swept-distance motion checks at this spacing (certified motions when
+    #                               certify is on; 0: report path_invalid)
     simplify: bool = True  # MoveIt's default
     simplify_time_cap: float = 30.0  # s; simplification runs to convergence, this only guards pathologies
     min_waypoints: int = 10  # MoveIt's minimum_waypoint_count
@@ -109,7 +118,7 @@ class PlanSettings:
         for f in ("motion_check_mm", "repair_check_mm"):  # 0 switches them off
             checked_number(getattr(self, f), f"planning.{f}", minimum=0)
         checked_number(self.min_waypoints, "planning.min_waypoints", integer=True, minimum=2)
-        for f in ("simplify", "path_clearance", "keep_path"):
+        for f in ("simplify", "certify", "path_clearance", "keep_path"):
             if not isinstance(getattr(self, f), bool):
                 raise BinpickError(f"planning.{f}: must be true or false, got {getattr(self, f)!r}")
 
@@ -182,12 +191,16 @@ class PathPlanner:
         space.setBounds(bounds)
         self.space, self.nq = space, n
         st = self.settings
+        self.certifier = PathCertifier(self.checker)
+        self._certificate = None  # of the last path checked
         self.si = self._space_information(st.resolution, st.motion_check_mm)
-        self.si_repair = self._space_information(st.resolution, st.repair_check_mm) if st.repair_check_mm > 0 else None
+        self.si_repair = (self._space_information(st.resolution, st.repair_check_mm, certified=st.certify)
+                          if st.repair_check_mm > 0 else None)
 
-    def _space_information(self, resolution: float, swept_mm: float):
+    def _space_information(self, resolution: float, swept_mm: float, certified: bool = False):
         """SpaceInformation with our exact validity checker, and OMPL's discrete motion validation at
-        ``resolution`` rad, or (``swept_mm`` > 0) motion validation with a Cartesian spacing."""
+        ``resolution`` rad, or (``swept_mm`` > 0) motion validation with a Cartesian spacing, or (``certified``)
+        motions certified continuously as the returned paths are."""
         ob, checker, nq, space = self._ob, self.checker, self.nq, self.space
         si = ob.SpaceInformation(space)
 
@@ -218,11 +231,22 @@ class PathPlanner:
                         return False
                 return True
 
+        certifier = self.certifier
+
+        class CertifiedMotionValidator(ob.MotionValidator):
+            """A motion is valid iff its certificate holds: the repaired path then passes the path check."""
+
+            def checkMotion(self, s1, s2, *_):
+                return certifier.certify(np.array([s1[0:nq], s2[0:nq]]), clearance=False).free
+
         validity = Validity(si)
         si.setStateValidityChecker(validity)
         si.setStateValidityCheckingResolution(resolution / space.getMaximumExtent())
         keep = [validity]  # the C++ side does not own Python objects: keep them alive with si
-        if swept_mm > 0:
+        if certified:
+            keep.append(CertifiedMotionValidator(si))
+            si.setMotionValidator(keep[-1])
+        elif swept_mm > 0:
             keep.append(SweptMotionValidator(si))
             si.setMotionValidator(keep[-1])
         si.setup()
@@ -288,22 +312,33 @@ class PathPlanner:
             ss.simplifySolution(float(st.simplify_time_cap))
             att.simplify_time = np.nansum([att.simplify_time, ss.getLastSimplificationTime()])
         Q = self._waypoints(ss.getSolutionPath())
-        hit = first_collision(Q, self.checker, self.radii, st.dense_check_mm / 1000.0)
+        hit = self._path_check(Q)
         if hit is not None and st.simplify and self.si_repair is not None and si is not self.si_repair:
             # Shortcuts validated at the coarse resolution clip thin walls most often: first redo only the
             # simplification of the raw solution, with the finer motion checks.
             og.PathSimplifier(self.si_repair, goal, obj).simplify(raw, float(st.simplify_time_cap))
             Q2 = self._waypoints(raw)
-            if first_collision(Q2, self.checker, self.radii, st.dense_check_mm / 1000.0) is None:
+            if self._path_check(Q2) is None:
                 att.repaired = True
                 return Q2, None
         return Q, hit
 
+    def _path_check(self, Q):
+        """The check of a returned path (module doc): a colliding state, or None. The certificate (with the
+        continuous clearance) is kept for the attempt's record."""
+        st = self.settings
+        if not st.certify:
+            self._certificate = None
+            return first_collision(Q, self.checker, self.radii, st.dense_check_mm / 1000.0)
+        self._certificate = self.certifier.certify(Q, clearance=st.path_clearance)
+        return self._certificate.collision_at
+
     def plan_to_configurations(self, goals, planner: str, objective: str, seed: int, start) -> Attempt:
-        """Plan with the fast motion validation. If the dense re-check finds a collision (a thin wall clipped
-        between two checked states) and ``repair_check_mm`` > 0: re-simplify the raw solution with swept-distance
-        motion checks, and if that is not enough, plan once more (same seed) with them. Times add up; the
-        attempt is marked ``repaired``. What still fails the re-check is the thesis's ``path_invalid``."""
+        """Plan with the fast motion validation. If the path check (certificate or dense re-check) finds a
+        collision (a thin wall clipped between two checked states) and ``repair_check_mm`` > 0: re-simplify the
+        raw solution with the finer motion checks (certified motions when ``certify``), and if that is not
+        enough, plan once more (same seed) with them. Times add up; the attempt is marked ``repaired``. What
+        still fails the check is the thesis's ``path_invalid``."""
         check_planner(planner)
         check_objective(objective)
         st = self.settings
@@ -331,9 +366,12 @@ class PathPlanner:
             att.path = Q
         if hit is not None:
             att.outcome, att.collision_at = "path_invalid", hit
-            att.message = "dense re-check: " + ", ".join(f"{a}-{b}" for a, b in self.checker.colliding_pairs(hit))
+            # (a certified contact at distance 0 is not a collision for the boolean check: name its pair)
+            pairs = self.checker.colliding_pairs(hit) or ([self._certificate.pair] if st.certify else [])
+            att.message = ("certificate: " if st.certify else "dense re-check: ") + ", ".join(
+                f"{a}-{b}" for a, b in pairs)
             return att
-        if st.path_clearance:
-            att.min_clearance = min_clearance(Q, self.checker)
+        if st.path_clearance:  # the certificate's is continuous (it checked this Q last), else at the waypoints
+            att.min_clearance = (self._certificate.min_clearance if st.certify else min_clearance(Q, self.checker))
         att.outcome = "success"
         return att

@@ -20,7 +20,8 @@ report: true                   # build <sweep>/report.html at the end (python -m
 planning:
   resolution: 0.03             # rad, OMPL discrete motion-validation segment (fraction = resolution / max extent)
   motion_check_mm: 0.0         # > 0: swept-distance motion validation instead of `resolution`
-  dense_check_mm: 5.0          # dense re-check of every returned path: max robot point motion between checks
+  certify: true                # certify every returned path continuously (docs/certification.md)
+  dense_check_mm: 5.0          # (certify=false) dense re-check of every returned path: max robot point motion between checks
   repair_check_mm: 5.0         # failing the re-check -> re-simplify / re-plan with swept checks (0: path_invalid)
   simplify: true               # simplify as MoveIt does (to convergence: reproducible)
   simplify_time_cap: 30.0      # s, guard only

@@ -239,10 +239,30 @@ def test_active_pairs_cover_every_robot_obstacle_pair(cell):
 # -- clearance --------------------------------------------------------------------------------------------
 
 def _environment_pairs(cell):
+    """Robot–obstacle pairs whose distance can change (the clearance leaves out the constant ones)."""
     obstacles = {o.name for o in cell.spec.obstacles} | {s.name for s in cell.spec.bin.shapes()}
     links = cell.geom_links
     return [(p.first, p.second) for p in cell.mesh_model.collisionPairs
-            if (links[p.first] in obstacles) != (links[p.second] in obstacles)]
+            if (links[p.first] in obstacles) != (links[p.second] in obstacles)
+            and not cell.acm.constant_distance(links[p.first], links[p.second])]
+
+
+def test_constant_distance_pairs_found_by_the_acm_sampling(cell, fcl_scene):
+    """shoulder_link–pedestal keeps one distance in every configuration (python-fcl, 200 fresh random ones);
+    it is the only constant pair of the default cell, listed in the collision report."""
+    from binpick_core.collision import collision_report
+    assert set(cell.acm.constant) == {frozenset(("shoulder_link", "pedestal"))}
+    d0 = cell.acm.constant[frozenset(("shoulder_link", "pedestal"))]
+    assert abs(d0 - 0.02406) < 1e-4
+    by = {go.name: i for i, go in enumerate(cell.mesh_model.geometryObjects)}
+    i, j = by["shoulder_link_0"], by["pedestal"]
+    data, gd = cell.model.createData(), pin.GeometryData(cell.mesh_model)
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        _place(cell, fcl_scene, rng.uniform(cell.lower, cell.upper), data, gd)
+        d = fcl.distance(fcl_scene[i], fcl_scene[j], fcl.DistanceRequest(), fcl.DistanceResult())
+        assert abs(d - d0) < 1e-5
+    assert "pedestal-shoulder_link 24.06 mm" in collision_report(cell)
 
 
 def test_clearance_against_fcl_distance(cell, checker, fcl_scene):

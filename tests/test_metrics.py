@@ -112,8 +112,15 @@ def _local_points(go, n_circle=48):
     return P @ M.rotation.T + M.translation
 
 
+def _axis(model, j):
+    jd = model.joints[j].createData()
+    model.joints[j].calc(jd, pin.neutral(model))
+    return np.asarray(jd.S).ravel()[3:]
+
+
 def _check_radius_bounds(model, gm, radii):
-    """r_j >= distance from joint j's origin of every point on joint j's subtree (at random q)."""
+    """r_j >= distance from joint j's axis of every point on joint j's subtree (at random q): the speed of a
+    point per unit of q̇_j."""
     data = model.createData()
     rng = np.random.default_rng(0)
     pts = [(go.parentJoint, _local_points(go)) for go in gm.geometryObjects if go.parentJoint != 0]
@@ -127,8 +134,9 @@ def _check_radius_bounds(model, gm, radii):
                     kk = model.parents[kk]
                 if kk != j:
                     continue
-                W = P @ data.oMi[k].rotation.T + data.oMi[k].translation
-                d = np.linalg.norm(W - data.oMi[j].translation, axis=1).max()
+                W = P @ data.oMi[k].rotation.T + data.oMi[k].translation - data.oMi[j].translation
+                axis = data.oMi[j].rotation @ _axis(model, j)
+                d = np.linalg.norm(W - np.outer(W @ axis, axis), axis=1).max()
                 worst[model.joints[j].idx_q] = max(worst[model.joints[j].idx_q], d)
     assert np.all(radii >= worst - 1e-12), f"radii {radii} below the farthest points {worst}"
 

@@ -1,0 +1,241 @@
+"""Continuous certification of joint-space paths: no configuration on any segment is in collision.
+
+Conservative advancement on distances. Along a straight joint segment a → b, q(t) = a + t·(b − a), every point
+of geometry g moves at most Σ_j r[g, j]·|b_j − a_j| per unit t (:func:`metrics.geometry_sweep_radii`), so the
+distance of a pair (g, h) changes at most at the rate L = Σ_j (r[g, j] + r[h, j])·|Δq_j| (only the joints that
+move one of the two and not both: a joint moving both keeps their relative pose). With lower bounds D_a, D_b of
+the pair's distance at t_a, t_b, every distance on [t_a, t_b] is at least
+
+    (D_a + D_b − L·(t_b − t_a)) / 2,
+
+so the stretch is free when that is > 0; otherwise it is split at its middle, where the distance is computed,
+until it is free, a computed distance is ≤ 0 (a collision, the path fails), or L·(t_b − t_a) ≤ 2·``tol``.
+
+Tolerance: a certified path has, for every active pair of the checker (self and environment), no configuration
+anywhere on it that penetrates deeper than ``tol`` (default 1e-5 m = 0.01 mm); every configuration the
+certificate evaluated is exactly (on the meshes) collision-free. Distances come in three levels, each a lower
+bound of the next: bounding sphere against sphere/world AABB (vectorised, all pairs at once), convex hull (GJK),
+mesh (exact); a pair is raised a level only where the lower one cannot decide, so most pairs of most segments
+are decided by the spheres at the two waypoints.
+
+The same pass measures the path's continuous minimum clearance (robot to environment, on the pairs of
+:attr:`CollisionChecker.clearance_pairs`): the smallest exact distance at an evaluated configuration, refined
+until no configuration on the path can be closer by more than ``clearance_tol`` (default 1e-4 m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .metrics import geometry_sweep_radii
+
+TOL = 1e-5  # m, the certificate's penetration tolerance (0.01 mm)
+CLEARANCE_TOL = 1e-4  # m, how far the true continuous minimum clearance may lie below the reported one
+HULL_BISECT = 0.005  # m: a self pair's hull distance above this is refined by bisection, below by the mesh
+
+
+@dataclass
+class Certificate:
+    free: bool  # every segment certified (to ``tol``)
+    collision_at: np.ndarray | None = None  # a colliding configuration (not free)
+    pair: tuple = ()  # its link pair
+    min_clearance: float = float("nan")  # m, continuous minimum over the path (within clearance_tol); nan if off
+    states: int = 0  # placements of a configuration (waypoints, bisection midpoints; a return to one counts)
+    distances: int = 0  # GJK distance queries (hull or mesh)
+    segments: int = 0  # path segments certified
+    split: int = 0  # of which needed a bisection (the others closed from their two waypoints)
+
+
+class PathCertifier:
+    """Certifies paths for one :class:`CollisionChecker` (shares its pinocchio/coal scratch data: one thread)."""
+
+    def __init__(self, checker, tol: float = TOL, clearance_tol: float = CLEARANCE_TOL):
+        cell = checker.cell
+        self.checker, self.cell, self.tol, self.clearance_tol = checker, cell, float(tol), float(clearance_tol)
+        self._pin = checker._pin
+        gos = cell.mesh_model.geometryObjects
+        pairs = np.array(checker.pairs, int).reshape(-1, 2)
+        self.pairs = pairs
+        r = geometry_sweep_radii(cell)
+        ancestors = r > 0
+        a, b = pairs[:, 0], pairs[:, 1]
+        only_a = ancestors[a] & ~ancestors[b]
+        only_b = ancestors[b] & ~ancestors[a]
+        self.W = r[a] * only_a + r[b] * only_b  # pairs × nq: rate of change of each pair's distance per |Δq_j|
+        self.is_mesh = np.array([_is_mesh(gos[i].geometry) or _is_mesh(gos[j].geometry) for i, j in checker.pairs])
+        # bounding spheres of moving geometries (joint frame), world AABBs of fixed ones
+        moving = [g for g in range(len(gos)) if gos[g].parentJoint != 0]
+        centre, radius, joint = {}, {}, {}
+        for g in moving:
+            geom = gos[g].geometry
+            geom.computeLocalAABB()
+            centre[g] = gos[g].placement.act(np.asarray(geom.aabb_center, float))
+            radius[g], joint[g] = geom.aabb_radius, gos[g].parentJoint
+        lo, hi = {}, {}
+        for g in range(len(gos)):
+            if gos[g].parentJoint == 0:
+                geom, M = gos[g].geometry, gos[g].placement
+                geom.computeLocalAABB()
+                l, h = np.asarray(geom.aabb_local.min_), np.asarray(geom.aabb_local.max_)
+                c = np.array([[x, y, z] for x in (l[0], h[0]) for y in (l[1], h[1]) for z in (l[2], h[2])])
+                w = c @ M.rotation.T + M.translation
+                lo[g], hi[g] = w.min(0), w.max(0)
+        self._moving = moving
+        self._sph_joint = np.array([joint[g] for g in moving], int)
+        self._sph_centre = np.array([centre[g] for g in moving]).reshape(-1, 3)
+        idx = {g: k for k, g in enumerate(moving)}
+        # per pair: sphere index of the first geometry (always moving), and either a second sphere or an AABB
+        first = np.where(np.isin(a, moving), a, b)
+        second = np.where(np.isin(a, moving), b, a)
+        self._s1 = np.array([idx[g] for g in first], int)
+        self._self = np.isin(second, moving)
+        self._s2 = np.array([idx.get(g, 0) for g in second], int)
+        self._r = np.array([radius[g] for g in first]) + np.where(
+            self._self, [radius.get(g, 0.0) for g in second], 0.0)
+        big = np.full(3, np.inf)
+        self._lo = np.array([lo.get(g, big) for g in second]).reshape(-1, 3)
+        self._hi = np.array([hi.get(g, -big) for g in second]).reshape(-1, 3)
+        links = cell.geom_links
+        self._names = [(links[i], links[j]) for i, j in checker.pairs]
+        self.clearance_mask = np.zeros(len(pairs), bool)
+        self.clearance_mask[list(checker.clearance_pairs)] = True
+
+    # -- distance levels -----------------------------------------------------------------------------------
+    def _sphere_bounds(self, Q) -> np.ndarray:
+        """n × pairs lower bounds of every pair's distance from bounding spheres (and world AABBs)."""
+        R, t = self.checker._fk(Q)
+        c = np.einsum("nsij,sj->nsi", R[:, self._sph_joint], self._sph_centre) + t[:, self._sph_joint]
+        c1, c2 = c[:, self._s1], c[:, self._s2]
+        gap = np.maximum(np.maximum(self._lo - c1, c1 - self._hi), 0.0)
+        d_box = np.sqrt(np.einsum("npi,npi->np", gap, gap))
+        d_sph = np.linalg.norm(c1 - c2, axis=2)
+        # (1e-9: the vectorised FK may differ from pinocchio's in the last bits)
+        return np.where(self._self, d_sph, d_box) - self._r - 1e-9
+
+    def _place(self, q):
+        if self._placed is not q:
+            pin, cell, ck = self._pin, self.cell, self.checker
+            pin.updateGeometryPlacements(ck.model, ck.data, cell.hull_model, ck.hull_data, q)
+            self._mesh_placed = False
+            self._placed = q
+            self.states += 1
+
+    def _hull(self, q, ks) -> np.ndarray:
+        self._place(q)
+        pin, hm, hd = self._pin, self.cell.hull_model, self.checker.hull_data
+        out = np.empty(len(ks))
+        for n, k in enumerate(ks):
+            pin.computeDistance(hm, hd, int(k))
+            out[n] = hd.distanceResults[int(k)].min_distance
+        self.distances += len(ks)
+        return out
+
+    def _mesh(self, q, ks) -> np.ndarray:
+        self._place(q)
+        pin, ck, mm, md = self._pin, self.checker, self.cell.mesh_model, self.checker.mesh_data
+        if not self._mesh_placed:
+            pin.updateGeometryPlacements(ck.model, ck.data, mm, md)
+            self._mesh_placed = True
+        out = np.empty(len(ks))
+        for n, k in enumerate(ks):
+            pin.computeDistance(mm, md, int(k))
+            out[n] = md.distanceResults[int(k)].min_distance
+        self.distances += len(ks)
+        return out
+
+    def _raise(self, q, ks, D, level, need, clear):
+        """Raise the lower bounds ``D`` (levels ``level``) of pairs ``ks`` at ``q`` where they are ≤ ``need``
+        (in place): spheres → hull; hull → mesh for clearance pairs (``clear``: their value is the mesh's) and
+        where the hull is closer than ``HULL_BISECT``. Elsewhere a hull distance certifies by bisection alone: a
+        hull query costs ~1/10 of a mesh–mesh one. A primitive pair's hull distance is already exact."""
+        sel = np.flatnonzero((D <= need) & (level == 0))
+        if len(sel):
+            D[sel] = self._hull(q, ks[sel])
+            level[sel] = np.where(self.is_mesh[ks[sel]], 1, 2)
+        sel = np.flatnonzero((level == 1) & (D <= np.where(clear, need, np.minimum(need, HULL_BISECT))))
+        if len(sel):
+            D[sel] = self._mesh(q, ks[sel])
+            level[sel] = 2
+
+    # -- the certificate ------------------------------------------------------------------------------------
+    def certify(self, Q, clearance: bool = True) -> Certificate:
+        """Certify the piecewise-linear path through the waypoints ``Q`` (n × nq); see the module doc."""
+        Q = np.ascontiguousarray(np.asarray(Q, float).reshape(-1, self.cell.nq))
+        self._placed, self._mesh_placed, self.states, self.distances = None, False, 0, 0
+        tol, ctol, P = self.tol, self.clearance_tol, len(self.pairs)
+        want_clear = clearance and self.clearance_mask.any()
+        best = self.checker.clearance_along(Q, exact=True) if want_clear else np.inf
+        D = self._sphere_bounds(Q)  # waypoints × pairs, raised in place as needed
+        level = np.zeros(D.shape, np.int8)
+        wq = [Q[i] for i in range(len(Q))]  # one object per waypoint: placement cache key
+        allk = np.arange(P)
+        for i in range(len(Q)):  # a waypoint in contact fails as such (start/goal/waypoint)
+            self._raise(wq[i], allk, D[i], level[i], 0.0, False)
+            bad = np.flatnonzero((D[i] <= 0) & (level[i] == 2))
+            if len(bad):
+                return self._fail(wq[i], bad[0])
+        split = 0
+        for s in range(len(Q) - 1):
+            Lseg = self.W @ np.abs(Q[s + 1] - Q[s])
+            mids = 0
+            # stack of open stretches: (ta, tb, qa, qb, pairs, Da, Db, level_a, level_b)
+            stack = [(0.0, 1.0, wq[s], wq[s + 1], allk, D[s], D[s + 1], level[s], level[s + 1], True)]
+            while stack:
+                ta, tb, qa, qb, ks, Da, Db, la, lb_, ends = stack.pop()
+                L = Lseg[ks] * (tb - ta)
+                clear = self.clearance_mask[ks] & want_clear
+                target = np.where(clear, max(-tol, best - ctol), -tol)
+                open_ = (Da + Db - L) / 2 < target
+                if not open_.any():
+                    continue
+                # what an end must reach for the stretch to close, given the other end
+                if ends:  # waypoint rows: raised in the shared arrays
+                    self._raise(qa, ks, Da, la, np.where(open_, L + 2 * target - Db, -np.inf), clear)
+                    self._raise(qb, ks, Db, lb_, np.where(open_, L + 2 * target - Da, -np.inf), clear)
+                else:
+                    sub = np.flatnonzero(open_)
+                    for q_, Dx, lx, Do in ((qa, Da, la, Db), (qb, Db, lb_, Da)):
+                        d, lv = Dx[sub].copy(), lx[sub].copy()
+                        self._raise(q_, ks[sub], d, lv, L[sub] + 2 * target[sub] - Do[sub], clear[sub])
+                        Dx[sub], lx[sub] = d, lv
+                open_ = (Da + Db - L) / 2 < target
+                if not open_.any():
+                    continue
+                sel = np.flatnonzero(open_)
+                ks, Da, Db, la, lb_, L = ks[sel], Da[sel].copy(), Db[sel].copy(), la[sel].copy(), lb_[sel].copy(), L[sel]
+                clear = clear[sel]
+                small = L <= 2 * np.where(clear, ctol, tol)
+                if small.all():  # resolved to the tolerance: min ≥ min(Da, Db) − L/2
+                    continue
+                tm = 0.5 * (ta + tb)
+                qm = Q[s] + tm * (Q[s + 1] - Q[s])
+                mids += 1
+                Dm = self._hull(qm, ks)
+                lm = np.where(self.is_mesh[ks], 1, 2).astype(np.int8)
+                target = target[sel]
+                # the mesh where the hull cannot close a half or shows contact
+                self._raise(qm, ks, Dm, lm, np.maximum(L / 2 + 2 * target - np.minimum(Da, Db), 0.0), clear)
+                exact = lm == 2
+                bad = np.flatnonzero(exact & (Dm <= 0))
+                if len(bad):
+                    return self._fail(qm, ks[bad[0]])
+                if want_clear:
+                    cm = exact & clear
+                    if cm.any():
+                        best = min(best, float(Dm[cm].min()))
+                stack.append((ta, tm, qa, qm, ks, Da, Dm, la, lm, False))
+                stack.append((tm, tb, qm, qb, ks, Dm.copy(), Db, lm.copy(), lb_, False))
+            split += mids > 0
+        return Certificate(True, min_clearance=float(best) if want_clear else float("nan"), states=self.states,
+                           distances=self.distances, segments=len(Q) - 1, split=split)
+
+    def _fail(self, q, k) -> Certificate:
+        return Certificate(False, collision_at=np.array(q, float), pair=self._names[int(k)], states=self.states,
+                           distances=self.distances)
+
+
+def _is_mesh(geom) -> bool:
+    import coal
+    return isinstance(geom, coal.BVHModelBase)
