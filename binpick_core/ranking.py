@@ -22,11 +22,22 @@ Cost (Eq 8.9 and the §9.2 proposal, normalised as the issue states):
 with φ3, φ4, φ5 the map's log-min-max normalised path length, planning time and execution time of the matched
 test grasp. χ = ψ = 0 (the default) gives Eq 8.9 and the thesis's sequential match exactly.
 
-Trust: a grasp is *untrusted* when its point lies outside the mapped region or φ1 > ``tolerance`` (optionally
-also φ2 > ``angle_tolerance``); its map values are reported but flagged. ``untrusted``: ``demote`` (default: after
-every trusted grasp of finite cost, before the unreachable ones), ``keep`` (ordered by cost like any other: with
-χ = ψ = 0 this is Algorithm 7 verbatim) or ``drop`` (left out of the ranking). Ties in cost keep the detector's
-order (a stable sort); unreachable (∞) grasps come last, in detector order.
+Trust: a grasp is *untrusted* when its point lies outside the mapped region, φ1 > ``tolerance`` or φ2 >
+``angle_tolerance`` (default ``auto``: the map's orientation spacing, the largest angle between a test orientation
+and its nearest neighbour at the same point — a grasp farther from every test orientation than that is not
+vouched for; None: off); its map values are reported but flagged. ``untrusted``: ``demote`` (default: after every
+trusted grasp of finite cost, before the unreachable ones; the grasps outside the mapped region after every grasp
+inside it), ``keep`` (ordered by cost like any other: with χ = ψ = 0 this is Algorithm 7 verbatim) or ``drop``
+(left out of the ranking). Ties in cost keep the detector's order (a stable sort); unreachable grasps come last,
+in detector order.
+
+Goal check (``goal_check``, default ``auto``: on when the map carries its cell): each grasp's *own* pose is
+checked as the planner would — every IK branch inside the joint limits, each collision-checked at the goal
+(:class:`GoalCheck`). A grasp whose pose has no collision-free branch is unreachable whatever its matched test
+grasp says (``goal`` = ``no_ik`` / ``goal_in_collision``). With the goal check, ``reachable`` is the goal
+check's verdict: held-out poses whose goal is free were found reachable by planning (docs/certification.md), and
+the map supplies the path cost J' of the matched test grasp (``map_reachable``); a free goal whose matched test
+grasp is unreachable has no map cost and is ranked after those with one.
 
 Quadrants (bin frame: origin at the inner-bottom centre, x along the short side, y along the long side):
 N = y ≥ 0, S = y < 0, E = x ≥ 0, W = x < 0; ``NE NW SE SW``.
@@ -42,7 +53,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import BinpickError
-from .map import ReachabilityMap
+from .map import ReachabilityMap, quat_angle
 
 QUADRANTS = ("NW", "NE", "SW", "SE")
 _X_REF = (1.0, 0.0, 0.0)
@@ -366,7 +377,8 @@ class RankSettings:
     beta: float | None = None
     delta: float | None = None
     tolerance: float = 0.05  # m: φ1 beyond this → untrusted
-    angle_tolerance: float | None = None  # rad: φ2 beyond this → untrusted (off by default)
+    angle_tolerance: float | str | None = "auto"  # rad: φ2 beyond this → untrusted (auto: the map's spacing)
+    goal_check: str = "auto"  # on | off | auto (on when the map carries its cell config)
     phi1_max: float | None = None  # m: φ1 normaliser of J'; None → tolerance
     match: str = "auto"  # auto (joint iff χ or ψ > 0) | sequential | joint
     untrusted: str = "demote"  # demote | keep | drop
@@ -380,8 +392,11 @@ class RankSettings:
                 raise BinpickError(f"ranking.{f}: must be a finite number ≥ 0, got {x!r}")
         if not (isinstance(self.tolerance, (int, float)) and self.tolerance > 0):
             raise BinpickError(f"ranking.tolerance: must be > 0 m (inf: trust every match), got {self.tolerance!r}")
-        if self.angle_tolerance is not None and not (self.angle_tolerance > 0):
-            raise BinpickError(f"ranking.angle_tolerance: must be > 0 rad, got {self.angle_tolerance!r}")
+        if self.angle_tolerance not in (None, "auto") and not (isinstance(self.angle_tolerance, (int, float))
+                                                              and self.angle_tolerance > 0):
+            raise BinpickError(f"ranking.angle_tolerance: must be > 0 rad, 'auto' or None, got {self.angle_tolerance!r}")
+        if self.goal_check not in ("auto", "on", "off"):
+            raise BinpickError(f"ranking.goal_check: {self.goal_check!r} is not one of auto, on, off")
         if self.phi1_max is not None and not (math.isfinite(self.phi1_max) and self.phi1_max > 0):
             raise BinpickError(f"ranking.phi1_max: must be a finite number > 0 m, got {self.phi1_max!r}")
         if self.phi1_max is None and not math.isfinite(self.tolerance) and self.chi > 0:
@@ -417,18 +432,21 @@ class Scores:
     phi3: np.ndarray
     phi4: np.ndarray
     phi5: np.ndarray
-    reachable: np.ndarray  # the matched test grasp's reachability (OR over repetitions)
-    cost: np.ndarray  # J' (+inf when unreachable)
+    reachable: np.ndarray  # predicted: the goal check's verdict when on, else the matched test grasp's
+    cost: np.ndarray  # J' (+inf when unreachable or the matched test grasp has no path cost)
     match_cost: np.ndarray  # χ·φ1/φ1_max + ψ·φ2/π
     outside_region: np.ndarray
     beyond_tolerance: np.ndarray  # φ1 > tolerance (or φ2 > angle_tolerance)
+    map_reachable: np.ndarray  # the matched test grasp's reachability (OR over repetitions)
+    goal: np.ndarray  # the goal check of the grasp's own pose: ok | no_ik | goal_in_collision | unchecked
 
     @property
     def trusted(self) -> np.ndarray:
         return ~(self.outside_region | self.beyond_tolerance)
 
 
-COLUMNS = ("quadrant", "new_rank", "detector_rank", "cost", "reachable", "trusted", "outside_region",
+COLUMNS = ("quadrant", "new_rank", "detector_rank", "cost", "reachable", "map_reachable", "goal", "trusted",
+           "outside_region",
            "beyond_tolerance", "matched_grasp_id", "phi1", "phi2", "phi3", "phi4", "phi5", "match_cost",
            "dx", "dy", "dz", "vx", "vy", "vz")
 
@@ -451,6 +469,7 @@ class Ranking:
         n = len(self.order)
         out = {"quadrant": (g.quadrant if g.quadrant is not None else np.full(n, "", object)),
                "new_rank": self.new_rank, "detector_rank": g.rank, "cost": s.cost, "reachable": s.reachable,
+               "map_reachable": s.map_reachable, "goal": s.goal,
                "trusted": s.trusted, "outside_region": s.outside_region, "beyond_tolerance": s.beyond_tolerance,
                "matched_grasp_id": s.grasp_id, "phi1": s.phi1, "phi2": s.phi2, "phi3": s.phi3, "phi4": s.phi4,
                "phi5": s.phi5, "match_cost": s.match_cost,
@@ -479,20 +498,109 @@ def _take(s: Scores, idx) -> Scores:
     return Scores(**{f: getattr(s, f)[idx] for f in Scores.__dataclass_fields__})
 
 
+GOAL_OK, GOAL_UNCHECKED = "ok", "unchecked"
+
+
+class GoalCheck:
+    """The planner's goal test of a TCP pose, batched for ranking: every IK branch inside the joint limits,
+    collision-checked until one is free (``ok``), else ``goal_in_collision``; no branch: ``no_ik``. The same IK
+    and exact checker as the sweep (``PathPlanner.plan``), so a goal verdict equals the sweep's."""
+
+    def __init__(self, cell):
+        from .collision import CollisionChecker
+        from .ik import IKSolver
+        self.cell = cell
+        self.checker = CollisionChecker(cell)
+        self.ik = IKSolver(cell, self.checker)
+        self._ref = cell.scan()
+
+    @staticmethod
+    def for_map(rmap: ReachabilityMap) -> "GoalCheck":
+        """The goal check of the cell a map was made with (from the map's config)."""
+        from .cell import CellSpec, build_cell
+        cfg = rmap.config.get("cell")
+        if cfg is None:
+            raise BinpickError("ranking.goal_check: the map carries no cell config (a hand-built map?); "
+                               "pass goal_check='off' or a GoalCheck of the cell")
+        return GoalCheck(build_cell(CellSpec.from_dict(cfg)))
+
+    def __call__(self, T) -> np.ndarray:
+        T = np.asarray(T, float).reshape(-1, 4, 4)
+        out = np.empty(len(T), object)
+        if not len(T):
+            return out
+        cell, ik = self.cell, self.ik
+        if ik._ur is None:  # numeric IK: pose by pose, as the planner does
+            for i, t in enumerate(T):
+                out[i] = self._verdict(ik.solve(t, ref=self._ref, check_collision=False).branches)
+            return out
+        # analytic IK for all poses, then the planner's wrapping into the joint limits in one batch
+        mod, A_inv = ik._ur
+        tips = A_inv @ T @ ik._tcp_inv.homogeneous
+        raw = np.full((len(T), 8, cell.nq), np.nan)
+        for i, t in enumerate(tips):
+            sols = mod.inverse_kinematics(np.ascontiguousarray(t))
+            if len(sols):
+                raw[i, :len(sols)] = np.asarray(sols)[:8]
+        finite = np.all(np.isfinite(raw), axis=2)
+        two_pi, ref = 2 * np.pi, self._ref
+        W = raw + two_pi * np.round((ref - np.nan_to_num(raw)) / two_pi)
+        W = np.where(W > cell.upper + 1e-12, W - two_pi, W)
+        W = np.where(W < cell.lower - 1e-12, W + two_pi, W)
+        inside = finite & np.all((W >= cell.lower - 1e-12) & (W <= cell.upper + 1e-12), axis=2)
+        near = np.where(inside, np.linalg.norm(W - ref, axis=2), np.inf)
+        for i in range(len(T)):
+            # nearest the scan configuration first: the branch most often free (a verdict needs one)
+            out[i] = self._verdict([W[i, k] for k in np.argsort(near[i]) if inside[i, k]])
+        return out
+
+    def _verdict(self, branches) -> str:
+        if not len(branches):
+            return "no_ik"
+        if any(not self.checker.in_collision(q) for q in branches):  # (stops at the first free one)
+            return GOAL_OK
+        return "goal_in_collision"
+
+
+def orientation_spacing(rmap: ReachabilityMap) -> float | None:
+    """The map's orientation spacing [rad]: the largest angle from a test orientation to its nearest other
+    orientation at the same point (None when points have a single orientation)."""
+    Qp = rmap._pad_quat  # points × slots × 4 (NaN padding)
+    if Qp.shape[1] < 2:
+        return None
+    ang = quat_angle(Qp[:, :, None, :], Qp[:, None, :, :])  # points × slots × slots
+    k = np.arange(Qp.shape[1])
+    ang[:, k, k] = np.inf
+    ang = np.where(np.isnan(ang), np.inf, ang)
+    nearest = ang.min(2)
+    nearest = nearest[np.isfinite(nearest)]
+    return float(nearest.max()) if len(nearest) else None
+
+
 class Ranker:
     """Scores and re-ranks grasps against one map (see the module doc)::
 
         rmap = load_map("outputs/<id>/map.parquet")
         ranking = Ranker(rmap).rank(read_grasps("grasps.csv"))
+
+    ``goal_checker``: a :class:`GoalCheck` to use (else built from the map's cell when ``goal_check`` asks for one).
     """
 
-    def __init__(self, rmap: ReachabilityMap, settings: RankSettings | None = None, **kw):
+    def __init__(self, rmap: ReachabilityMap, settings: RankSettings | None = None, goal_checker=None, **kw):
         self.map = rmap
         s = settings or RankSettings()
         if kw:
             s = replace(s, **kw)
         w = rmap.weights
-        self.settings = replace(s, **{k: w[k] for k in ("alpha", "beta", "delta") if getattr(s, k) is None})
+        s = replace(s, **{k: w[k] for k in ("alpha", "beta", "delta") if getattr(s, k) is None})
+        if s.angle_tolerance == "auto":
+            s = replace(s, angle_tolerance=orientation_spacing(rmap))
+        self.settings = s
+        if s.goal_check == "off":
+            goal_checker = None
+        elif goal_checker is None and (s.goal_check == "on" or "cell" in rmap.config):
+            goal_checker = GoalCheck.for_map(rmap)
+        self.goal_check = goal_checker
 
     def score_poses(self, T) -> Scores:
         """Match and cost for (n, 4, 4) TCP poses, in input order."""
@@ -500,36 +608,45 @@ class Ranker:
         s = self.settings
         m = self.map.match(T[:, :3, 3], T[:, :3, :3], s.mode, s.chi, s.psi, s.phi1_norm, s.candidates)
         phi = self.map.phi[m.row]
-        reach = self.map.reachable[m.row]
+        map_reach = self.map.reachable[m.row]
         match_cost = s.chi * m.phi1 / s.phi1_norm + s.psi * m.phi2 / math.pi
         J = match_cost + s.alpha * phi[:, 0] + s.beta * phi[:, 1] + s.delta * phi[:, 2]
         beyond = m.phi1 > s.tolerance
         if s.angle_tolerance is not None:
             beyond |= m.phi2 > s.angle_tolerance
+        if self.goal_check is not None:
+            goal = self.goal_check(T)
+            reach = goal == GOAL_OK
+        else:
+            goal, reach = np.full(len(T), GOAL_UNCHECKED, object), map_reach
         return Scores(grasp_id=m.grasp_id, row=m.row, phi1=m.phi1, phi2=m.phi2, phi3=phi[:, 0], phi4=phi[:, 1],
-                      phi5=phi[:, 2], reachable=reach, cost=np.where(reach, J, np.inf), match_cost=match_cost,
-                      outside_region=~m.inside, beyond_tolerance=beyond)
+                      phi5=phi[:, 2], reachable=reach, cost=np.where(reach & map_reach, J, np.inf),
+                      match_cost=match_cost, outside_region=~m.inside, beyond_tolerance=beyond,
+                      map_reachable=map_reach, goal=goal)
 
     def score(self, grasps: Grasps) -> Scores:
         return self.score_poses(grasps.poses(self.settings.x_ref))
 
     def rank(self, grasps: Grasps, by_quadrant: bool = True, scores: Scores | None = None) -> Ranking:
         """Re-rank: within each quadrant (if the grasps have quadrants and ``by_quadrant``), by
-        (unreachable last, [untrusted after trusted], cost J', detector rank, input order)."""
+        (unreachable last, [untrusted after trusted, outside the region after inside], no map cost after a
+        cost, cost J', detector rank, input order)."""
         n = len(grasps)
         sc = scores if scores is not None else self.score(grasps)
         untrusted = ~sc.trusted
         keep = np.ones(n, bool)
         if self.settings.untrusted == "drop":
             keep = ~untrusted
-        demote = untrusted if self.settings.untrusted == "demote" else np.zeros(n, bool)
+        demote = self.settings.untrusted == "demote"
+        tier = (untrusted.astype(np.int64) + sc.outside_region) if demote else np.zeros(n, np.int64)
         if by_quadrant and grasps.quadrant is not None:
             qkey = np.array([QUADRANTS.index(q) for q in grasps.quadrant])
         else:
             qkey = np.zeros(n, np.int64)
-        inf = ~np.isfinite(sc.cost)
-        cost = np.where(inf, 0.0, sc.cost)
-        order = np.lexsort((np.arange(n), grasps.rank, cost, demote, inf, qkey))
+        unreachable = ~sc.reachable
+        nocost = ~np.isfinite(sc.cost)
+        cost = np.where(nocost, 0.0, sc.cost)
+        order = np.lexsort((np.arange(n), grasps.rank, cost, nocost, tier, unreachable, qkey))
         dropped = order[~keep[order]]
         order = order[keep[order]]
         qo = qkey[order]

@@ -2,7 +2,8 @@
 
     python -m results.rank --map outputs/<id>/map.parquet --grasps grasps.csv --out ranked.csv
            [--planner P --objective O --region R] [--chi X --psi Y --tolerance M --alpha A --beta B --delta D]
-           [--angle-tolerance DEG] [--phi1-max M] [--match auto|sequential|joint] [--untrusted demote|keep|drop]
+           [--angle-tolerance DEG|auto|off] [--goal-check auto|on|off] [--phi1-max M]
+           [--match auto|sequential|joint] [--untrusted demote|keep|drop]
            [--from-bin X,Y,Z,YAW] [--x-ref X,Y,Z] [--no-quadrants]
 
 Grasp file (CSV or Parquet, one grasp per row): ``dx dy dz`` (point, m, robot base frame), ``vx vy vz`` (outward
@@ -11,9 +12,14 @@ map's bin when absent) and ``rank`` (the detector's order, 1 = best, within the 
 absent). Other columns are copied through. ``--from-bin``: the grasps were detected with the bin at this centre
 and yaw (same size as the map's bin); they are moved into the map's bin by Eq 8.1–8.3 first.
 
+``--goal-check`` (default auto: on when the map carries its cell): each grasp's own pose is checked as the planner
+would (IK branches in the limits, collision at the goal); ``reachable`` is then that verdict and the map gives the
+path cost. ``--angle-tolerance`` (default auto: the map's orientation spacing): φ2 beyond it → untrusted.
+
 Output (same formats): one row per grasp, by quadrant and new rank: ``quadrant, new_rank, detector_rank, cost
-(J', inf = unreachable), reachable, trusted, outside_region, beyond_tolerance, matched_grasp_id, phi1 [m],
-phi2 [rad], phi3, phi4, phi5, match_cost`` and the input columns. A one-line summary goes to stderr.
+(J', inf = unreachable or no map cost), reachable, map_reachable, goal (ok | no_ik | goal_in_collision |
+unchecked), trusted, outside_region, beyond_tolerance, matched_grasp_id, phi1 [m], phi2 [rad], phi3, phi4, phi5,
+match_cost`` and the input columns. A one-line summary goes to stderr.
 Bad input: one line ``error: ...`` naming the field or row, exit code 2, nothing written.
 """
 
@@ -37,6 +43,19 @@ def _vec(s: str, n: int, name: str):
     return v
 
 
+def _angle(s: str):
+    """--angle-tolerance: degrees → rad, 'auto', or 'off' (None)."""
+    if s in ("auto", "off"):
+        return None if s == "off" else "auto"
+    try:
+        v = float(s)
+    except ValueError:
+        v = float("nan")
+    if not (math.isfinite(v) and v > 0):
+        raise BinpickError(f"--angle-tolerance: expected degrees > 0, 'auto' or 'off', got {s!r}")
+    return math.radians(v)
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m results.rank", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -47,7 +66,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--chi", type=float, default=0.0, help="weight of φ1/φ1_max (default 0: the thesis)")
     p.add_argument("--psi", type=float, default=0.0, help="weight of φ2/π (default 0: the thesis)")
     p.add_argument("--tolerance", type=float, default=0.05, help="m; φ1 beyond it → untrusted (default 0.05)")
-    p.add_argument("--angle-tolerance", type=float, default=None, help="degrees; φ2 beyond it → untrusted (off)")
+    p.add_argument("--angle-tolerance", default="auto",
+                   help="degrees, 'auto' (the map's orientation spacing, default) or 'off'; φ2 beyond it → untrusted")
+    p.add_argument("--goal-check", default="auto", choices=["auto", "on", "off"],
+                   help="check each grasp's own goal (IK + collision); auto: when the map carries its cell")
     p.add_argument("--phi1-max", type=float, default=None, help="m; φ1 normaliser of J' (default: --tolerance)")
     p.add_argument("--alpha", type=float, default=None, help="weight of φ3 (default: the map's)")
     p.add_argument("--beta", type=float, default=None, help="weight of φ4 (default: the map's)")
@@ -73,9 +95,8 @@ def run(args) -> dict:
     rmap = load_map(args.map, args.planner, args.objective, args.region)
     settings = RankSettings(chi=args.chi, psi=args.psi, alpha=args.alpha, beta=args.beta, delta=args.delta,
                             tolerance=args.tolerance, phi1_max=args.phi1_max, match=args.match,
-                            untrusted=args.untrusted,
-                            angle_tolerance=None if args.angle_tolerance is None else math.radians(args.angle_tolerance),
-                            x_ref=tuple(_vec(args.x_ref, 3, "x-ref")))
+                            untrusted=args.untrusted, angle_tolerance=_angle(args.angle_tolerance),
+                            goal_check=args.goal_check, x_ref=tuple(_vec(args.x_ref, 3, "x-ref")))
     grasps = read_grasps(args.grasps)
     b = rmap.bin_spec()
     if args.from_bin:
@@ -89,10 +110,12 @@ def run(args) -> dict:
             raise BinpickError("grasps: no quadrant column and the map's region is not a bin; add a quadrant "
                                "column or pass --no-quadrants")
         grasps = grasps.with_quadrants(b)
-    ranking = Ranker(rmap, settings).rank(grasps, by_quadrant=not args.no_quadrants)
+    ranker = Ranker(rmap, settings)
+    ranking = ranker.rank(grasps, by_quadrant=not args.no_quadrants)
     write_ranking(ranking, args.out)
     s = ranking.scores
     return {"grasps": len(grasps), "ranked": len(ranking), "dropped": len(ranking.dropped),
+            "goal_check": ranker.goal_check is not None,
             "unreachable": int((~s.reachable).sum()), "untrusted": int((~s.trusted).sum()),
             "map": f"{rmap.planner}/{rmap.objective}/{rmap.region}", "out": args.out}
 
@@ -103,7 +126,8 @@ def main(argv=None) -> int:
     if code:
         return code
     print(f"re-ranked {info['ranked']} of {info['grasps']} grasps with map {info['map']}: "
-          f"{info['unreachable']} unreachable (last), {info['untrusted']} untrusted"
+          f"{info['unreachable']} unreachable (last; goal check {'on' if info['goal_check'] else 'off'}), "
+          f"{info['untrusted']} untrusted"
           + (f", {info['dropped']} dropped" if info["dropped"] else "") + f" -> {info['out']}", file=sys.stderr)
     return 0
 

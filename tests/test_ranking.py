@@ -453,13 +453,24 @@ def test_cli_reranks_csv_and_parquet(tmp_path, capsys):
             ["NW", 1, *(c + [-0.06, 0.1, 0.035]), 0, 0, 1],
             ["SW", 1, *(c + [-0.06, -0.1, 0.035]), 0, 0, 1]]
     g = write_csv(tmp_path / "g.csv", rows)
-    assert rank_main(["--map", mp, "--grasps", g, "--out", str(tmp_path / "o.csv")]) == 0
+    assert rank_main(["--map", mp, "--grasps", g, "--out", str(tmp_path / "o.csv"), "--goal-check", "off"]) == 0
     assert "re-ranked 6 of 6 grasps" in capsys.readouterr().err
     with open(tmp_path / "o.csv") as f:
         out = list(csv.DictReader(f))
     assert [(r["quadrant"], r["new_rank"], r["detector_rank"]) for r in out] == [
         ("NW", "1", "1"), ("NE", "1", "1"), ("NE", "2", "2"), ("SW", "1", "1"), ("SE", "1", "1"), ("SE", "2", "2")]
-    assert out[4]["cost"] == "inf" and out[4]["reachable"] == "False"
+    assert out[4]["cost"] == "inf" and out[4]["reachable"] == "False" and out[4]["goal"] == "unchecked"
+    # the goal check (default: the map carries its cell): the grasps' own poses, straight down in the bin, are
+    # free goals of the default cell but the one 5 mm from the +x wall (the gripper foot hits it): unreachable,
+    # last; the other SE one keeps no map cost (its test grasp is unreachable)
+    assert rank_main(["--map", mp, "--grasps", g, "--out", str(tmp_path / "o2.csv")]) == 0
+    assert "goal check on" in capsys.readouterr().err
+    with open(tmp_path / "o2.csv") as f:
+        out2 = list(csv.DictReader(f))
+    assert [r["goal"] for r in out2] == ["ok"] * 5 + ["goal_in_collision"]
+    assert [r["reachable"] for r in out2] == ["True"] * 5 + ["False"]
+    assert (out2[5]["dx"], out2[5]["dy"]) == (str(c[0] + 0.125), str(c[1] - 0.01))
+    assert out2[4]["map_reachable"] == "False" and out2[4]["cost"] == "inf"
     assert float(out[1]["cost"]) == pytest.approx(0.15) and int(out[1]["matched_grasp_id"]) == 3
     assert rank_main(["--map", mp, "--grasps", g, "--out", str(tmp_path / "o.parquet"), "--chi", "1", "--psi", "1",
                       "--alpha", "2"]) == 0
@@ -558,3 +569,82 @@ def test_evaluation_cache_is_reused_recomputed_when_damaged_and_never_half_writt
     with pytest.raises(KeyboardInterrupt):
         cached_json(str(tmp_path / "cache" / "validation.json"), interrupted)
     assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == ["gt.json"]  # nothing half-written
+
+
+# ---- goal check and the honest defaults ------------------------------------------------------------------
+def _grid_map(cell_cfg=None):
+    """The default cell's bin on a 3 × 3 grid × the thesis orientation set, every test grasp reachable."""
+    import json
+    from binpick_core.grasps import make_grasp_set
+    gs = make_grasp_set({"type": "bin", "counts": [3, 3], "height": 0.035})
+    pid, oid = gs.split(np.arange(len(gs)))
+    xyz, idx = gs.points.xyz[pid], gs.points.index[pid]
+    q = matrix_to_quat(gs.rotations[oid])
+    n = len(gs)
+    t = pa.table({"grasp_id": np.arange(n), "ix": idx[:, 0], "iy": idx[:, 1], "iz": idx[:, 2],
+                  "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2],
+                  "qw": q[:, 3], "reachable": np.ones(n, bool), "phi3": np.linspace(0, 1, n),
+                  "phi4": np.zeros(n), "phi5": np.zeros(n)})
+    if cell_cfg is not None:
+        t = t.replace_schema_metadata({"config": json.dumps({"cell": cell_cfg})})
+    return ReachabilityMap.from_table(t), gs
+
+
+def test_goal_check_equals_the_planners_ik_verdict(cell):
+    """GoalCheck's batched verdicts = PathPlanner's IK step (IKSolver.solve: branches in the limits, exact
+    collision) on 400 detector grasps and on poses into the bin walls and far outside reach."""
+    from binpick_core.detector import detect, make_scene
+    from binpick_core.ik import IKSolver
+    from binpick_core.collision import CollisionChecker
+    from binpick_core.ranking import GoalCheck
+    gc = GoalCheck(cell)
+    T = detect(make_scene(3)).poses()
+    far = pose([3.0, 0, 0], DOWN)[None]
+    c = np.asarray(cell.spec.bin.center)
+    wall = pose(c + [0.13, 0.0, 0.035], DOWN)[None]
+    T = np.concatenate([T, far, wall])
+    got = gc(T)
+    ik = IKSolver(cell, CollisionChecker(cell))
+    want = np.array([ik.solve(t, ref=cell.scan()).outcome or "ok" for t in T], object)
+    assert np.array_equal(got, want)
+    assert got[-2] == "no_ik" and got[-1] == "goal_in_collision"
+    assert {"ok", "goal_in_collision"} <= set(got[:-2])
+
+
+def test_goal_check_makes_a_colliding_grasp_unreachable_whatever_its_neighbour_says(cell):
+    from binpick_core.ranking import GoalCheck
+    m, gs = _grid_map(cell_cfg={})
+    c = np.asarray(cell.spec.bin.center)
+    g = Grasps.from_arrays([c + [0.0, 0.0, 0.035], c + [0.127, 0.0, 0.035]], [[0, 0, 1.0]] * 2, rank=[1, 2])
+    off = Ranker(m, goal_check="off").rank(g)
+    assert off.scores.reachable.all()  # the map alone vouches for both
+    r = Ranker(m, goal_checker=GoalCheck(cell)).rank(g)
+    assert r.scores.goal.tolist() == ["ok", "goal_in_collision"]
+    assert r.scores.reachable.tolist() == [True, False] and r.scores.map_reachable.tolist() == [True, True]
+    assert np.isinf(r.scores.cost[1])
+    with pytest.raises(BinpickError, match="no cell config"):
+        Ranker(_grid_map()[0], goal_check="on")
+
+
+def test_angle_tolerance_defaults_to_the_orientation_spacing_and_outside_grasps_go_last():
+    """A flipped normal (the gripper pointing up) is not vouched for by default; a grasp 47 cm outside the bin
+    ranks after every in-bin grasp, even an untrusted one."""
+    from binpick_core.ranking import orientation_spacing
+    m, gs = _grid_map()
+    spacing = orientation_spacing(m)
+    R = gs.rotations
+    ang = geodesic_distance(R[:, None], R[None, :])
+    np.fill_diagonal(ang, np.inf)
+    assert spacing == pytest.approx(ang.min(1).max(), abs=1e-9)  # by hand: the set's own nearest-neighbour angles
+    assert 0.1 < spacing < math.radians(45)
+    r = Ranker(m)
+    assert r.settings.angle_tolerance == pytest.approx(spacing)
+    c = np.asarray(BinSpec().center)
+    g = Grasps.from_arrays([c + [0, 0, 0.035], c + [0.05, 0, 0.035], c + [0.47, 0, 0.035], c + [0, 0.05, 0.035]],
+                           [[0, 0, 1.0], [0, 0, -1.0], [0, 0, 1.0], [0.05, 0.0, 1.0]], rank=[4, 1, 2, 3])
+    s = r.score(g)
+    assert s.beyond_tolerance.tolist() == [False, True, True, False]  # flipped; outside also beyond φ1
+    assert s.outside_region.tolist() == [False, False, True, False]
+    out = r.rank(g, by_quadrant=False)
+    assert out.order.tolist()[-1] == 2 and out.order.tolist()[-2] == 1
+    assert Ranker(m, angle_tolerance=None).score(g).beyond_tolerance.tolist() == [False, False, True, False]
