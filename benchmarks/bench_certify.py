@@ -102,7 +102,7 @@ def main(argv=None) -> int:
     print(f"  certified free: {int(R[:, 4].sum())} of {len(R)} (these paths passed the dense re-check)")
     below = R[:, 10] < R[:, 9] - 1e-4
     print(f"  continuous min clearance below the waypoints' by > 0.1 mm: {below.sum()} of {len(R)} paths "
-          f"(largest gap {1e3 * np.max(R[:, 9] - R[:, 10]):.2f} mm)")
+          f"(largest gap {1e3 * np.nanmax(R[:, 9] - R[:, 10]):.2f} mm)")
     if a.no_sweep:
         return 0
     print("\n  default sweep (3780 attempts, 2 Ray workers), one after the other in this run:")

@@ -1,9 +1,12 @@
 """Continuous certification of joint-space paths: no configuration on any segment is in collision.
 
 Conservative advancement on distances. Along a straight joint segment a → b, q(t) = a + t·(b − a), every point
-of geometry g moves at most Σ_j r[g, j]·|b_j − a_j| per unit t (:func:`metrics.geometry_sweep_radii`), so the
-distance of a pair (g, h) changes at most at the rate L = Σ_j (r[g, j] + r[h, j])·|Δq_j| (only the joints that
-move one of the two and not both: a joint moving both keeps their relative pose). With lower bounds D_a, D_b of
+of geometry g moves at most Σ_j r[g, j]·|b_j − a_j| per unit t, so the distance of a pair (g, h) changes at most
+at the rate L = Σ_j (r[g, j] + r[h, j])·|Δq_j| (only the joints that move one of the two and not both: a joint
+moving both keeps their relative pose). r[g, j] bounds the distance of g's points from joint j's axis over the
+segment: the smaller of the static bound (:func:`metrics.geometry_sweep_radii`) and the segment's own lever — the
+distance of g's bounding sphere from the axis at the segment's start, plus its radius, plus what the joints
+between j and g can move it over the segment (in the frame of joint j's body only those move g). With lower bounds D_a, D_b of
 the pair's distance at t_a, t_b, every distance on [t_a, t_b] is at least
 
     (D_a + D_b − L·(t_b − t_a)) / 2,
@@ -59,11 +62,7 @@ class PathCertifier:
         pairs = np.array(checker.pairs, int).reshape(-1, 2)
         self.pairs = pairs
         r = geometry_sweep_radii(cell)
-        ancestors = r > 0
         a, b = pairs[:, 0], pairs[:, 1]
-        only_a = ancestors[a] & ~ancestors[b]
-        only_b = ancestors[b] & ~ancestors[a]
-        self.W = r[a] * only_a + r[b] * only_b  # pairs × nq: rate of change of each pair's distance per |Δq_j|
         self.is_mesh = np.array([_is_mesh(gos[i].geometry) or _is_mesh(gos[j].geometry) for i, j in checker.pairs])
         # bounding spheres of moving geometries (joint frame), world AABBs of fixed ones
         moving = [g for g in range(len(gos)) if gos[g].parentJoint != 0]
@@ -97,20 +96,54 @@ class PathCertifier:
         big = np.full(3, np.inf)
         self._lo = np.array([lo.get(g, big) for g in second]).reshape(-1, 3)
         self._hi = np.array([hi.get(g, -big) for g in second]).reshape(-1, 3)
+        # per moving sphere and joint: does the joint move it, and the static rate r[g, j] (an upper cap)
+        self._axes = np.array([_axis(cell.model, j) for j in range(1, cell.model.njoints)])  # joint frames
+        self._jq = np.array([cell.model.joints[j].idx_q for j in range(1, cell.model.njoints)])
+        self._r_moving = r[moving]  # spheres × nq
+        self._rad_moving = np.array([radius[g] for g in moving])
         links = cell.geom_links
         self._names = [(links[i], links[j]) for i, j in checker.pairs]
         self.clearance_mask = np.zeros(len(pairs), bool)
         self.clearance_mask[list(checker.clearance_pairs)] = True
 
+    def _segment_rates(self, R, t, c, Q):
+        """pairs × nq rates for every segment (segments × pairs × nq): the static rates capped by the
+        configuration's own lever: distance of the geometry's sphere from joint j's axis at the segment start, plus
+        what the joints below j can add to it over the segment."""
+        nseg = len(Q) - 1
+        dq = np.abs(np.diff(Q, axis=0))  # segments × nq
+        J = len(self._jq)
+        o = t[:-1, 1:]  # segments × joints × 3 (world origins of joints 1..)
+        w = np.einsum("njab,jb->nja", R[:-1, 1:], self._axes)  # world axes
+        cs = c[:-1]  # segments × spheres × 3
+        v = cs[:, :, None, :] - o[:, None, :, :]  # seg × sph × joints × 3
+        along = np.einsum("nsja,nja->nsj", v, w)
+        d_axis = np.sqrt(np.maximum(np.einsum("nsja,nsja->nsj", v, v) - along ** 2, 0.0))
+        rm = self._r_moving[:, self._jq]  # spheres × joints (static)
+        # joints below j (in the chain order of the q indices) add at most Σ_k>j r[g,k]·|Δq_k|
+        contrib = rm[None] * dq[:, None, self._jq]  # seg × sph × joints
+        below = np.cumsum(contrib[:, :, ::-1], axis=2)[:, :, ::-1] - contrib
+        lever = d_axis + self._rad_moving[None, :, None] + below
+        rate = np.where(rm[None] > 0, np.minimum(rm[None], lever), 0.0)  # seg × sph × joints
+        out = np.zeros((nseg, len(self.pairs), self.cell.nq))
+        r1 = rate[:, self._s1][..., :]  # seg × pairs × joints
+        r2 = np.where(self._self[None, :, None], rate[:, self._s2], 0.0)
+        m1 = rm[self._s1] > 0
+        m2 = np.where(self._self[:, None], rm[self._s2] > 0, False)
+        out[:, :, self._jq] = r1 * (m1 & ~m2) + r2 * (m2 & ~m1)
+        return out
+
     # -- distance levels -----------------------------------------------------------------------------------
     def _sphere_bounds(self, Q) -> np.ndarray:
-        """n × pairs lower bounds of every pair's distance from bounding spheres (and world AABBs)."""
+        """n × pairs lower bounds of every pair's distance from bounding spheres (and world AABBs); also keeps
+        the per-segment rates (:meth:`_segment_rates`)."""
         R, t = self.checker._fk(Q)
         c = np.einsum("nsij,sj->nsi", R[:, self._sph_joint], self._sph_centre) + t[:, self._sph_joint]
         c1, c2 = c[:, self._s1], c[:, self._s2]
         gap = np.maximum(np.maximum(self._lo - c1, c1 - self._hi), 0.0)
         d_box = np.sqrt(np.einsum("npi,npi->np", gap, gap))
         d_sph = np.linalg.norm(c1 - c2, axis=2)
+        self._rates = self._segment_rates(R, t, c, Q) if len(Q) > 1 else None
         # (1e-9: the vectorised FK may differ from pinocchio's in the last bits)
         return np.where(self._self, d_sph, d_box) - self._r - 1e-9
 
@@ -178,7 +211,7 @@ class PathCertifier:
                 return self._fail(wq[i], bad[0])
         split = 0
         for s in range(len(Q) - 1):
-            Lseg = self.W @ np.abs(Q[s + 1] - Q[s])
+            Lseg = self._rates[s] @ np.abs(Q[s + 1] - Q[s])
             mids = 0
             # stack of open stretches: (ta, tb, qa, qb, pairs, Da, Db, level_a, level_b)
             stack = [(0.0, 1.0, wq[s], wq[s + 1], allk, D[s], D[s + 1], level[s], level[s + 1], True)]
@@ -234,6 +267,14 @@ class PathCertifier:
     def _fail(self, q, k) -> Certificate:
         return Certificate(False, collision_at=np.array(q, float), pair=self._names[int(k)], states=self.states,
                            distances=self.distances)
+
+
+def _axis(model, j):
+    from .metrics import _joint_axis
+    w = _joint_axis(model, j)
+    if w is None:
+        raise ValueError("certify: revolute joints only")
+    return w
 
 
 def _is_mesh(geom) -> bool:

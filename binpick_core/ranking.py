@@ -513,6 +513,12 @@ class GoalCheck:
         self.checker = CollisionChecker(cell)
         self.ik = IKSolver(cell, self.checker)
         self._ref = cell.scan()
+        # links on the last joint (the flange and the tool) sit where the TCP pose puts them in every branch:
+        # one of them in collision with the environment at one branch is in collision at all
+        from .collision import _robot_geoms
+        gos, last, robot = cell.mesh_model.geometryObjects, cell.model.njoints - 1, _robot_geoms(cell)
+        self._tool = {cell.geom_links[g] for g in range(len(gos)) if gos[g].parentJoint == last}
+        self._env = {cell.geom_links[g] for g in range(len(gos)) if g not in robot}
 
     @staticmethod
     def for_map(rmap: ReachabilityMap) -> "GoalCheck":
@@ -557,7 +563,13 @@ class GoalCheck:
     def _verdict(self, branches) -> str:
         if not len(branches):
             return "no_ik"
-        if any(not self.checker.in_collision(q) for q in branches):  # (stops at the first free one)
+        ck = self.checker
+        if not ck.in_collision(branches[0]):
+            return GOAL_OK
+        if len(branches) > 1 and any((a in self._tool and b in self._env) or (b in self._tool and a in self._env)
+                                     for a, b in ck.colliding_pairs(branches[0])):
+            return "goal_in_collision"  # the tool hits the scene: the same in every branch
+        if any(not ck.in_collision(q) for q in branches[1:]):  # (stops at the first free one)
             return GOAL_OK
         return "goal_in_collision"
 

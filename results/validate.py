@@ -6,7 +6,7 @@
 Held-out poses: positions uniform in the mapped region (the bin's test-grasp grid cells, at the grid's height),
 approach directions uniform over the solid angle of the map's tilt cone (``orientations.tilt_deg``), spin uniform.
 Ground truth: each pose planned once with the map's planner and objective, the sweep's planning settings and a
-generous ``--time-limit`` (reachable = ``success``). Predictions: ``map-only`` (the matched test grasp's
+generous ``--time-limit`` (reachable = ``success`` with a certified path, whatever the map's sweep used). Predictions: ``map-only`` (the matched test grasp's
 reachability, :class:`Ranker` with ``goal_check='off'``) and ``map + goal check`` (the default Ranker: the pose's
 own IK branches collision-checked). Printed and written (JSON): accuracy, precision, recall and the confusion
 matrix of both, overall and by the distance φ1 to the matched test grasp. Bad input: one line, exit 2.
@@ -74,6 +74,7 @@ def run(args) -> dict:
         raise BinpickError("--map: no config metadata; validation needs a map written by the sweep")
     T = held_out_poses(rmap, args.n, derived_seed(args.seed, "held-out"))
     raw = dict(raw, sweep={**(raw.get("sweep") or {}), "time_limit": args.time_limit},
+               planning={**(raw.get("planning") or {}), "certify": True},  # ground truth: certified paths only
                _planner=rmap.planner, _objective=rmap.objective)
     seeds = [derived_seed(args.seed, "held-out", i) for i in range(len(T))]
     chunks = [[(i, T[i], seeds[i]) for i in range(k, min(k + 10, len(T)))] for k in range(0, len(T), 10)]
@@ -90,10 +91,10 @@ def run(args) -> dict:
     finally:
         pool.terminate()
     truth = np.array([r["outcome"] == "success" for r in recs])
-    t1 = time.perf_counter()
     with_goal = Ranker(rmap)
     if with_goal.goal_check is None:
         raise BinpickError("--map: the map's config has no cell; the goal check cannot be built")
+    t1 = time.perf_counter()
     s_goal = with_goal.score_poses(T)
     t_goal = time.perf_counter() - t1
     s_map = Ranker(rmap, goal_check="off").score_poses(T)
@@ -124,14 +125,14 @@ def run(args) -> dict:
 def table(res: dict) -> str:
     lines = [f"validation: {res['n']} held-out poses, {res['planner']}/{res['objective']}, "
              f"{res['time_limit']:g} s per attempt; outcomes {res['outcomes']}",
-             f"  {'':<26}{'accuracy':>9}{'precision':>10}{'recall':>8}{'TP':>6}{'FP':>6}{'FN':>6}{'TN':>6}"]
+             f"  {'':<36}{'accuracy':>9}{'precision':>10}{'recall':>8}{'TP':>6}{'FP':>6}{'FN':>6}{'TN':>6}"]
     for name, lab in (("map_only", "map only"), ("map_goal", "map + goal check")):
         for part, m in res[name].items():
-            lines.append(f"  {lab + ('' if part == 'all' else ', ' + part):<26}{m['accuracy']:>9.3f}"
+            lines.append(f"  {lab + ('' if part == 'all' else ', ' + part):<36}{m['accuracy']:>9.3f}"
                          f"{m['precision']:>10.3f}{m['recall']:>8.3f}{m['tp']:>6}{m['fp']:>6}{m['fn']:>6}{m['tn']:>6}"
                          + (f"   (n={m['n']})" if part != "all" else ""))
     lines.append(f"  map-only false positives by planned outcome: {res['map_only_false_positive_outcomes']}")
-    lines.append(f"  goal check: {res['goal_check_ms_per_pose']:.3f} ms a pose")
+    lines.append(f"  goal check: {res['goal_check_ms_per_pose']:.3f} ms a pose (scoring with it, incl. the match)")
     return "\n".join(lines)
 
 
