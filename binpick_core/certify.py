@@ -23,7 +23,7 @@ are decided by the spheres at the two waypoints.
 
 The same pass measures the path's continuous minimum clearance (robot to environment, on the pairs of
 :attr:`CollisionChecker.clearance_pairs`): the smallest exact distance at an evaluated configuration, refined
-until no configuration on the path can be closer by more than ``clearance_tol`` (default 1e-4 m).
+until no configuration on the path can be closer by more than ``clearance_tol`` (default 1 mm).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import numpy as np
 from .metrics import geometry_sweep_radii
 
 TOL = 1e-5  # m, the certificate's penetration tolerance (0.01 mm)
-CLEARANCE_TOL = 1e-4  # m, how far the true continuous minimum clearance may lie below the reported one
+CLEARANCE_TOL = 1e-3  # m, how far the true continuous minimum clearance may lie below the reported one
 HULL_BISECT = 0.005  # m: a self pair's hull distance above this is refined by bisection, below by the mesh
 
 

@@ -67,7 +67,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--psi", type=float, default=0.0, help="weight of φ2/π (default 0: the thesis)")
     p.add_argument("--tolerance", type=float, default=0.05, help="m; φ1 beyond it → untrusted (default 0.05)")
     p.add_argument("--angle-tolerance", default="auto",
-                   help="degrees, 'auto' (the map's orientation spacing, default) or 'off'; φ2 beyond it → untrusted")
+                   help="degrees, 'auto' (the map's orientation spacing, default) or 'off'; "
+                        "φ2 beyond it → untrusted")
     p.add_argument("--goal-check", default="auto", choices=["auto", "on", "off"],
                    help="check each grasp's own goal (IK + collision); auto: when the map carries its cell")
     p.add_argument("--phi1-max", type=float, default=None, help="m; φ1 normaliser of J' (default: --tolerance)")

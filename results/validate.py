@@ -6,9 +6,9 @@
 Held-out poses: positions uniform in the mapped region (the bin's test-grasp grid cells, at the grid's height),
 approach directions uniform over the solid angle of the map's tilt cone (``orientations.tilt_deg``), spin uniform.
 Ground truth: each pose planned once with the map's planner and objective, the sweep's planning settings and a
-generous ``--time-limit`` (reachable = ``success`` with a certified path, whatever the map's sweep used). Predictions: ``map-only`` (the matched test grasp's
-reachability, :class:`Ranker` with ``goal_check='off'``) and ``map + goal check`` (the default Ranker: the pose's
-own IK branches collision-checked). Printed and written (JSON): accuracy, precision, recall and the confusion
+generous ``--time-limit`` (reachable = ``success`` with a certified path, whatever the map's sweep used).
+Predictions: ``map-only`` (the matched test grasp's reachability, :class:`Ranker` with ``goal_check='off'``)
+and ``map + goal check`` (the default Ranker: the pose's own IK branches collision-checked). Printed and written (JSON): accuracy, precision, recall and the confusion
 matrix of both, overall and by the distance φ1 to the matched test grasp. Bad input: one line, exit 2.
 """
 

@@ -19,8 +19,8 @@ class FclContinuousCheck:
     """Conservative advancement on python-fcl mesh distances, written apart from binpick_core.certify: per pair,
     a segment is free when d_a + d_b exceeds the most the motion can close, L = Σ_j R_j·|Δq_j| with R_j the
     largest distance of any vertex of either geometry from joint j's origin over the chain (link offsets +
-    vertex norm), counted for the joints that move one geometry and not the other; otherwise it is bisected, down to the stated
-    tolerance. Returns 'free', 'collision' (an fcl distance ≤ 0 at a sampled configuration) per path."""
+    vertex norm), counted for the joints that move one geometry and not the other; otherwise it is bisected,
+    down to the stated tolerance. Returns 'free', 'collision' (an fcl distance ≤ 0 at a sampled configuration) per path."""
 
     def __init__(self, cell, tol=TOL):
         self.cell, self.tol = cell, tol
@@ -167,7 +167,8 @@ def _clipping_segment(cell, checker):
 
 def test_certificate_clearance_is_the_continuous_minimum(cell, checker, tiny_success_paths):
     """min_clearance = the minimum over the continuous path: never above a fine independent sampling (python-fcl
-    distances over the clearance pairs every ≤ 2 mm of robot motion), and at most what that sampling can miss below it;
+    distances over the clearance pairs every ≤ 2 mm of robot motion), and at most what that sampling can miss
+    below it;
     never the constant shoulder–pedestal distance."""
     ref = FclContinuousCheck(cell)
     links = cell.geom_links
