@@ -6,8 +6,8 @@ at the rate L = Σ_j (r[g, j] + r[h, j])·|Δq_j| (only the joints that move one
 moving both keeps their relative pose). r[g, j] bounds the distance of g's points from joint j's axis over the
 segment: the smaller of the static bound (:func:`metrics.geometry_sweep_radii`) and the segment's own lever — the
 distance of g's bounding sphere from the axis at the segment's start, plus its radius, plus what the joints
-between j and g can move it over the segment (in the frame of joint j's body only those move g). With lower bounds D_a, D_b of
-the pair's distance at t_a, t_b, every distance on [t_a, t_b] is at least
+between j and g can move it over the segment (in the frame of joint j's body only those move g). With lower
+bounds D_a, D_b of the pair's distance at t_a, t_b, every distance on [t_a, t_b] is at least
 
     (D_a + D_b − L·(t_b − t_a)) / 2,
 
@@ -112,7 +112,6 @@ class PathCertifier:
         what the joints below j can add to it over the segment."""
         nseg = len(Q) - 1
         dq = np.abs(np.diff(Q, axis=0))  # segments × nq
-        J = len(self._jq)
         o = t[:-1, 1:]  # segments × joints × 3 (world origins of joints 1..)
         w = np.einsum("njab,jb->nja", R[:-1, 1:], self._axes)  # world axes
         cs = c[:-1]  # segments × spheres × 3
@@ -237,7 +236,8 @@ class PathCertifier:
                 if not open_.any():
                     continue
                 sel = np.flatnonzero(open_)
-                ks, Da, Db, la, lb_, L = ks[sel], Da[sel].copy(), Db[sel].copy(), la[sel].copy(), lb_[sel].copy(), L[sel]
+                ks, L = ks[sel], L[sel]
+                Da, Db, la, lb_ = Da[sel].copy(), Db[sel].copy(), la[sel].copy(), lb_[sel].copy()
                 clear = clear[sel]
                 small = L <= 2 * np.where(clear, ctol, tol)
                 if small.all():  # resolved to the tolerance: min ≥ min(Da, Db) − L/2

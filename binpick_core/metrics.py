@@ -107,7 +107,8 @@ def geometry_sweep_radii(cell) -> np.ndarray:
         P, j = _geometry_points(go), go.parentJoint
         reach = float(np.linalg.norm(P, axis=1).max())
         w = _joint_axis(model, j)
-        r[g, model.joints[j].idx_q] = reach if w is None else float(np.linalg.norm(P - np.outer(P @ w, w), axis=1).max())
+        off_axis = reach if w is None else float(np.linalg.norm(P - np.outer(P @ w, w), axis=1).max())
+        r[g, model.joints[j].idx_q] = off_axis
         while model.parents[j] > 0:  # up the chain: the offset to j's parent adds to the lever
             reach += float(np.linalg.norm(model.jointPlacements[j].translation))
             j = model.parents[j]
