@@ -239,8 +239,10 @@ class PathCertifier:
                 ks, L = ks[sel], L[sel]
                 Da, Db, la, lb_ = Da[sel].copy(), Db[sel].copy(), la[sel].copy(), lb_[sel].copy()
                 clear = clear[sel]
-                small = L <= 2 * np.where(clear, ctol, tol)
-                if small.all():  # resolved to the tolerance: min ≥ min(Da, Db) − L/2
+                # resolved to the tolerance: no penetration deeper than tol (min ≥ (Da + Db − L)/2 ≥ −tol, or the
+                # stretch is that short), and for a clearance pair the stretch is within ctol of its ends
+                small = (L <= 2 * tol) | (clear & (L <= 2 * ctol) & ((Da + Db - L) / 2 >= -tol))
+                if small.all():
                     continue
                 tm = 0.5 * (ta + tb)
                 qm = Q[s] + tm * (Q[s + 1] - Q[s])
