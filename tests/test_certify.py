@@ -190,3 +190,16 @@ def test_certificate_clearance_is_the_continuous_minimum(cell, checker, tiny_suc
         assert abs(a.min_clearance - 0.02406) > 1e-5
         n_between += sampled < at_waypoints - 1e-4
     assert n_between >= 1  # some paths come closer between their waypoints: the waypoint minimum was wrong
+
+
+def test_a_path_grazing_a_wall_between_waypoints_is_not_certified(cell, checker):
+    """Regression: a default-grid path whose gripper foot grazes the bin wall between two waypoints (a few µm to
+    0.01 mm deep, below the 1 mm clearance tolerance) was certified when the clearance tolerance also closed the
+    collision bound. python-fcl finds the contact; the certificate must too, with and without the clearance."""
+    from pathlib import Path
+    P = np.loadtxt(Path(__file__).parent / "data" / "grazing_path.txt")
+    assert FclContinuousCheck(cell).check(P) == "collision"
+    cert = PathCertifier(checker)
+    for clearance in (True, False):
+        c = cert.certify(P, clearance=clearance)
+        assert not c.free and c.pair == ("gripper_foot", "bin_wall_xp")
