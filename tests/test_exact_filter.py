@@ -46,13 +46,14 @@ def test_pair_joints_follow_the_tree(cell):
     assert sorted(j for j, _ in pair_joints(m, 0, names["shoulder_lift_joint"])) == [1, 2]
 
 
-def _planner_states(cell, n_grasps=3):
+def _planner_states(cell):
     """States OMPL's planners really check (recorded from seeded attempts)."""
     pp = PathPlanner(cell, PlanSettings(time_limit=1.0))
     seen, exact = [], pp.checker.in_collision
     pp.checker.in_collision = lambda q: (seen.append(np.array(q, float)), exact(q))[1]
     gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
-    for g in np.random.default_rng(3).choice(len(gs), 12, replace=False)[:n_grasps * 4]:
+    for g in np.random.default_rng(3).choice(len(gs), 40, replace=False):  # until 8000 states (certified paths
+        # are checked by distances, not by in_collision, so a planned attempt records fewer states)
         pp.plan(gs.pose(int(g)), "RRTConnect", "length", seed=int(g))
         if len(seen) > 8000:
             break
