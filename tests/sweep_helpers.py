@@ -1,10 +1,13 @@
-"""Shared helpers for the sweep tests."""
+"""Shared helpers of the tests: tiny sweeps, hand-built shards, map comparison."""
 
 from __future__ import annotations
 
 import os
 
+import pyarrow as pa
+
 from tasks.config import compose  # noqa: F401  (re-exported for the tests)
+from tasks.shards import SHARD_SCHEMA, write_shard
 
 
 def tiny_spec(tmp_path, extra=()):
@@ -35,3 +38,26 @@ def assert_same_map(a, b, skip=TIMING):
         x, y = a[c].to_numpy(zero_copy_only=False), b[c].to_numpy(zero_copy_only=False)
         same = np.array_equal(x, y, equal_nan=True) if x.dtype.kind == "f" else np.array_equal(x, y)
         assert same, c
+
+
+# ---- hand-built shards (no planning) ------------------------------------------------------------------------
+def row(gid, outcome, length=1.0, ptime=0.1, etime=1.0, xyz=None, oid=0, box=0, ix=0, iy=0, iz=0):
+    ok = outcome == "success"
+    xyz = (0.01 * gid, 0.0, 0.0) if xyz is None else xyz
+    nan = float("nan")
+    return {"grasp_id": gid, "point_id": gid, "orientation_id": oid, "ix": ix, "iy": iy, "iz": iz, "box": box,
+            "x": xyz[0], "y": xyz[1], "z": xyz[2], "qx": 0.0, "qy": 0.0, "qz": 0.0, "qw": 1.0,
+            "outcome": outcome, "n_branches": 0 if outcome == "no_ik" else 8, "n_valid_branches": 8 if ok else 0,
+            "planning_time": ptime if ok else 5.0, "simplify_time": 0.0, "path_length": length if ok else nan,
+            "waypoints": 10 if ok else 0, "execution_time": etime if ok else nan, "min_clearance": 0.01,
+            "seed": 1, "goal": None, "path": None, "repaired": False, "attempt_time": 0.01, "message": "", "node": "n",
+            "n_checks": 100 * gid + 7 if ok else 0}
+
+
+def write_shards(root, reps: dict, planner="P", objective="O", region="R"):
+    """reps: {rep: [rows]} -> one shard per rep under hive partitions."""
+    for rep, rows in reps.items():
+        t = pa.table({f.name: pa.array([r[f.name] for r in rows], type=f.type) for f in SHARD_SCHEMA},
+                     schema=SHARD_SCHEMA)
+        write_shard(t, os.path.join(root, "shards", f"planner={planner}/objective={objective}/region={region}/"
+                                     f"rep={rep}/part-00000.arrow"))

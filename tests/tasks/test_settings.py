@@ -9,7 +9,7 @@ from binpick_core import BinpickError
 from tasks.config import compose
 from tasks.spec import SweepSpec
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("overrides, field", [

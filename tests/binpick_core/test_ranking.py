@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.cell import BinSpec
+from binpick_core.cell import BinSpec, CellSpec
 from binpick_core.grasps import DOWN, orientation_set, rot_x, rot_y, rot_z
 from binpick_core.map import (ReachabilityMap, geodesic_distance, load_map, match_scan, matrix_to_quat,
                               quat_angle, quat_to_matrix)
@@ -437,7 +437,8 @@ def _map_file(tmp_path):
     pts = local + np.asarray(b.center)
     t = hand_map(pts, [DOWN], [True, True, False, True], [[0.1] * 3, [0.2] * 3, [np.nan] * 3, [0.05] * 3],
                  index=[[0, 0, 0], [0, 1, 0], [1, 0, 0], [1, 1, 0]])
-    cfg = {"cell": {}, "regions": {"R": {"type": "bin", "counts": [2, 2], "height": 0.035}}}
+    from binpick_core.typed import to_dict
+    cfg = {"cell": to_dict(CellSpec.default()), "regions": {"R": {"type": "bin", "counts": [2, 2], "height": 0.035}}}
     t = t.replace_schema_metadata({"config": json.dumps(cfg), "weights": json.dumps({"alpha": 1, "beta": 1, "delta": 1})})
     pq.write_table(t, tmp_path / "map.parquet")
     return str(tmp_path / "map.parquet")

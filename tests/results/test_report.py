@@ -16,7 +16,9 @@ from results import thesis as th
 from results import thesis_ch7 as ch7
 from results import thesis_ch8 as ch8
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 # 2 boxes of 2 x 2 x 2 points sharing the face y = 0 (index_offset puts it in a common grid), 3 spins straight down
 MINI = ("{type:boxes,boxes:[{lo:[0.3,-0.4,-0.2],hi:[0.9,0.0,0.0],counts:[2,2,2],index_offset:[0,0,0]},"
         "{lo:[0.3,0.0,-0.2],hi:[0.9,0.4,0.0],counts:[2,2,2],index_offset:[0,1,0]}],"
@@ -301,7 +303,7 @@ def test_report_skips_what_the_data_cannot_support(tmp_path):
     from binpick_core.reduce import build_map
     from results.reduce import load_attempts, write_parquet_atomic
     from results.report import build_report
-    from test_reduce import row, write_shards
+    from sweep_helpers import row, write_shards
     rows = [row(g, "success" if g % 3 else "not_found", length=1.0 + g, ptime=0.01 * (g + 1), etime=0.5 + 0.3 * g,
                 oid=g % 3, ix=g // 3, iy=0) for g in range(9)]
     write_shards(str(tmp_path), {0: rows}, planner="RRTConnect", objective="length", region="R")

@@ -23,7 +23,9 @@ import pytest
 
 from sweep_helpers import SMALL, assert_same_map, tiny_spec
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def sweep_cmd(out, *extra):

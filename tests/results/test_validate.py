@@ -13,6 +13,8 @@ from binpick_core.grasps import make_grasp_set
 from binpick_core.map import ReachabilityMap, matrix_to_quat
 from results.validate import held_out_poses, main
 
+pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
+
 
 def _bin_map_table(tilt_deg=30.0):
     reg = {"type": "bin", "counts": [3, 3], "height": 0.035, "orientations": {"tilt_deg": tilt_deg}}

@@ -1,37 +1,13 @@
 """Reducer on hand-built shards: OR over reps, means over successes only, Eq 8.5 edge cases, +inf, overlaps."""
 
 import math
-import os
 
 import numpy as np
-import pyarrow as pa
 import pytest
 
 from binpick_core.reduce import build_map, log_minmax
 from results.reduce import load_attempts
-from tasks.shards import SHARD_SCHEMA, write_shard
-
-
-def row(gid, outcome, length=1.0, ptime=0.1, etime=1.0, xyz=None, oid=0, box=0, ix=0, iy=0, iz=0):
-    ok = outcome == "success"
-    xyz = (0.01 * gid, 0.0, 0.0) if xyz is None else xyz
-    nan = float("nan")
-    return {"grasp_id": gid, "point_id": gid, "orientation_id": oid, "ix": ix, "iy": iy, "iz": iz, "box": box,
-            "x": xyz[0], "y": xyz[1], "z": xyz[2], "qx": 0.0, "qy": 0.0, "qz": 0.0, "qw": 1.0,
-            "outcome": outcome, "n_branches": 0 if outcome == "no_ik" else 8, "n_valid_branches": 8 if ok else 0,
-            "planning_time": ptime if ok else 5.0, "simplify_time": 0.0, "path_length": length if ok else nan,
-            "waypoints": 10 if ok else 0, "execution_time": etime if ok else nan, "min_clearance": 0.01,
-            "seed": 1, "goal": None, "path": None, "repaired": False, "attempt_time": 0.01, "message": "", "node": "n",
-            "n_checks": 100 * gid + 7 if ok else 0}
-
-
-def write_shards(root, reps: dict, planner="P", objective="O", region="R"):
-    """reps: {rep: [rows]} -> one shard per rep under hive partitions."""
-    for rep, rows in reps.items():
-        t = pa.table({f.name: pa.array([r[f.name] for r in rows], type=f.type) for f in SHARD_SCHEMA},
-                     schema=SHARD_SCHEMA)
-        write_shard(t, os.path.join(root, "shards", f"planner={planner}/objective={objective}/region={region}/"
-                                     f"rep={rep}/part-00000.arrow"))
+from sweep_helpers import row, write_shards
 
 
 def as_dict(m):

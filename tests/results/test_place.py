@@ -18,7 +18,9 @@ import pytest
 import interop_sweeps
 from binpick_core.cell import CellSpec
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 FAST = ["--step", "0.02", "--yaw-step", "10"]
 
 

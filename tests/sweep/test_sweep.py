@@ -13,7 +13,9 @@ import pytest
 
 from sweep_helpers import compose, shard_files, tiny_spec
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DETERMINISTIC = ["grasp_id", "reachable", "success_count", "repetitions", "path_length", "execution_time",
                  "waypoints", "phi3", "phi5", "x", "y", "z", "qx", "qy", "qz", "qw"]
 

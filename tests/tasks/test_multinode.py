@@ -10,6 +10,8 @@ import pytest
 
 from sweep_helpers import SMALL, assert_same_map, tiny_spec
 
+pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
+
 
 @pytest.fixture()
 def two_node_cluster(tmp_path):

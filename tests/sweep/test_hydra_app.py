@@ -2,6 +2,7 @@
 ``<output_root>/LATEST`` and ``latest`` point at the last sweep, and a multirun job with other ``ray.*`` settings
 gets a Ray with those settings."""
 
+import pytest
 import os
 import subprocess
 import sys
@@ -9,7 +10,9 @@ from pathlib import Path
 
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_a_sweep_keeps_its_hydra_snapshot_and_is_the_latest(tmp_path):

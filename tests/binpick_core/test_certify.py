@@ -14,6 +14,8 @@ from binpick_core.planning import PathPlanner, PlanSettings
 from sweep_helpers import tiny_spec
 from tasks.spec import attempt_seed
 
+pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
+
 
 class FclContinuousCheck:
     """Conservative advancement on python-fcl mesh distances, written apart from binpick_core.certify: per pair,
@@ -197,7 +199,7 @@ def test_a_path_grazing_a_wall_between_waypoints_is_not_certified(cell, checker)
     0.01 mm deep, below the 1 mm clearance tolerance) was certified when the clearance tolerance also closed the
     collision bound. python-fcl finds the contact; the certificate must too, with and without the clearance."""
     from pathlib import Path
-    P = np.loadtxt(Path(__file__).parent / "data" / "grazing_path.txt")
+    P = np.loadtxt(Path(__file__).parents[1] / "data" / "grazing_path.txt")
     assert FclContinuousCheck(cell).check(P) == "collision"
     cert = PathCertifier(checker)
     for clearance in (True, False):

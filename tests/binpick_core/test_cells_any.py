@@ -15,6 +15,8 @@ from binpick_core.cell import CellSpec, build_cell
 from binpick_core.metrics import execution_time, path_length
 from sweep_helpers import compose, tiny_spec
 
+pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
+
 
 def _cell(name, tmp_path_factory):
     return build_cell(CellSpec.from_dict(compose([f"cell={name}"])["cell"]), cache_dir=tmp_path_factory.mktemp("acm"))
@@ -166,7 +168,7 @@ def test_numeric_ik_recovers_the_analytic_branches_on_the_ur5(cell):
     assert found / total >= 0.75, (found, total)
 
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def _run_sweep_cli(*args, timeout=600):

@@ -8,6 +8,8 @@ import pytest
 
 from sweep_helpers import tiny_spec
 
+pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
+
 
 @pytest.fixture(scope="module")
 def evaluation(tmp_path_factory, local_ray):
