@@ -30,3 +30,14 @@ def compose(overrides=(), config_dir: str | None = None) -> dict:
 
 def load_spec(overrides=(), config_dir: str | None = None) -> SweepSpec:
     return SweepSpec.from_dict(compose(overrides, config_dir))
+
+
+def configuration_reference() -> str:
+    """The generated part of docs/configuration.md: every run-level field with the default ``conf/`` gives it."""
+    from binpick_core.typed import reference
+    from tasks.settings import RunSettings
+    return reference(RunSettings, "config", compose())
+
+
+if __name__ == "__main__":  # python -m tasks.config: the reference in docs/configuration.md
+    print(configuration_reference())

@@ -4,7 +4,7 @@ where and how it runs (``ray``, ``output_root``, ``report``), how it is reduced 
 The values live once, in ``conf/`` (``config.yaml`` and the group files, which ``--cfg job`` prints), so no
 field has a default here; these classes hold the type, the meaning and the checks of every field, so validation
 has one rule and the configuration reference (``docs/configuration.md``) is generated from here together with
-the composed default values (``python -m tasks.settings``).
+the composed default values (``python -m tasks.config``).
 The cell's sections are ``binpick_core.cell_schema``, the planner's ``binpick_core.planning.PlanSettings``,
 a region's ``binpick_core.grasps``.
 """
@@ -100,14 +100,3 @@ class RunSettings:
     cell: Any = option(doc="the cell (``binpick_core.cell_schema``, docs/bring-your-own-cell.md)")
     planning: Any = option(doc="the planner's settings (``binpick_core.planning.PlanSettings``)")
     regions: Any = option(doc="named test-grasp regions (``binpick_core.grasps``)")
-
-
-def configuration_reference() -> str:
-    """The generated part of docs/configuration.md: every run-level field with the default ``conf/`` gives it."""
-    from binpick_core.typed import reference
-    from tasks.config import compose
-    return reference(RunSettings, "config", compose())
-
-
-if __name__ == "__main__":  # python -m tasks.settings
-    print(configuration_reference())

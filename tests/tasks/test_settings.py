@@ -46,7 +46,7 @@ def test_the_default_config_passes_and_its_values_live_in_conf():
 
 
 def test_the_reference_in_the_docs_is_the_generated_one():
-    from tasks.settings import configuration_reference
+    from tasks.config import configuration_reference
     page = (ROOT / "docs" / "configuration.md").read_text(encoding="utf-8")
     block = page.split("edit tasks/settings.py, not this block -->\n", 1)[1].split("\n<!-- end generated -->", 1)[0]
     assert block == configuration_reference().rstrip()
