@@ -53,6 +53,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import BinpickError
+from .files import write_atomic
 from .map import ReachabilityMap, quat_angle
 
 QUADRANTS = ("NW", "NE", "SW", "SE")
@@ -682,15 +683,14 @@ def write_ranking(ranking: Ranking, path) -> None:
     t = ranking.to_table()
     if ext in (".parquet", ".pq"):
         import pyarrow.parquet as pq
-        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-        pq.write_table(t, path)
+        write_atomic(path, lambda f: pq.write_table(t, f))
     elif ext == ".csv":
-        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-        with open(path, "w", newline="") as f:
+        def write_csv(f):
             w = csv.writer(f)
             w.writerow(t.column_names)
             cols = [t[c].to_pylist() for c in t.column_names]
             for row in zip(*cols):
                 w.writerow(["" if x is None else x for x in row])  # floats as repr: inf, nan round-trip
+        write_atomic(path, write_csv, text=True)
     else:
         raise BinpickError(f"out: {path!r}: unknown file type {ext!r}; give a .csv or .parquet file")

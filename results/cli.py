@@ -16,9 +16,13 @@ def as_flags(message: str) -> str:
 
 
 def run_checked(run, args):
-    """``(run(args), 0)``, or ``(None, 2)`` after printing ``error: <message>`` for a BinpickError."""
+    """``(run(args), 0)``, or ``(None, 2)`` after printing ``error: <message>`` for a BinpickError or for a file
+    that cannot be read or written (a missing folder, no permission, a full disk)."""
     try:
         return run(args), 0
     except BinpickError as e:
         print(f"error: {as_flags(str(e))}", file=sys.stderr)
+        return None, 2
+    except OSError as e:
+        print(f"error: {e.filename or 'a file'}: {e.strerror or e}", file=sys.stderr)
         return None, 2

@@ -649,3 +649,15 @@ def test_angle_tolerance_defaults_to_the_orientation_spacing_and_outside_grasps_
     out = r.rank(g, by_quadrant=False)
     assert out.order.tolist()[-1] == 2 and out.order.tolist()[-2] == 1
     assert Ranker(m, angle_tolerance=None).score(g).beyond_tolerance.tolist() == [False, False, True, False]
+
+
+def test_cli_out_that_cannot_be_written_is_one_line(tmp_path, capsys):
+    """An --out under a file (or anywhere unwritable): one error line naming the path, exit 2, nothing written."""
+    mp = _map_file(tmp_path)
+    g = write_csv(tmp_path / "g.csv", [["NE", 1, *(np.asarray(BinSpec().center) + [0.06, 0.08, 0.035]), 0, 0, 1]])
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    code = rank_main(["--map", mp, "--grasps", g, "--out", str(blocker / "ranked.csv"), "--goal-check", "off"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("error: ") and "a_file" in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "g.csv", "map.parquet"]
