@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import BinpickError
 from .metrics import geometry_sweep_radii
 
 TOL = 1e-5  # m, the certificate's penetration tolerance (0.01 mm)
@@ -97,7 +98,7 @@ class PathCertifier:
         self._lo = np.array([lo.get(g, big) for g in second]).reshape(-1, 3)
         self._hi = np.array([hi.get(g, -big) for g in second]).reshape(-1, 3)
         # per moving sphere and joint: does the joint move it, and the static rate r[g, j] (an upper cap)
-        self._axes = np.array([_axis(cell.model, j) for j in range(1, cell.model.njoints)])  # joint frames
+        self._axes = np.array([_axis(cell, j) for j in range(1, cell.model.njoints)])  # joint frames
         self._jq = np.array([cell.model.joints[j].idx_q for j in range(1, cell.model.njoints)])
         self._r_moving = r[moving]  # spheres × nq
         self._rad_moving = np.array([radius[g] for g in moving])
@@ -271,11 +272,16 @@ class PathCertifier:
                            distances=self.distances)
 
 
-def _axis(model, j):
+def _axis(cell, j):
     from .metrics import _joint_axis
+    model = cell.model
     w = _joint_axis(model, j)
     if w is None:
-        raise ValueError("certify: revolute joints only")
+        q = model.joints[j].idx_q
+        if model.joints[j].nq == 1 and cell.lower[q] == cell.upper[q]:
+            return np.zeros(3)  # a locked joint (the Panda's fingers) never moves: Δq = 0, no rate
+        raise BinpickError(f"planning.certify: joint {model.names[j]} is not revolute; the certificate bounds "
+                           f"revolute motion only (set planning.certify=false for this robot)")
     return w
 
 

@@ -63,7 +63,7 @@ def run(args) -> dict:
     from binpick_core import checked_number
     from binpick_core.map import load_map
     from binpick_core.ranking import Ranker
-    from results.evaluate import _plan_batch, _pool, binary_metrics, derived_seed
+    from results.evaluate import PlanPool, binary_metrics, derived_seed
 
     checked_number(args.n, "--n", integer=True, minimum=1)
     checked_number(args.time_limit, "--time-limit", above=0)
@@ -74,22 +74,21 @@ def run(args) -> dict:
         raise BinpickError("--map: no config metadata; validation needs a map written by the sweep")
     T = held_out_poses(rmap, args.n, derived_seed(args.seed, "held-out"))
     raw = dict(raw, sweep={**(raw.get("sweep") or {}), "time_limit": args.time_limit},
-               planning={**(raw.get("planning") or {}), "certify": True},  # ground truth: certified paths only
-               _planner=rmap.planner, _objective=rmap.objective)
+               planning={**(raw.get("planning") or {}), "certify": True})  # ground truth: certified paths only
     seeds = [derived_seed(args.seed, "held-out", i) for i in range(len(T))]
     chunks = [[(i, T[i], seeds[i]) for i in range(k, min(k + 10, len(T)))] for k in range(0, len(T), 10)]
     t0 = time.time()
     recs = [None] * len(T)
-    pool = _pool(raw, args.workers)
+    pool = PlanPool(raw, rmap.planner, rmap.objective, args.workers)
     try:
-        for k, batch in enumerate(pool.imap_unordered(_plan_batch, chunks)):
+        for k, batch in enumerate(pool.imap_unordered("plan_batch", chunks)):
             for i, r in batch:
                 recs[i] = r
             if (k + 1) % 10 == 0:
                 print(f"  {sum(r is not None for r in recs)}/{len(T)} poses planned, {time.time() - t0:.0f} s",
                       file=sys.stderr)
     finally:
-        pool.terminate()
+        pool.close()
     truth = np.array([r["outcome"] == "success" for r in recs])
     with_goal = Ranker(rmap)
     if with_goal.goal_check is None:

@@ -214,7 +214,7 @@ acm: {{samples: 500, seed: 0}}
     r = _run_sweep_cli("--config-dir", str(tmp_path), "cell=my_ur10", "sweep=tiny", f"output_root={out}",
                        "report=false", "sweep.repetitions=1", "sweep.region_overrides.bin.counts=[1,2]")
     assert r.returncode == 0, r.stderr[-3000:]
-    (cfg_path,) = out.glob("*/config.json")
+    cfg_path = out / "latest" / "config.json"  # the sweep just run
     cfg = json.loads(cfg_path.read_text())
     assert cfg["cell"]["name"] == "my_ur10" and "kinect_post" not in json.dumps(cfg["cell"]["obstacles"])
     files = cfg["_cell"]["files"]

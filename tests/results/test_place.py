@@ -68,7 +68,7 @@ def test_placed_bin_rests_on_the_table_and_its_sweep_runs(ws_sweep, tmp_path):
              "regions.placed.orientations.spins_deg=[0]", "ray.num_cpus=2"]
     s = subprocess.run([sys.executable, *cmd[1:], *extra], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert s.returncode == 0, s.stderr[-3000:]
-    (root,) = [p for p in (tmp_path / "sweeps").iterdir() if p.is_dir() and not p.name.startswith(".")]
+    root = (tmp_path / "sweeps" / "latest").resolve()  # the sweep just run
     cfg = json.loads((root / "config.json").read_text())
     np.testing.assert_allclose(cfg["cell"]["bin"]["center"], b.center, atol=1e-9)
     m = pq.read_table(root / "map.parquet")

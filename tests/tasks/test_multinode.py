@@ -43,7 +43,9 @@ def serial_map(spec, tmp_path):
     """The same sweep planned chunk by chunk in this process (no Ray), reduced by the same reducer."""
     from binpick_core.files import Storage
     from results.reduce import reduce_sweep
+    from tasks import shards
     from tasks.shards import plan_chunk, store_shard
+    shards._WORKER.clear()  # a fresh planner, as a node's: not one an earlier test of this process left behind
     serial = tiny_spec(tmp_path / "serial", SMALL)
     storage = Storage(serial.root)
     storage.write_text("config.json", __import__("json").dumps(serial.raw))
