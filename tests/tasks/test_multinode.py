@@ -39,19 +39,25 @@ def two_node_cluster(tmp_path):
     cluster.shutdown()
 
 
-def serial_map(spec, tmp_path):
-    """The same sweep planned chunk by chunk in this process (no Ray), reduced by the same reducer."""
+def _serial_map_path(root: str) -> str:
     from binpick_core.files import Storage
     from results.reduce import reduce_sweep
-    from tasks import shards
     from tasks.shards import plan_chunk, store_shard
-    shards._WORKER.clear()  # a fresh planner, as a node's: not one an earlier test of this process left behind
-    serial = tiny_spec(tmp_path / "serial", SMALL)
+    serial = tiny_spec(root, SMALL)
     storage = Storage(serial.root)
     storage.write_text("config.json", __import__("json").dumps(serial.raw))
     for c in serial.chunks():
         store_shard(storage, c, plan_chunk(serial, c))
-    return pq.read_table(reduce_sweep(serial, figures=False)["map"])
+    return reduce_sweep(serial, figures=False)["map"]
+
+
+def serial_map(spec, tmp_path):
+    """The same sweep planned chunk by chunk in one fresh process (no Ray), reduced by the same reducer. Fresh, as
+    a node's worker is: planned inside this test process after the other tests, min_clearance came out different
+    (not reproduced in a fresh process; an open question of issue 13)."""
+    import multiprocessing as mp
+    with mp.get_context("spawn").Pool(1) as pool:
+        return pq.read_table(pool.apply(_serial_map_path, (str(tmp_path / "serial"),)))
 
 
 def test_chunks_run_on_both_nodes_and_the_map_equals_the_serial_one(two_node_cluster, tmp_path, monkeypatch):
