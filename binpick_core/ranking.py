@@ -52,7 +52,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import BinpickError
+from . import BinpickError, checked_number
 from .files import write_atomic
 from .map import ReachabilityMap, quat_angle
 
@@ -387,27 +387,25 @@ class RankSettings:
     x_ref: tuple = _X_REF  # frame completion reference axis
 
     def __post_init__(self):
-        for f in ("chi", "psi", "alpha", "beta", "delta"):
-            x = getattr(self, f)
-            if x is not None and not (isinstance(x, (int, float)) and math.isfinite(x) and x >= 0):
-                raise BinpickError(f"ranking.{f}: must be a finite number ≥ 0, got {x!r}")
-        if not (isinstance(self.tolerance, (int, float)) and self.tolerance > 0):
-            raise BinpickError(f"ranking.tolerance: must be > 0 m (inf: trust every match), got {self.tolerance!r}")
-        if self.angle_tolerance not in (None, "auto") and not (isinstance(self.angle_tolerance, (int, float))
-                                                              and self.angle_tolerance > 0):
-            raise BinpickError(f"ranking.angle_tolerance: must be > 0 rad, 'auto' or None, got {self.angle_tolerance!r}")
+        for f in ("chi", "psi", "alpha", "beta", "delta"):  # the project's one rule for numbers (no booleans)
+            if getattr(self, f) is not None:
+                checked_number(getattr(self, f), f"ranking.{f}", minimum=0)
+        t = self.tolerance
+        if isinstance(t, bool) or not (isinstance(t, (int, float)) and t > 0):  # inf allowed: trust every match
+            raise BinpickError(f"ranking.tolerance: must be > 0 m (inf: trust every match), got {t!r}")
+        if self.angle_tolerance not in (None, "auto"):
+            checked_number(self.angle_tolerance, "ranking.angle_tolerance", above=0)
         if self.goal_check not in ("auto", "on", "off"):
             raise BinpickError(f"ranking.goal_check: {self.goal_check!r} is not one of auto, on, off")
-        if self.phi1_max is not None and not (math.isfinite(self.phi1_max) and self.phi1_max > 0):
-            raise BinpickError(f"ranking.phi1_max: must be a finite number > 0 m, got {self.phi1_max!r}")
+        if self.phi1_max is not None:
+            checked_number(self.phi1_max, "ranking.phi1_max", above=0)
         if self.phi1_max is None and not math.isfinite(self.tolerance) and self.chi > 0:
             raise BinpickError("ranking.phi1_max: with an infinite tolerance and χ > 0, give phi1_max")
         if self.match not in ("auto", "sequential", "joint"):
             raise BinpickError(f"ranking.match: {self.match!r} is not one of auto, sequential, joint")
         if self.untrusted not in ("demote", "keep", "drop"):
             raise BinpickError(f"ranking.untrusted: {self.untrusted!r} is not one of demote, keep, drop")
-        if int(self.candidates) < 1:
-            raise BinpickError(f"ranking.candidates: must be ≥ 1, got {self.candidates}")
+        checked_number(self.candidates, "ranking.candidates", integer=True, minimum=1)
         xr = np.asarray(self.x_ref, float)
         if xr.shape != (3,) or not np.all(np.isfinite(xr)) or np.linalg.norm(xr) < 1e-9:
             raise BinpickError(f"ranking.x_ref: must be a non-zero 3-vector, got {self.x_ref!r}")

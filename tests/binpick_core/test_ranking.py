@@ -297,6 +297,9 @@ def test_weights_and_map_groups():
         RankSettings(chi=-1)
     with pytest.raises(BinpickError, match="ranking.untrusted"):
         RankSettings(untrusted="ignore")
+    for field in ("chi", "alpha", "angle_tolerance", "phi1_max", "candidates", "tolerance"):  # YAML's `yes` is a bool
+        with pytest.raises(BinpickError, match=f"ranking.{field}: "):
+            RankSettings(**{field: True})
 
 
 # ---- frames, transforms -----------------------------------------------------------------------------------
