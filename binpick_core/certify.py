@@ -155,28 +155,25 @@ class PathCertifier:
             self._placed = q
             self.states += 1
 
-    def _hull(self, q, ks) -> np.ndarray:
-        self._place(q)
-        pin, hm, hd = self._pin, self.cell.hull_model, self.checker.hull_data
+    def _distances(self, model, data, ks) -> np.ndarray:
         out = np.empty(len(ks))
         for n, k in enumerate(ks):
-            pin.computeDistance(hm, hd, int(k))
-            out[n] = hd.distanceResults[int(k)].min_distance
+            self._pin.computeDistance(model, data, int(k))
+            out[n] = data.distanceResults[int(k)].min_distance
         self.distances += len(ks)
         return out
 
+    def _hull(self, q, ks) -> np.ndarray:
+        self._place(q)
+        return self._distances(self.cell.hull_model, self.checker.hull_data, ks)
+
     def _mesh(self, q, ks) -> np.ndarray:
         self._place(q)
-        pin, ck, mm, md = self._pin, self.checker, self.cell.mesh_model, self.checker.mesh_data
+        ck = self.checker
         if not self._mesh_placed:
-            pin.updateGeometryPlacements(ck.model, ck.data, mm, md)
+            self._pin.updateGeometryPlacements(ck.model, ck.data, self.cell.mesh_model, ck.mesh_data)
             self._mesh_placed = True
-        out = np.empty(len(ks))
-        for n, k in enumerate(ks):
-            pin.computeDistance(mm, md, int(k))
-            out[n] = md.distanceResults[int(k)].min_distance
-        self.distances += len(ks)
-        return out
+        return self._distances(self.cell.mesh_model, ck.mesh_data, ks)
 
     def _raise(self, q, ks, D, level, need, clear):
         """Raise the lower bounds ``D`` (levels ``level``) of pairs ``ks`` at ``q`` where they are ≤ ``need``
