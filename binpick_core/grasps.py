@@ -8,6 +8,10 @@ Default orientation set (27 = 9 approach directions × 3 spins): start from "str
 x, tool z along −z), tilt the approach about base x and base y by {−30°, 0, +30°} each, then spin about the
 approach axis by {0°, 120°, 240°} — the spin matters because our TCP sits off the flange axis (L-shaped
 gripper), so the arm meets the same approach in different configurations.
+
+A region is a typed section (``binpick_core.typed``): :class:`BinRegion` (``type: bin``) or :class:`BoxesRegion`
+(``type: boxes``), each with its :class:`Orientations`. The thesis's named regions are :data:`THESIS_REGIONS`,
+the config's ``regions:`` node (``tasks/config.py`` registers them for Hydra, so ``--cfg job`` shows them).
 """
 
 from __future__ import annotations
@@ -16,25 +20,105 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import BinpickError, check_keys, checked_number
 from .geometry import rot_x, rot_y, rot_z
+from .typed import check, convert, fail, option
 
 DOWN = np.diag([1.0, -1.0, -1.0])
 
 
+@dataclass(frozen=True)
+class Orientations:
+    """The orientation set of a region: ``tilts`` × ``tilts`` approach directions (tilted about base x and base y
+    by evenly spaced angles in [−tilt_deg, +tilt_deg] from straight down) × the spins about the approach axis."""
+    tilt_deg: float = option(30.0, "largest tilt of the approach from straight down [°] (< 90)", minimum=0)
+    tilts: int = option(3, "tilt angles per axis, an odd count (so 0° is included)", minimum=1)
+    spins_deg: tuple[float, ...] = option((0.0, 120.0, 240.0), "spins about the approach axis [°]")
+
+    def validate(self, path: str) -> None:
+        if self.tilt_deg >= 90:
+            fail(f"{path}.tilt_deg", f"must be < 90 (the approach must point down), got {self.tilt_deg}")
+        if self.tilts % 2 == 0:
+            fail(f"{path}.tilts", f"must be an odd count ≥ 1 (so 0° is included), got {self.tilts}")
+        if not self.spins_deg:
+            fail(f"{path}.spins_deg", "give at least one spin angle")
+
+    def rotations(self) -> np.ndarray:
+        """(n, 3, 3) rotations: tilts × tilts approach directions × spins, in that nesting order."""
+        angles = np.deg2rad(np.linspace(-self.tilt_deg, self.tilt_deg, self.tilts)) if self.tilts > 1 else np.zeros(1)
+        out = []
+        for a in angles:  # about base x
+            for b in angles:  # about base y
+                for g in np.deg2rad(np.asarray(self.spins_deg, float)):
+                    out.append(rot_x(a) @ rot_y(b) @ DOWN @ rot_z(g))
+        return np.array(out)
+
+
 def orientation_set(tilt_deg: float = 30.0, tilts: int = 3, spins_deg=(0.0, 120.0, 240.0)) -> np.ndarray:
-    """(n, 3, 3) rotations: tilts × tilts approach directions × spins, in that nesting order."""
-    if tilts < 1 or tilts % 2 == 0:
-        raise BinpickError(f"region.orientations.tilts: must be an odd count ≥ 1 (so 0° is included), got {tilts}")
-    if len(spins_deg) < 1:
-        raise BinpickError("region.orientations.spins_deg: give at least one spin angle")
-    angles = np.deg2rad(np.linspace(-tilt_deg, tilt_deg, tilts)) if tilts > 1 else np.zeros(1)
-    out = []
-    for a in angles:  # about base x
-        for b in angles:  # about base y
-            for g in np.deg2rad(np.asarray(spins_deg, float)):
-                out.append(rot_x(a) @ rot_y(b) @ DOWN @ rot_z(g))
-    return np.array(out)
+    """(n, 3, 3) rotations of :class:`Orientations` (checked by its rule)."""
+    o = Orientations(tilt_deg, tilts, tuple(spins_deg))
+    check(o, "region.orientations")
+    return o.rotations()
+
+
+@dataclass(frozen=True)
+class BinRegion:
+    """``type: bin``: a cell-centred grid of ``counts`` points over a bin's inner bottom (no point on the rim),
+    ``height`` above it; the bin is the cell's unless ``center``/``yaw``/``inner`` place another rectangle (the
+    placement study emits these)."""
+    type: str = option(doc="``bin``", choices=("bin",))
+    counts: tuple[int, ...] = option((14, 20), "points along the short × long side (the thesis: 14 × 20, §7.5.1)",
+                                     length=2, minimum=1)
+    height: float = option(0.035, "grasp points this far above the inner bottom [m]", minimum=0)
+    center: tuple[float, ...] | None = option(None, "centre of the inner bottom, base frame [m] (null: the "
+                                                    "cell's bin)", length=3)
+    yaw: float | None = option(None, "rotation about base z [rad] (null: the cell's bin)")
+    inner: tuple[float, ...] | None = option(None, "inner bottom, short × long side [m] (null: the cell's bin)",
+                                             length=2, above=0)
+    orientations: Orientations = option(Orientations(), "the orientation set")
+
+
+@dataclass(frozen=True)
+class BoxSpec:
+    """A grid including both corners of an axis-aligned box, row-major (ix, iy, iz)."""
+    lo: tuple[float, ...] = option(doc="lower corner, base frame [m]", length=3)
+    hi: tuple[float, ...] = option(doc="upper corner, base frame [m]", length=3)
+    counts: tuple[int, ...] = option(doc="points per axis (the thesis: 6 × 6 × 11 in a 1 m voxel)", length=3,
+                                     minimum=1)
+    index_offset: tuple[int, ...] = option((0, 0, 0), "places the box in a common grid, so that boxes sharing a "
+                                                      "face share grid indices", length=3)
+
+
+@dataclass(frozen=True)
+class BoxesRegion:
+    """``type: boxes``: the grids of one or more boxes, numbered in the order given."""
+    type: str = option(doc="``boxes``", choices=("boxes",))
+    boxes: tuple[BoxSpec, ...] = option(doc="the boxes")
+    orientations: Orientations = option(Orientations(), "the orientation set")
+
+    def validate(self, path: str) -> None:
+        if not self.boxes:
+            fail(f"{path}.boxes", "give a list of at least one box (lo, hi, counts)")
+
+
+Region = BinRegion | BoxesRegion
+
+_RIGHT = BoxSpec((0.0, -1.0, -1.0), (1.0, 0.0, 0.0), (6, 6, 11), (0, 0, 0))
+_LEFT = BoxSpec((0.0, 0.0, -1.0), (1.0, 1.0, 0.0), (6, 6, 11), (0, 5, 0))
+THESIS_REGIONS = {
+    "bin": BinRegion("bin"),  # the bin of the cell, 14 × 20 points (seed §7.5.1) × 27 orientations
+    "voxel_right": BoxesRegion("boxes", (_RIGHT,)),  # seed §7.3: 1 m voxel, base at a corner, 6 × 6 × 11, z 0..−1
+    "voxel_left": BoxesRegion("boxes", (_LEFT,)),
+    "workspace": BoxesRegion("boxes", (_RIGHT, _LEFT)),  # both voxels; they share the column y = 0 (§7.3.5.4)
+}
+
+
+def region_from_dict(d, path: str = "region") -> Region:
+    """A region section from its plain form (``type`` picks the class; errors name ``<path>.<field>``)."""
+    if not isinstance(d, dict):
+        fail(path, f"expected a mapping with a type (bin, boxes), got {d!r}")
+    if "type" not in d:
+        fail(f"{path}.type", "required field is missing (bin or boxes)")
+    return convert(Region, d, path)
 
 
 @dataclass(frozen=True)
@@ -47,10 +131,6 @@ class Points:
 def box_grid(lo, hi, counts) -> tuple[np.ndarray, np.ndarray]:
     """Grid including both corners (the thesis: 6 points over 1 m), row-major (ix, iy, iz)."""
     lo, hi, counts = np.asarray(lo, float), np.asarray(hi, float), np.asarray(counts, int)
-    if lo.shape != (3,) or hi.shape != (3,) or counts.shape != (3,):
-        raise BinpickError("region.boxes: each box needs lo (3), hi (3) and counts (3)")
-    if np.any(counts < 1):
-        raise BinpickError(f"region.boxes.counts: every count must be ≥ 1, got {counts.tolist()}")
     axes = [np.linspace(lo[k], hi[k], counts[k]) if counts[k] > 1 else np.array([(lo[k] + hi[k]) / 2])
             for k in range(3)]
     idx = np.array(np.meshgrid(*[np.arange(c) for c in counts], indexing="ij")).reshape(3, -1).T
@@ -61,8 +141,6 @@ def box_grid(lo, hi, counts) -> tuple[np.ndarray, np.ndarray]:
 def bin_grid(bin_pose: np.ndarray, inner, counts=(14, 20), height: float = 0.035) -> tuple[np.ndarray, np.ndarray]:
     """Cell-centred grid over the bin's inner bottom (no point on the rim), ``height`` above the bottom."""
     nx, ny = int(counts[0]), int(counts[1])
-    if nx < 1 or ny < 1:
-        raise BinpickError(f"region.counts: must be ≥ 1, got {list(counts)}")
     w, l = inner
     xs = -w / 2 + (np.arange(nx) + 0.5) * w / nx
     ys = -l / 2 + (np.arange(ny) + 0.5) * l / ny
@@ -103,63 +181,23 @@ class GraspSet:
         return np.array([self.pose(g) for g in grasp_ids])
 
 
-_REGION_KEYS = {"bin": ("type", "counts", "height", "center", "yaw", "inner", "orientations"),
-                "boxes": ("type", "boxes", "orientations")}
-
-
-def _numbers(v, n, field, **kw) -> list:
-    if not isinstance(v, (list, tuple, np.ndarray)) or len(v) != n:
-        raise BinpickError(f"{field}: give {n} {'integers' if kw.get('integer') else 'numbers'}, got {v!r}")
-    return [checked_number(x, f"{field}[{i}]", **kw) for i, x in enumerate(v)]
-
-
-def make_grasp_set(region: dict, cell_spec=None) -> GraspSet:
-    """Build from a plain region description (every field checked, unknown ones refused)::
-
-        {type: bin, counts: [14, 20], height: 0.035, [center, yaw, inner]}   # defaults from the cell's bin
-        {type: boxes, boxes: [{lo: [...], hi: [...], counts: [6, 6, 11], [index_offset: [0, 0, 0]]}, ...]}
-        orientations: {tilt_deg: 30, tilts: 3, spins_deg: [0, 120, 240]}
-    """
-    region = dict(region or {})
-    kind = region.get("type")
-    if kind not in _REGION_KEYS:
-        raise BinpickError(f"region.type: {kind!r} is not one of bin, boxes")
-    check_keys(region, _REGION_KEYS[kind], "region")
-    o = region.get("orientations") or {}
-    if not isinstance(o, dict):
-        raise BinpickError(f"region.orientations: expected a mapping (tilt_deg, tilts, spins_deg), got {o!r}")
-    check_keys(o, ("tilt_deg", "tilts", "spins_deg"), "region.orientations")
-    spins = o.get("spins_deg", (0.0, 120.0, 240.0))
-    if not isinstance(spins, (list, tuple)) or not spins:
-        raise BinpickError(f"region.orientations.spins_deg: give a non-empty list of angles, got {spins!r}")
-    tilt = checked_number(o.get("tilt_deg", 30.0), "region.orientations.tilt_deg", minimum=0)
-    if tilt >= 90:
-        raise BinpickError(f"region.orientations.tilt_deg: must be < 90 (the approach must point down), got {tilt}")
-    rots = orientation_set(tilt, checked_number(o.get("tilts", 3), "region.orientations.tilts", integer=True),
-                           tuple(_numbers(spins, len(spins), "region.orientations.spins_deg")))
-    if kind == "bin":
+def make_grasp_set(region, cell_spec=None) -> GraspSet:
+    """The test grasps of a region: a section or its plain form (checked by the one rule, errors name
+    ``region.<field>``), e.g. ``{type: bin, counts: [14, 20]}`` (the other fields default) or
+    ``{type: boxes, boxes: [{lo: [...], hi: [...], counts: [6, 6, 11]}]}``. A bin region without ``center``,
+    ``yaw``, ``inner`` lies in ``cell_spec``'s bin (no cell: the thesis bin)."""
+    if not isinstance(region, (BinRegion, BoxesRegion)):
+        region = region_from_dict(region)
+    rots = region.orientations.rotations()
+    if isinstance(region, BinRegion):
         from .cell import BinSpec
         b = cell_spec.bin if cell_spec is not None else BinSpec()
-        b = BinSpec.from_dict({**b.to_dict(), **{k: region[k] for k in ("center", "yaw", "inner") if k in region}},
-                              "region")
-        counts = _numbers(region.get("counts", (14, 20)), 2, "region.counts", integer=True, minimum=1)
-        height = checked_number(region.get("height", 0.035), "region.height")
-        xyz, idx = bin_grid(b.pose, b.inner, counts, height)
-        pts = Points(xyz, idx, np.zeros(len(xyz), int))
-    else:
-        boxes = region.get("boxes") or []
-        if not isinstance(boxes, (list, tuple)) or not boxes:
-            raise BinpickError("region.boxes: give a list of at least one box (lo, hi, counts)")
-        xs, ids, which = [], [], []
-        for k, bx in enumerate(boxes):
-            f = f"region.boxes[{k}]"
-            if not isinstance(bx, dict):
-                raise BinpickError(f"{f}: expected a mapping (lo, hi, counts), got {bx!r}")
-            check_keys(bx, ("lo", "hi", "counts", "index_offset"), f)
-            lo, hi = (_numbers(bx.get(a), 3, f"{f}.{a}") for a in ("lo", "hi"))
-            xyz, idx = box_grid(lo, hi, _numbers(bx.get("counts"), 3, f"{f}.counts", integer=True, minimum=1))
-            # index_offset places the box in a global grid
-            off = np.asarray(_numbers(bx.get("index_offset", (0, 0, 0)), 3, f"{f}.index_offset", integer=True), int)
-            xs.append(xyz), ids.append(idx + off), which.append(np.full(len(xyz), k))
-        pts = Points(np.concatenate(xs), np.concatenate(ids), np.concatenate(which))
-    return GraspSet(pts, rots)
+        given = {k: getattr(region, k) for k in ("center", "yaw", "inner") if getattr(region, k) is not None}
+        b = BinSpec.from_dict({**b.to_dict(), **given}, "region") if given else b
+        xyz, idx = bin_grid(b.pose, b.inner, region.counts, region.height)
+        return GraspSet(Points(xyz, idx, np.zeros(len(xyz), int)), rots)
+    xs, ids, which = [], [], []
+    for k, bx in enumerate(region.boxes):
+        xyz, idx = box_grid(bx.lo, bx.hi, bx.counts)
+        xs.append(xyz), ids.append(idx + np.asarray(bx.index_offset, int)), which.append(np.full(len(xyz), k))
+    return GraspSet(Points(np.concatenate(xs), np.concatenate(ids), np.concatenate(which)), rots)

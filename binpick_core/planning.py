@@ -21,13 +21,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import BinpickError, checked_number
+from . import BinpickError
 from .certify import PathCertifier
 from .exact_filter import CHECKERS, USES_LAST_VALID, make_checker, motion_validator  # planning.checker
 from .ik import IKSolver
 from .metrics import (execution_time, first_collision, joint_sweep_radii, min_clearance, moveit_waypoint_count,
                       path_length)
 from .objectives import OBJECTIVES, make_objective
+from .typed import check, fail, option
 
 OUTCOMES = ("success", "no_ik", "goal_in_collision", "not_found", "path_invalid", "error")
 
@@ -98,37 +99,44 @@ def check_objective(name: str) -> None:
 
 @dataclass(frozen=True)
 class PlanSettings:
-    time_limit: float = 5.0  # s, the thesis's
-    resolution: float = 0.03  # rad, longest joint-space segment of OMPL's discrete motion validation
-    motion_check_mm: float = 0.0  # > 0: swept-distance motion validation instead (slower, SweptMotionValidator)
-    certify: bool = True  # certify the returned path continuously (binpick_core.certify) instead of dense_check_mm
-    dense_check_mm: float = 5.0  # re-check of the returned path, finer than the motion validation (certify off)
-    repair_check_mm: float = 5.0  # > 0: a path failing the re-check is re-simplified, then if need be re-planned,
-    #                               with swept-distance motion checks at this spacing (certified motions when
-    #                               certify is on; 0: report path_invalid)
-    simplify: bool = True  # MoveIt's default
-    simplify_time_cap: float = 30.0  # s; simplification runs to convergence, this only guards pathologies
-    min_waypoints: int = 10  # MoveIt's minimum_waypoint_count
-    path_clearance: bool = True  # compute the min robot-to-environment clearance along the path (exact meshes)
-    keep_path: bool = False  # return the waypoints
-    checker: str = "exact"  # "filtered": the exact filter in front of coal (binpick_core/exact_filter.py), same
-    #                         verdicts; compiled with numba on first use (docs/performance.md)
-    per_motion: bool = False  # with checker=filtered: one validator call per motion (OMPL's states, same
-    #                           verdicts) except for planners that use lastValid (KPIECE family: OMPL's validator)
+    """How one attempt is planned and its path checked (``planning:`` in the config). These defaults are the
+    config's: ``tasks/config.py`` registers them as Hydra's ``planning`` node, so ``--cfg job`` shows them and
+    ``planning.<field>=...`` overrides them. ``time_limit`` and ``keep_path`` are set by ``sweep.time_limit``
+    and ``store_waypoints``."""
+    time_limit: float = option(5.0, "OMPL planning time per attempt [s] (the thesis's 5 s)", above=0,
+                               set_by="sweep.time_limit")
+    resolution: float = option(0.03, "longest joint-space segment of OMPL's discrete motion validation [rad]",
+                               above=0)
+    motion_check_mm: float = option(0.0, "> 0: swept-distance motion validation instead of ``resolution`` (no "
+                                         "robot point moves more than this between checks; slower) [mm]", minimum=0)
+    certify: bool = option(True, "certify every returned path continuously (``binpick_core.certify``, "
+                                 "docs/certification.md) instead of the dense re-check")
+    dense_check_mm: float = option(5.0, "(certify=false) dense re-check of every returned path: max robot point "
+                                        "motion between two checks [mm]", above=0)
+    repair_check_mm: float = option(5.0, "> 0: a path failing its check is re-simplified, then if need be "
+                                         "re-planned (same seed), with swept-distance motion checks at this "
+                                         "spacing (certified motions when certify is on); 0: report "
+                                         "path_invalid at once, as the thesis did [mm]", minimum=0)
+    simplify: bool = option(True, "simplify with OMPL's PathSimplifier as MoveIt does, to convergence (not to a "
+                                  "deadline) so that a seed replays exactly")
+    simplify_time_cap: float = option(30.0, "guard against pathological simplifications only [s]", above=0)
+    min_waypoints: int = option(10, "MoveIt's minimum_waypoint_count of the interpolated path", minimum=2)
+    path_clearance: bool = option(True, "record the path's minimum robot-to-environment clearance (exact meshes)")
+    keep_path: bool = option(False, "return the waypoints", set_by="store_waypoints")
+    # ---- the collision checker (see docs/performance.md for the measured speeds) ----
+    checker: str = option("exact", "``exact`` (coal) or ``filtered``: the exact filter in front of coal "
+                                   "(``binpick_core/exact_filter.py``), same verdicts; compiled with numba on "
+                                   "first use", choices=tuple(CHECKERS))
+    per_motion: bool = option(False, "with checker=filtered: one validator call per motion (OMPL's states, same "
+                                     "verdicts) except for planners that use lastValid (KPIECE family: OMPL's "
+                                     "validator)")
 
     def __post_init__(self):
-        for f in ("time_limit", "resolution", "dense_check_mm", "simplify_time_cap"):
-            checked_number(getattr(self, f), f"planning.{f}", above=0)
-        for f in ("motion_check_mm", "repair_check_mm"):  # 0 switches them off
-            checked_number(getattr(self, f), f"planning.{f}", minimum=0)
-        checked_number(self.min_waypoints, "planning.min_waypoints", integer=True, minimum=2)
-        if self.checker not in CHECKERS:
-            raise BinpickError(f"planning.checker: must be one of {sorted(CHECKERS)}, got {self.checker!r}")
+        check(self, "planning")  # the config's one rule, for settings built in Python too
+
+    def validate(self, path: str) -> None:
         if self.per_motion and self.checker != "filtered":
-            raise BinpickError("planning.per_motion: needs planning.checker=filtered")
-        for f in ("simplify", "certify", "path_clearance", "keep_path", "per_motion"):
-            if not isinstance(getattr(self, f), bool):
-                raise BinpickError(f"planning.{f}: must be true or false, got {getattr(self, f)!r}")
+            fail(f"{path}.per_motion", f"needs {path}.checker=filtered")
 
 
 @dataclass

@@ -9,12 +9,15 @@ annotation:
   integral; ``bool`` only true/false (YAML's ``yes`` is a boolean too, and refused where a number is meant);
 - ``str``; ``X | None`` (null allowed); ``tuple[float, ...]`` (a list, ``length`` numbers when given);
 - a nested section, a ``tuple[Section, ...]`` (list of mappings), a ``dict[str, X]``;
-- ``A | B``: the first member that accepts the value.
+- ``A | B``: for a mapping with a ``type`` key, the member section whose ``type`` field has that choice (a
+  tagged union: the regions' ``bin`` and ``boxes``); otherwise the first member that accepts the value.
 
 Unknown keys are refused (a typo must not silently keep the default), required fields (no default) must be
 given. Every error is one :class:`BinpickError` whose message starts with the dotted field path, which it also
 carries as ``error.field``. After a section is built its ``validate(path)`` runs, if it has one, for checks that
-involve several fields. :func:`reference` renders the documentation of a section tree as Markdown, so the
+involve several fields. A field declared with ``set_by="sweep.time_limit"`` is filled from that other key of the
+config and refused in its own section (one place to set it). :func:`check` applies the same rule to a section built
+directly in Python (``PlanSettings(time_limit=-1)``). :func:`reference` renders the documentation of a section tree as Markdown, so the
 docs are generated from the schema, not copied.
 """
 
@@ -39,9 +42,10 @@ def fail(path: str, message: str):
 
 
 def option(default=MISSING, doc: str = "", *, factory=MISSING, above=None, minimum=None, length=None,
-           choices=None):
-    """A documented field. ``default`` (or ``factory`` for mutable ones) absent: the field is required."""
-    meta = {"doc": doc, "above": above, "minimum": minimum, "length": length, "choices": choices}
+           choices=None, set_by=None):
+    """A documented field. ``default`` (or ``factory`` for mutable ones) absent: the field is required.
+    ``set_by``: the config key this field is filled from (not settable in its own section)."""
+    meta = {"doc": doc, "above": above, "minimum": minimum, "length": length, "choices": choices, "set_by": set_by}
     if factory is not MISSING:
         return dataclasses.field(default_factory=factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -62,8 +66,12 @@ def _convert(tp, value, path: str, meta: dict):
             if _NONE in args:
                 return None
             fail(path, "must be given (null is not allowed here)")
+        members = [a for a in args if a is not _NONE]
+        tagged = _tagged(members, value, path)
+        if tagged is not None:
+            return from_dict(tagged, value, path)
         errors = []
-        for member in (a for a in args if a is not _NONE):
+        for member in members:
             try:
                 return _convert(member, value, path, meta)
             except BinpickError as e:
@@ -106,6 +114,26 @@ def _convert(tp, value, path: str, meta: dict):
     raise TypeError(f"typed: unsupported annotation {tp!r} at {path}")  # a schema bug, not bad input
 
 
+def _tag_choices(cls) -> tuple:
+    f = {f.name: f for f in dataclasses.fields(cls)}.get("type") if dataclasses.is_dataclass(cls) else None
+    return tuple(f.metadata.get("choices") or ()) if f is not None else ()
+
+
+def _tagged(members, value, path: str):
+    """The member section a mapping's ``type`` names (None: not a tagged union); an unknown type is an error."""
+    tags = {t: m for m in members for t in _tag_choices(m)}
+    if not tags or not isinstance(value, dict) or "type" not in value:
+        return None
+    if value["type"] not in tags:
+        fail(_join(path, "type"), f"{value['type']!r} is not one of {', '.join(tags)}")
+    return tags[value["type"]]
+
+
+def convert(tp, value, path: str):
+    """``value`` read as annotation ``tp`` (a section, a union of sections, ...) by the one rule."""
+    return _convert(tp, value, path, {})
+
+
 def _join(path: str, name: str) -> str:
     return f"{path}.{name}" if path else name  # the top level of the config has no prefix
 
@@ -117,9 +145,12 @@ def from_dict(cls, d, path: str):
     if not isinstance(d, dict):
         fail(path, f"expected a mapping, got {d!r}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - set(fields), key=str)
+    settable = {n for n, f in fields.items() if not f.metadata.get("set_by")}
+    unknown = sorted(set(d) - settable, key=str)
     if unknown:
-        fail(_join(path, unknown[0]), f"unknown field; known fields are {sorted(fields)}")
+        if unknown[0] in fields:
+            fail(_join(path, unknown[0]), f"is set by {fields[unknown[0]].metadata['set_by']}, not here")
+        fail(_join(path, unknown[0]), f"unknown field; known fields are {sorted(settable)}")
     hints, kwargs = _hints(cls), {}
     for name, f in fields.items():
         where = _join(path, name)
@@ -133,6 +164,17 @@ def from_dict(cls, d, path: str):
     if check is not None:
         check(path)
     return obj
+
+
+def check(obj, path: str) -> None:
+    """The rule of :func:`from_dict` for a section built directly (its ``__post_init__`` calls this): every field
+    by its type and bounds, then ``validate``."""
+    hints = _hints(type(obj))
+    for f in dataclasses.fields(obj):
+        _convert(hints[f.name], to_dict(getattr(obj, f.name)), _join(path, f.name), dict(f.metadata))
+    check_more = getattr(obj, "validate", None)
+    if check_more is not None:
+        check_more(path)
 
 
 def to_dict(obj):
@@ -160,6 +202,8 @@ def _type_name(tp, length=None) -> str:
 
 
 def _default_text(f, values) -> str:
+    if f.metadata.get("set_by"):
+        return f"from `{f.metadata['set_by']}`"
     if values is not None and f.name in values:  # the value the composed config gives (conf/ is its home)
         return f"`{json.dumps(to_dict(values[f.name]))}`"
     if f.default is MISSING and f.default_factory is MISSING:
@@ -207,4 +251,4 @@ def _sections(tp):
     return [s for a in typing.get_args(tp) for s in _sections(a)]
 
 
-__all__ = ["fail", "option", "from_dict", "to_dict", "reference"]
+__all__ = ["fail", "option", "from_dict", "convert", "check", "to_dict", "reference"]

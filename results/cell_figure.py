@@ -404,8 +404,8 @@ def _figure(args) -> str:
             raise BinpickError(f"config: {str(e).splitlines()[0]}") from None
     spec = SweepSpec.from_dict(cfg)
     cell = build_cell(spec.cell_spec())
-    regions = {r: spec.raw["regions"][r] for r in spec.sweep["regions"]}
-    return render_cell(cell, q=cell.scan(cfg.get("scan")), out=out, regions=regions)
+    regions = {r: spec.region(r) for r in spec.sweep.regions}
+    return render_cell(cell, q=cell.scan(spec.settings.scan), out=out, regions=regions)
 
 
 def main(argv=None) -> int:

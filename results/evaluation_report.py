@@ -77,7 +77,7 @@ def plot_gt(gt: dict, path: str):
     plt.close(fig)
 
 
-def plot_validation(val: dict, path: str):
+def plot_validation(val: dict, path: str, label: str = "map"):
     plt = _plt()
     labels = list(val["maps"])
     fig, ax = plt.subplots(figsize=(7.5, 3.8))
@@ -91,7 +91,7 @@ def plot_validation(val: dict, path: str):
     ax.set_xticks(np.arange(len(labels)), labels, fontsize=8)
     ax.set_ylim(0, 1.25)
     ax.legend(fontsize=8, loc="upper center", ncol=4)
-    ax.set_title(f"map prediction vs planned reachability, {val['n']} held-out poses", fontsize=10)
+    ax.set_title(f"{label} prediction vs planned reachability, {val['n']} held-out poses", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -136,14 +136,24 @@ def _fmt(x, nd=3):
     return str(x)
 
 
-def fig810_table(stats: dict, md: bool) -> str:
+def _labels(res: dict) -> dict:
+    """Which ranker made the re-ranked columns (``results.evaluate.RANKERS``); older results: the map."""
+    return res.get("rankers") or {"reranked": "map"}
+
+
+def fig810_table(stats: dict, md: bool, labels: dict | None = None) -> str:
+    labels = labels or {"reranked": "map"}
     head = ["quadrant", "order", "φ3", "φ4", "φ5", "mean J (finite)", "∞ (of first 10s)"]
+    names = {"detector": "detector first 10", "reranked": f"re-ranked by the {labels['reranked']}, first 10"}
+    if "alt" in labels:
+        names["alt"] = f"(extra) re-ranked by the {labels['alt']}, first 10"
     rows = []
     for q, st in stats.items():
-        for name in ("detector", "reranked"):
-            v = st[name]
-            rows.append([q, "detector first 10" if name == "detector" else "re-ranked first 10", _fmt(v["phi3"]),
-                         _fmt(v["phi4"]), _fmt(v["phi5"]), _fmt(v["cost"]), f"{v['n_inf']} / {v['n']}"])
+        for name, text in names.items():
+            if name in st:
+                v = st[name]
+                rows.append([q, text, _fmt(v["phi3"]), _fmt(v["phi4"]), _fmt(v["phi5"]), _fmt(v["cost"]),
+                             f"{v['n_inf']} / {v['n']}"])
     return _table(head, rows, md)
 
 
@@ -157,7 +167,7 @@ def _table(head, rows, md: bool) -> str:
     return f"<table><thead><tr>{h}</tr></thead><tbody>{b}</tbody></table>"
 
 
-def gt_table(gt: dict, md: bool) -> str:
+def gt_table(gt: dict, md: bool, label: str = "map") -> str:
     s = gt["summary"]
     ft, tm = s["first_try"], s["time"]
     rows = [["first-try success", f"{100 * ft['detector']:.1f}%", f"{100 * ft['reranked']:.1f}%",
@@ -177,17 +187,19 @@ def gt_table(gt: dict, md: bool) -> str:
             ["mean tries until a success", f"{s['tries']['detector']:.2f}", f"{s['tries']['reranked']:.2f}", "", ""],
             [f"episodes without a success in {gt['max_tries']} tries", str(s["no_success"]["detector"]),
              str(s["no_success"]["reranked"]), "", ""]]
-    return _table(["metric", "detector order", "re-ranked", "re-ranked − detector", "95% CI"], rows, md)
+    return _table(["metric", "detector order", f"re-ranked ({label})", "re-ranked − detector", "95% CI"], rows, md)
 
 
-def validation_table(val: dict, md: bool) -> str:
+def validation_table(val: dict, md: bool, labels: dict | None = None) -> str:
+    labels = labels or {"reranked": "map"}
     rows = []
     for lab, v in val["maps"].items():
-        for sub in ("all", "trusted"):
-            m = v[sub]
-            rows.append([lab, "all" if sub == "all" else "trusted only", m["n"], _fmt(m["accuracy"]),
-                         _fmt(m["precision"]), _fmt(m["recall"]), f"{m['tp']}/{m['fp']}/{m['fn']}/{m['tn']}"])
-    return _table(["map", "poses", "n", "accuracy", "precision", "recall", "TP/FP/FN/TN"], rows, md)
+        for pred, res in ((labels["reranked"], v), (f"(extra) {labels.get('alt')}", v.get("alt"))):
+            for sub in ("all", "trusted") if res else ():
+                m = res[sub]
+                rows.append([lab, pred, "all" if sub == "all" else "trusted only", m["n"], _fmt(m["accuracy"]),
+                             _fmt(m["precision"]), _fmt(m["recall"]), f"{m['tp']}/{m['fp']}/{m['fn']}/{m['tn']}"])
+    return _table(["map", "predicted by", "poses", "n", "accuracy", "precision", "recall", "TP/FP/FN/TN"], rows, md)
 
 
 def write_html(path, res: dict, figures: dict):
@@ -216,9 +228,10 @@ def write_html(path, res: dict, figures: dict):
     parts += ["<h2>Fig 8.10: mean cost of the first 10 grasps per quadrant</h2>",
               "<p class='note'>Stacked φ3 (path length), φ4 (planning time), φ5 (execution time), averaged over the "
               "grasps of finite cost; grey: the number of unreachable (∞) grasps among the first 10. The re-ranked "
-              "list is on the left of each pair, as in the thesis.</p>",
-              "<h3>Scene 0</h3>", img("fig810_scene0"), fig810_table(res["fig810"]["scene0"], False),
-              f"<h3>All {p['scenes']} scenes pooled</h3>", img("fig810_all"), fig810_table(res["fig810"]["all"], False),
+              f"list (by the {html.escape(_labels(res)['reranked'])}) is on the left of each pair, as in the thesis; "
+              "the tables add the other ranker's first 10 as an extra row when the map carries its cell.</p>",
+              "<h3>Scene 0</h3>", img("fig810_scene0"), fig810_table(res["fig810"]["scene0"], False, _labels(res)),
+              f"<h3>All {p['scenes']} scenes pooled</h3>", img("fig810_all"), fig810_table(res["fig810"]["all"], False, _labels(res)),
               img("scene0")]
     if res.get("ground_truth"):
         gt = res["ground_truth"]
@@ -229,7 +242,7 @@ def write_html(path, res: dict, figures: dict):
                   "(IK, planning, simplification, dense re-check) + the execution time of the successful path. Each "
                   "grasp is planned once with a seed derived from (seed, scene, quadrant, detector rank): both orders "
                   f"see the same outcome for the same grasp. {gt['n_plans']} plans.</p>",
-                  gt_table(gt, False), img("ground_truth"),
+                  gt_table(gt, False, _labels(res)["reranked"]), img("ground_truth"),
                   "<p class='note'>Why first tries fail: planned success of every attempt by the map's verdict on its "
                   "matched test grasp (successes of the map's repetitions).</p>", diagnostics_table(gt, False)]
     if res.get("validation"):
@@ -239,7 +252,7 @@ def write_html(path, res: dict, figures: dict):
                   "1.5–6.5 cm above it, approach within 30° of straight down, uniform spin), each planned once "
                   f"({p['planner']}, {p['time_limit']} s). Positive = reachable. Planned reachable rate "
                   f"{val['base_rate']:.3f}. 'trusted only': the poses each map vouches for (inside the region, "
-                  "φ1 ≤ tolerance).</p>", validation_table(val, False), img("validation"),
+                  "φ1 ≤ tolerance).</p>", validation_table(val, False, _labels(res)), img("validation"),
                   "<p class='note'>By how far the pose's rotation is from its matched test grasp (φ2):</p>",
                   phi2_table(val, False)]
     parts.append("</body></html>")
@@ -250,20 +263,21 @@ def write_html(path, res: dict, figures: dict):
 def summary_md(res: dict) -> str:
     p = res["provenance"]
     out = [f"Map: {p['map_label']}, {p['planner']}/{p['objective']}/{p['region']}, sweep {p['sweep_id']}, "
-           f"time limit {p['time_limit']} s; {p['scenes']} synthetic scenes; settings {json.dumps(p['settings'])}; "
+           f"time limit {p['time_limit']} s; {p['scenes']} synthetic scenes; re-ranked by the "
+           f"{_labels(res)['reranked']}; settings {json.dumps(p['settings'])}; "
            f"git {p['git_head']}, planning code {p['planning_code']}.",
-           "", "### Fig 8.10, scene 0", "", fig810_table(res["fig810"]["scene0"], True), "",
-           f"### Fig 8.10, {p['scenes']} scenes pooled", "", fig810_table(res["fig810"]["all"], True), ""]
+           "", "### Fig 8.10, scene 0", "", fig810_table(res["fig810"]["scene0"], True, _labels(res)), "",
+           f"### Fig 8.10, {p['scenes']} scenes pooled", "", fig810_table(res["fig810"]["all"], True, _labels(res)), ""]
     if res.get("ground_truth"):
         gt = res["ground_truth"]
-        out += [f"### Ground truth ({gt['n_episodes']} episodes, {gt['n_plans']} plans)", "", gt_table(gt, True), "",
+        out += [f"### Ground truth ({gt['n_episodes']} episodes, {gt['n_plans']} plans)", "", gt_table(gt, True, _labels(res)["reranked"]), "",
                 f"McNemar p (first try) = {gt['summary']['first_try']['mcnemar_p']:.2g}; attempt outcomes "
                 f"{gt['outcomes']}", "", diagnostics_table(gt, True), ""]
     if res.get("validation"):
         val = res["validation"]
         out += [f"### Map validation ({val['n']} held-out poses, planned reachable {val['base_rate']:.3f}, "
                 f"majority baseline accuracy {val['majority_baseline_accuracy']:.3f})", "",
-                validation_table(val, True), "", phi2_table(val, True), ""]
+                validation_table(val, True, _labels(res)), "", phi2_table(val, True), ""]
     return "\n".join(out) + "\n"
 
 

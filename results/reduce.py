@@ -22,8 +22,10 @@ import pyarrow.parquet as pq
 from binpick_core import BinpickError
 from binpick_core.files import TMP_PREFIX, Storage
 from binpick_core.reduce import build_map
+from binpick_core.typed import to_dict
 from tasks.shards import SHARD_DIR, SHARD_SCHEMA, read_table, scan_shards
-from tasks.spec import Chunk, SweepSpec, package_versions
+from tasks.provenance import package_versions
+from tasks.spec import Chunk, SweepSpec
 
 # A hand-built folder of shards (no config.json, so no chunk list): only files named as a chunk maps them.
 _SHARD_NAME = re.compile(r"^shards/planner=([^/]+)/objective=([^/]+)/region=([^/]+)/rep=(\d+)/part-\d{5}\.arrow$")
@@ -47,7 +49,7 @@ def sweep_spec(storage: Storage) -> SweepSpec | None:
     if data is None:
         return None
     try:
-        return SweepSpec(json.loads(data))
+        return SweepSpec.from_record(json.loads(data))
     except ValueError:
         raise BinpickError(f"root: {storage.label('config.json')} is not valid JSON; rerun the sweep") from None
 
@@ -58,7 +60,7 @@ def missing_message(spec: SweepSpec, bad: dict, n_chunks: int, where: str) -> st
     parts = [f"{p}/{o}/{r} rep {rep}: {n}" for (p, o, r, rep), n in sorted(per.items())]
     shown = ", ".join(parts[:6]) + (f", ... ({len(parts) - 6} more groups)" if len(parts) > 6 else "")
     why = Counter(v if v in ("missing", "wrong schema", "wrong rows") else v.split(" (")[0] for v in bad.values())
-    cmd = spec.raw.get("_command") or "the same `python -m sweep ...` command"
+    cmd = spec.command or "the same `python -m sweep ...` command"
     return (f"sweep {spec.sweep_id} in {where} is incomplete: {len(bad)} of {n_chunks} chunks missing or invalid "
             f"({shown}; {', '.join(f'{n} {w}' for w, n in why.items())}); complete it with {cmd} (computes only "
             f"these), or reduce what is there with reduce.allow_partial=true / --allow-partial")
@@ -151,15 +153,15 @@ def reduce_sweep(spec: SweepSpec, figures: bool = True, allow_partial: bool | No
     """Reduce a sweep's shards into ``<root>/map.parquet`` (+ figures on a local root); returns paths and the
     summary. ``allow_partial`` defaults to the config's ``reduce.allow_partial``; ``root`` to the spec's."""
     if allow_partial is None:
-        allow_partial = bool((spec.raw.get("reduce") or {}).get("allow_partial", False))
+        allow_partial = spec.settings.reduce.allow_partial
     root = root or spec.root
     storage = Storage(root)
     attempts, info = read_attempts(root, allow_partial, spec, warn_extra_files)
     attempts = attempts.select([c for c in attempts.column_names if c not in ("path", "goal")])
-    m = build_map(attempts, spec.raw.get("weights") or {})
+    m = build_map(attempts, to_dict(spec.settings.weights))
     meta = {"sweep_id": spec.sweep_id, "cell_hash": spec.cell_spec().content_hash(),
-            "weights": json.dumps(spec.raw.get("weights") or {}), "versions": json.dumps(package_versions()),
-            "config": json.dumps(spec.raw, default=str, sort_keys=True),
+            "weights": json.dumps(spec.raw["weights"]), "versions": json.dumps(package_versions()),
+            "config": json.dumps(spec.raw, default=str, sort_keys=True),  # the record (tasks.spec)
             "partial": json.dumps(info["partial"]), "missing_chunks": str(info["missing_chunks"]),
             "chunks": str(info["chunks"])}
     m = m.replace_schema_metadata(meta)

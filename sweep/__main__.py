@@ -19,6 +19,7 @@ def main() -> int:
 
     from binpick_core import BinpickError
     from sweep.run import Terminated, install_sigterm
+    import tasks.config  # noqa: F401  (registers the schema's planning and regions defaults with Hydra)
 
     status = {"code": 0}
     install_sigterm()

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from binpick_core import BinpickError
 from binpick_core.files import Storage, is_deterministic_os_error
+from binpick_core.typed import to_dict
 from tasks.shards import ACM_KEY, SHARD_DIR, run_chunk, scan_shards, store_shard, summary
 from tasks.spec import SweepSpec
 
@@ -179,7 +180,7 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
     success, node). ``on_chunk(done)`` is called after every written chunk."""
     from tqdm import tqdm
     storage = storage or Storage(spec.root)
-    ray_cfg = spec.raw.get("ray") or {}
+    ray_cfg = to_dict(spec.settings.ray)
     ray = _init_ray(ray_cfg)
     retries = int(ray_cfg.get("max_retries", 3))
     # Ray retries crashed workers; an exception of the planning code is deterministic (same seed, same input),
@@ -187,7 +188,7 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
     remote = ray.remote(run_chunk).options(max_retries=retries, retry_exceptions=False, num_cpus=1)
     cpus = int(ray.cluster_resources().get("CPU", 1))
     max_in_flight = int(ray_cfg.get("max_in_flight") or 2 * cpus)
-    raw_ref = ray.put(spec.raw)
+    spec_ref = ray.put(spec)  # the typed spec, once per sweep
     queue, pending, chunk_of, done = list(todo), [], {}, []
     bar = tqdm(total=sum(len(c) for c in todo), unit="plan", disable=not progress, smoothing=0.05,
                desc=f"sweep {spec.sweep_id} on {cpus} CPUs", file=sys.stderr, dynamic_ncols=True)
@@ -195,7 +196,7 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
         while queue or pending:
             while queue and len(pending) < max_in_flight:
                 c = queue.pop(0)
-                ref = remote.remote(raw_ref, c)
+                ref = remote.remote(spec_ref, c)
                 chunk_of[ref] = c
                 pending.append(ref)
             ready, pending = ray.wait(pending, num_returns=1)
@@ -268,10 +269,10 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
     from results.reduce import reduce_sweep, warn_extra
 
     t0 = time.time()
-    resume = bool(spec.sweep.get("resume", True))
+    resume = spec.sweep.resume
     cell = build_cell(spec.cell_spec())  # fail on a bad cell before any work; computes the collision matrix once,
     spec.raw[ACM_KEY] = cell.acm.to_srdf(cell.spec.name)  # here; the workers get it with the config (install_acm)
-    ray_cfg = spec.raw.get("ray") or {}
+    ray_cfg = to_dict(spec.settings.ray)
     if ray_cfg.get("address"):  # an unreachable cluster fails before anything is written
         _probe_address(ray_cfg["address"], float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT))
     storage = Storage(spec.root)
@@ -320,7 +321,7 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
                    planning_wall_time=t_plan, attempts=n_all)
         log.update(computed_chunks=len(done), nodes=out["nodes"], status="partial" if out["partial"] else "done")
         out.update(total_wall_time=log.total, invocations=len(log.earlier) + 1)
-        if spec.raw.get("report", True) and storage.local:
+        if spec.settings.report and storage.local:
             from results.report import build_report
             out["report"] = build_report(spec.root)
         return out

@@ -2,13 +2,39 @@
 
 The run model's one door to Hydra: the CLI (``sweep``), the presentation commands (``results``) and the tests
 compose the same config the same way; below this, everything takes plain data.
+
+Importing this module registers the domain's defaults in Hydra's ConfigStore: ``planning/default`` (the
+defaults of ``binpick_core.planning.PlanSettings`` but the two fields other keys set) and ``regions/thesis``
+(``binpick_core.grasps.THESIS_REGIONS``), which ``conf/config.yaml``'s defaults list composes. So the defaults
+have one home (the dataclasses the Python API uses directly), ``--cfg job`` still prints every one of them and
+``planning.resolution=0.05`` overrides without ``++``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
+from hydra.core.config_store import ConfigStore
+
+from binpick_core.grasps import THESIS_REGIONS
+from binpick_core.planning import PlanSettings
+from binpick_core.typed import to_dict
 from tasks.spec import SweepSpec
+
+
+def _defaults_without_set_by(section) -> dict:
+    d = to_dict(section)
+    return {f.name: d[f.name] for f in dataclasses.fields(section) if not f.metadata.get("set_by")}
+
+
+def register_schema_defaults() -> None:
+    cs = ConfigStore.instance()
+    cs.store(group="planning", name="default", node=_defaults_without_set_by(PlanSettings()))
+    cs.store(group="regions", name="thesis", node={k: to_dict(v) for k, v in THESIS_REGIONS.items()})
+
+
+register_schema_defaults()
 
 
 def to_plain(cfg) -> dict:
@@ -33,7 +59,8 @@ def load_spec(overrides=(), config_dir: str | None = None) -> SweepSpec:
 
 
 def configuration_reference() -> str:
-    """The generated part of docs/configuration.md: every run-level field with the default ``conf/`` gives it."""
+    """The generated part of docs/configuration.md: every field but the cell's, with the default the composed
+    config gives it."""
     from binpick_core.typed import reference
     from tasks.settings import RunSettings
     return reference(RunSettings, "config", compose())

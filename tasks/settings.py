@@ -1,12 +1,14 @@
 """The run-level sections of the config as typed sections (``binpick_core.typed``): what a sweep is (``sweep``),
 where and how it runs (``ray``, ``output_root``, ``report``), how it is reduced (``weights``, ``reduce``).
 
-The values live once, in ``conf/`` (``config.yaml`` and the group files, which ``--cfg job`` prints), so no
-field has a default here; these classes hold the type, the meaning and the checks of every field, so validation
-has one rule and the configuration reference (``docs/configuration.md``) is generated from here together with
-the composed default values (``python -m tasks.config``).
-The cell's sections are ``binpick_core.cell_schema``, the planner's ``binpick_core.planning.PlanSettings``,
-a region's ``binpick_core.grasps``.
+The values of these sections live once, in ``conf/`` (``config.yaml`` and the group files, which ``--cfg job``
+prints), so no field has a default here; these classes hold the type, the meaning and the checks of every field,
+so validation has one rule and the configuration reference (``docs/configuration.md``) is generated from here
+together with the composed default values (``python -m tasks.config``).
+The planner's section (``binpick_core.planning.PlanSettings``) and the regions (``binpick_core.grasps``) are the
+domain's own, with their defaults in Python (the library uses them without a config); ``tasks/config.py`` gives
+Hydra those defaults as its ``planning`` and ``regions`` nodes. The cell's sections are
+``binpick_core.cell_schema`` (their reference: docs/bring-your-own-cell.md).
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from binpick_core import BinpickError
-from binpick_core.planning import check_objective, check_planner
+from binpick_core.grasps import Region
+from binpick_core.planning import PlanSettings, check_objective, check_planner
 from binpick_core.reduce import PHI4_MODES
 from binpick_core.typed import fail, option
 
@@ -85,8 +88,7 @@ class ReduceSection:
 
 @dataclass(frozen=True, kw_only=True)
 class RunSettings:
-    """The top level of ``conf/config.yaml`` besides the sections (``cell``, ``planning``, ``regions`` are checked
-    by their own schemas)."""
+    """The top level of the config. ``cell`` is checked by its own schema (``binpick_core.cell_schema``)."""
     seed: int = option(doc="every attempt's OMPL seed is derived from this and the attempt's keys", minimum=0)
     output_root: str = option(doc="the sweep lands in <output_root>/<sweep id>/: a folder (made absolute on "
                                          "the driver) or a pyarrow.fs URI (s3://bucket/prefix, gs://...)")
@@ -98,5 +100,7 @@ class RunSettings:
     weights: WeightsSection = option(doc="the reducer's cost weights")
     reduce: ReduceSection = option(doc="the reducer's completeness rule")
     cell: Any = option(doc="the cell (``binpick_core.cell_schema``, docs/bring-your-own-cell.md)")
-    planning: Any = option(doc="the planner's settings (``binpick_core.planning.PlanSettings``)")
-    regions: Any = option(doc="named test-grasp regions (``binpick_core.grasps``)")
+    planning: PlanSettings = option(doc="the planner's settings")
+    regions: dict[str, Region] = option(doc="named test-grasp regions, ``sweep.regions`` picks among them; the "
+                                            "thesis's ``bin``, ``voxel_right``, ``voxel_left``, ``workspace`` "
+                                            "(``binpick_core.grasps.THESIS_REGIONS``) or your own")

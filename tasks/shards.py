@@ -21,7 +21,8 @@ import pyarrow as pa
 from binpick_core.columns import with_field_metadata
 from binpick_core.files import TMP_PREFIX, Storage
 from binpick_core.map import matrix_to_quat
-from tasks.spec import Chunk, SweepSpec, attempt_seed, package_versions
+from tasks.provenance import attempt_seed, package_versions
+from tasks.spec import Chunk, SweepSpec
 
 SHARD_SCHEMA = pa.schema([
     ("grasp_id", pa.int64()), ("point_id", pa.int64()), ("orientation_id", pa.int32()),
@@ -93,9 +94,9 @@ def plan_chunk(spec: SweepSpec, chunk: Chunk) -> pa.Table:
     gs = sets[chunk.region]
     ids = np.arange(chunk.start, chunk.stop)
     pid, oid = gs.split(ids)
-    start = cell.scan(spec.raw.get("scan"))
+    start = cell.scan(spec.settings.scan)
     rows = {f.name: [] for f in SHARD_SCHEMA}
-    seed0 = int(spec.raw["seed"])
+    seed0 = spec.settings.seed
     node = node_name()
     for g in ids:
         s = attempt_seed(seed0, chunk.planner, chunk.objective, chunk.region, chunk.rep, int(g))
@@ -207,9 +208,9 @@ def scan_shards(storage: Storage, spec: SweepSpec, chunks=None):
     return good, bad, extra, tmp
 
 
-def run_chunk(raw: dict, chunk: Chunk) -> pa.Table:
-    """Plan a chunk on a worker; the driver writes the returned shard."""
-    return plan_chunk(SweepSpec(raw), chunk)
+def run_chunk(spec: SweepSpec, chunk: Chunk) -> pa.Table:
+    """Plan a chunk on a worker (it receives the typed spec); the driver writes the returned shard."""
+    return plan_chunk(spec, chunk)
 
 
 def summary(chunk: Chunk, table: pa.Table) -> dict:

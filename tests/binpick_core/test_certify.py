@@ -12,7 +12,7 @@ from test_collision import _fcl_geometry
 from binpick_core.certify import TOL, PathCertifier
 from binpick_core.planning import PathPlanner, PlanSettings
 from sweep_helpers import tiny_spec
-from tasks.spec import attempt_seed
+from tasks.provenance import attempt_seed
 
 pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
 

@@ -31,7 +31,7 @@ def test_tiny_sweep_matches_serial_core_computation(tiny_run):
     from binpick_core.cell import build_cell
     from binpick_core.planning import PathPlanner
     from results.reduce import load_attempts
-    from tasks.spec import attempt_seed
+    from tasks.provenance import attempt_seed
 
     spec, out = tiny_run
     attempts = load_attempts(spec.root, exclude=()).to_pylist()
@@ -41,7 +41,7 @@ def test_tiny_sweep_matches_serial_core_computation(tiny_run):
     gs = spec.grasp_set("bin")
     per_grasp = {}
     for a in attempts:
-        s = attempt_seed(spec.raw["seed"], a["planner"], a["objective"], a["region"], a["rep"], a["grasp_id"])
+        s = attempt_seed(spec.settings.seed, a["planner"], a["objective"], a["region"], a["rep"], a["grasp_id"])
         assert a["seed"] == s
         ref = planner.plan(gs.pose(a["grasp_id"]), a["planner"], a["objective"], seed=s, start=cell.scan())
         assert a["outcome"] == ref.outcome, a["grasp_id"]
@@ -182,4 +182,4 @@ def test_sweep_id_changes_with_the_planning_code(tmp_path, monkeypatch):
     monkeypatch.setattr(spec_mod, "code_hash", lambda: "another-version")
     b = tiny_spec(tmp_path)
     assert a.sweep_id != b.sweep_id
-    assert spec_mod.SweepSpec(a.raw).sweep_id == a.sweep_id  # workers use the id the driver stamped
+    assert spec_mod.SweepSpec.from_record(a.raw).sweep_id == a.sweep_id  # a recorded config keeps its id
