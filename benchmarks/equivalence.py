@@ -102,8 +102,8 @@ def fixed_grasps(path: str) -> str:
     rows = []
     g = detect(make_scene(0))
     for i in range(len(g.d)):
-        rows.append({"dx": repr(float(g.d[i, 0])), "dy": repr(float(g.d[i, 1])), "dz": repr(float(g.d[i, 2])), "vx": repr(float(g.v[i, 0])),
-                     "vy": repr(float(g.v[i, 1])), "vz": repr(float(g.v[i, 2])), "quadrant": g.quadrant[i], "rank": int(g.rank[i])})
+        row = {f"{c}{a}": repr(float(arr[i, k])) for c, arr in (("d", g.d), ("v", g.v)) for k, a in enumerate("xyz")}
+        rows.append({**row, "quadrant": g.quadrant[i], "rank": int(g.rank[i])})
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -204,7 +204,8 @@ def main(argv=None) -> int:
     for name in ("tiny", "default"):
         if name in a and name in only:
             lines.append(f"{name} shards: {compare_tables(read_shards(a[name]), read_shards(b[name]), SORT_KEYS)}")
-            lines.append(f"{name} map: {compare_tables(pq.read_table(os.path.join(a[name], 'map.parquet')), pq.read_table(os.path.join(b[name], 'map.parquet')), SORT_KEYS)}")
+            maps = [pq.read_table(os.path.join(side[name], "map.parquet")) for side in (a, b)]
+            lines.append(f"{name} map: {compare_tables(*maps, SORT_KEYS)}")
             lines.append(f"{name} map config: {compare_config(a[name], b[name])}")
             lines.append(f"{name} sweep id: {os.path.basename(a[name])} -> {os.path.basename(b[name])} "
                          f"(hashes the source code: expected to change)")

@@ -17,8 +17,8 @@ given. Every error is one :class:`BinpickError` whose message starts with the do
 carries as ``error.field``. After a section is built its ``validate(path)`` runs, if it has one, for checks that
 involve several fields. A field declared with ``set_by="sweep.time_limit"`` is filled from that other key of the
 config and refused in its own section (one place to set it). :func:`check` applies the same rule to a section built
-directly in Python (``PlanSettings(time_limit=-1)``). :func:`reference` renders the documentation of a section tree as Markdown, so the
-docs are generated from the schema, not copied.
+directly in Python (``PlanSettings(time_limit=-1)``). :func:`reference` renders the documentation of a section
+tree as Markdown, so the docs are generated from the schema, not copied.
 """
 
 from __future__ import annotations

@@ -67,19 +67,7 @@ def main() -> int:
                   f"in {where}; rerun the same command to resume", file=sys.stderr)
             status["code"] = 2
             return
-        if out.get("partial"):
-            print(f"warning: PARTIAL map: {out['missing_chunks']} chunks missing (reduce.allow_partial=true)",
-                  file=sys.stderr)
-        print(out["summary"])
-        print(f"\nmap:     {out['map']}")
-        if out["figures"]:
-            print(f"figures: {len(out['figures'])} in {out['root']}/figures/")
-        if out.get("report"):
-            print(f"report:  {out['report']}")
-        print(f"wall time {out['wall_time']:.1f} s for {out['attempts']} attempts "
-              f"({len(out['computed'])} chunks computed)"
-              + (f"; {out['total_wall_time']:.1f} s over the sweep's {out['invocations']} invocations (run.json)"
-                 if out["invocations"] > 1 else ""))
+        _print_result(out)
 
     sys.stderr = held
     try:
@@ -98,6 +86,22 @@ def main() -> int:
         release()
         _shutdown_ray()
     return status["code"]
+
+
+def _print_result(out: dict) -> None:
+    if out.get("partial"):
+        print(f"warning: PARTIAL map: {out['missing_chunks']} chunks missing (reduce.allow_partial=true)",
+              file=sys.stderr)
+    print(out["summary"])
+    print(f"\nmap:     {out['map']}")
+    if out["figures"]:
+        print(f"figures: {len(out['figures'])} in {out['root']}/figures/")
+    if out.get("report"):
+        print(f"report:  {out['report']}")
+    print(f"wall time {out['wall_time']:.1f} s for {out['attempts']} attempts "
+          f"({len(out['computed'])} chunks computed)"
+          + (f"; {out['total_wall_time']:.1f} s over the sweep's {out['invocations']} invocations (run.json)"
+             if out["invocations"] > 1 else ""))
 
 
 def _hydra_snapshot(cfg) -> dict:

@@ -28,6 +28,18 @@ ROOT = Path(__file__).resolve().parents[2]
     (["store_waypoints=yes please"], "store_waypoints"),
     (["+ray.adress=auto"], "ray.adress"),
     (["+sede=1"], "sede"),
+    (["planning.resolution=0"], "planning.resolution"),
+    (["planning.min_waypoints=1"], "planning.min_waypoints"),
+    (["planning.checker=fast"], "planning.checker"),
+    (["planning.per_motion=true"], "planning.per_motion"),  # needs the filtered checker: a cross-field rule
+    (["planning.certify=yes"], "planning.certify"),
+    (["+planning.time_limit=3"], "planning.time_limit"),  # set by sweep.time_limit, one place only
+    (["regions.bin.height=-0.01"], "regions.bin.height"),
+    (["regions.bin.orientations.tilts=2"], "regions.bin.orientations.tilts"),
+    (["regions.bin.type=sphere"], "regions.bin.type"),
+    (["regions.voxel_right.boxes=[]"], "regions.voxel_right.boxes"),
+    (["+regions.bin.heigth=0.1"], "regions.bin.heigth"),
+    (["sweep.region_overrides.bin.counts=[0,3]"], "regions.bin.counts[0]"),
 ])
 def test_a_bad_field_is_one_error_naming_it(overrides, field):
     with pytest.raises(BinpickError) as e:
@@ -50,3 +62,76 @@ def test_the_reference_in_the_docs_is_the_generated_one():
     page = (ROOT / "docs" / "configuration.md").read_text(encoding="utf-8")
     block = page.split("edit tasks/settings.py, not this block -->\n", 1)[1].split("\n<!-- end generated -->", 1)[0]
     assert block == configuration_reference().rstrip()
+
+
+def test_planning_and_regions_defaults_have_one_home_and_override_without_plus():
+    """conf/ holds no planning or region values: Hydra's nodes come from the dataclasses, and documented keys
+    override without ``++``."""
+    import yaml
+    conf = yaml.safe_load((ROOT / "conf" / "config.yaml").read_text())
+    assert "planning" not in conf and "regions" not in conf
+    spec = SweepSpec.from_dict(compose(["sweep=tiny", "planning.resolution=0.05", "regions.bin.yaw=0.3",
+                                        "sweep.time_limit=1.5", "store_waypoints=true"]))
+    assert spec.planning.resolution == 0.05 and spec.planning.time_limit == 1.5 and spec.planning.keep_path
+    assert spec.regions["bin"].yaw == 0.3 and spec.regions["bin"].counts == (2, 3)  # tiny's override kept
+
+
+def test_cfg_job_prints_the_schema_defaults():
+    import subprocess
+    import sys
+    import yaml
+    r = subprocess.run([sys.executable, "-m", "sweep", "--cfg", "job"], capture_output=True, text=True, timeout=120,
+                       cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    job = yaml.safe_load(r.stdout)
+    # the thesis's values, written here independently of the dataclasses (docs/configuration.md, seed §7.3/§7.5.1)
+    assert job["planning"]["resolution"] == 0.03 and job["planning"]["min_waypoints"] == 10
+    assert job["planning"]["checker"] == "exact" and job["planning"]["per_motion"] is False
+    assert job["regions"]["bin"]["counts"] == [14, 20] and job["regions"]["bin"]["height"] == 0.035
+    assert job["regions"]["voxel_left"]["boxes"][0]["index_offset"] == [0, 5, 0]
+
+
+def test_the_thesis_regions_have_the_thesis_sizes():
+    from binpick_core.grasps import THESIS_REGIONS, make_grasp_set
+    n = {k: len(make_grasp_set(r)) for k, r in THESIS_REGIONS.items()}
+    # 14 × 20 points × 27 orientations; a 6 × 6 × 11 voxel × 27; both voxels (seed §7.3, §7.5.1)
+    assert n == {"bin": 7560, "voxel_right": 10692, "voxel_left": 10692, "workspace": 21384}
+
+
+def test_workers_receive_the_typed_spec_and_a_record_keeps_its_id(monkeypatch):
+    import pickle
+
+    import tasks.spec as spec_mod
+    from binpick_core.grasps import BinRegion
+    spec = SweepSpec.from_dict(compose(["sweep=tiny"]))
+    shipped = pickle.loads(pickle.dumps(spec))  # what Ray hands a worker
+    assert shipped == spec and isinstance(shipped.regions["bin"], BinRegion)
+    assert len(shipped.chunks()) == len(spec.chunks()) == 2 * 108 // 12
+    monkeypatch.setattr(spec_mod, "code_hash", lambda: "other-code")
+    again = SweepSpec.from_record(spec.raw)
+    assert again.sweep_id == spec.sweep_id == spec.raw["_sweep_id"]  # the id it was made under
+    assert SweepSpec.from_dict(compose(["sweep=tiny"])).sweep_id != spec.sweep_id  # new code, new id
+
+
+def test_the_provenance_hashes_cover_what_they_say(tmp_path):
+    """The sweep's code hash covers every source file; the evaluation's skips the ranking modules."""
+    from types import SimpleNamespace
+
+    from tasks.provenance import RANKING_MODULES, source_hash
+    pkg = tmp_path / "binpick_core"
+    (pkg / "sub").mkdir(parents=True)
+    for name in ("__init__.py", "planning.py", "ranking.py", "sub/deep.py", "notes.txt"):
+        (pkg / name).write_text("x = 1\n")
+    mod = SimpleNamespace(__file__=str(pkg / "__init__.py"))
+
+    def hashes():
+        return source_hash((mod,)), source_hash((mod,), skip=RANKING_MODULES)
+    before = hashes()
+    (pkg / "ranking.py").write_text("x = 2\n")
+    after_ranking = hashes()
+    assert after_ranking[0] != before[0] and after_ranking[1] == before[1]
+    (pkg / "sub" / "deep.py").write_text("x = 3\n")
+    after_deep = hashes()
+    assert all(a != b for a, b in zip(after_deep, after_ranking))  # sub-packages count
+    (pkg / "notes.txt").write_text("not code")
+    assert hashes() == after_deep  # only .py files count
