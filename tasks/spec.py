@@ -55,7 +55,7 @@ class Chunk:
 
 
 def _resolve_regions(cfg: dict, sw: dict) -> dict:
-    """The sweep's regions, plain, with ``sweep.region_overrides`` applied (one level deep, as documented)."""
+    """The sweep's regions as recorded: plain, ``sweep.region_overrides`` applied (one level deep, as documented)."""
     regions = cfg.get("regions") or {}
     overrides = sw.get("region_overrides") or {}
     for name in overrides:
@@ -66,7 +66,10 @@ def _resolve_regions(cfg: dict, sw: dict) -> dict:
         if name not in regions:
             fail("sweep.regions", f"unknown region {name!r}; define it under regions: or pick one of "
                  f"{sorted(regions)}")
-        resolved[name] = {**copy.deepcopy(regions[name]), **copy.deepcopy(overrides.get(name) or {})}
+        r = {**copy.deepcopy(regions[name]), **copy.deepcopy(overrides.get(name) or {})}
+        # null means "not given" (a bin region's center/yaw/inner: the cell's bin); the record leaves such keys out,
+        # as readers of a map's config (binpick_core.map.bin_spec) take a present key as a value
+        resolved[name] = {k: v for k, v in r.items() if v is not None}
     return resolved
 
 
