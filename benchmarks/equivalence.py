@@ -9,7 +9,16 @@ map, 3780 plans), then ``python -m results.rank`` re-ranks one fixed detector fi
 once by ``binpick_core.detector``) with each side's tiny and default map. Compared: every shard attempt, every
 map row and every ranked row, all columns but the timing ones (OMPL's and our wall clocks, the worker's node),
 which vary run to run. The sweep id is expected to differ (it hashes the source code); the map's recorded config
-is compared without it. One verdict line per artefact; exit code 1 if any differs.
+is compared without it.
+
+OMPL stops at a wall-clock time limit, so an attempt that ran into the limit on either side (``planning_time`` ≥
+``sweep.time_limit``; a machine shared with other jobs runs slower at times) can end differently run to run
+without any code change: such attempts are listed apart (``budget-bound``), and a map differing only in them and
+in the log-min-max normalised columns they shift (φ3-φ5, cost) is reported as such. Two checks have no such
+noise: the after commit's reducer re-reduces the before commit's shards (``re-reduced``: must equal the before
+map) and the after commit's ranker re-ranks with the before commit's maps (``rerank ... same map``).
+
+One verdict line per artefact; exit code 1 if any deterministic difference remains.
 
 A side of a commit is cached in ``--work/<sha>/`` (its outputs are a function of the commit), so a rerun against
 the same ``--before`` computes only the other side.
@@ -22,6 +31,7 @@ import csv
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -92,6 +102,28 @@ def build_side(src: str, out: str, only, cpus: int, grasps: str) -> dict:
     return made
 
 
+def cross_side(src: str, out: str, before: dict, only, grasps: str) -> dict:
+    """The after commit's reducer on the before commit's shards, its ranker on the before commit's maps."""
+    os.makedirs(out, exist_ok=True)
+    log, made = os.path.join(out, "log.txt"), {}
+    for name in ("tiny", "default"):
+        if name not in before or name not in only:
+            continue
+        copy = os.path.join(out, name, os.path.basename(before[name]))
+        if not os.path.isfile(os.path.join(copy, "map.parquet")):
+            shutil.rmtree(copy, ignore_errors=True)
+            shutil.copytree(before[name], copy, ignore=shutil.ignore_patterns("map.parquet", "figures", "*.lock"))
+            run(["-m", "results.reduce", copy, "--no-figures"], src, log)
+        made[f"rereduced_{name}"] = copy
+        if "rerank" in only:
+            ranked = os.path.join(out, f"ranked_{name}_before_map.csv")
+            if not os.path.isfile(ranked):
+                run(["-m", "results.rank", "--map", os.path.join(before[name], "map.parquet"), "--grasps", grasps,
+                     "--out", ranked], src, log)
+            made[f"rerank_{name}"] = ranked
+    return made
+
+
 def fixed_grasps(path: str) -> str:
     """One detector file for both sides: synthetic scene 0 (``binpick_core.detector``, 400 grasps in the
     thesis bin, with their quadrant and detector rank)."""
@@ -120,6 +152,54 @@ def _same(a, b) -> bool:
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return True
     return a == b
+
+
+NORMALISED = ("phi3", "phi4", "phi5", "cost")  # log-min-max over the whole map: one changed attempt moves them all
+
+
+def budget_bound(a: pa.Table, b: pa.Table, time_limit: float) -> set:
+    """Keys (planner, objective, region, rep, grasp_id) of attempts that reached the time limit on either side."""
+    out = set()
+    for t in (a, b):
+        keys = zip(*(t.column(k).to_pylist() for k in SORT_KEYS))
+        out |= {k for k, pt in zip(keys, t.column("planning_time").to_pylist()) if pt >= time_limit}
+    return out
+
+
+def compare_shards(a: pa.Table, b: pa.Table, time_limit: float) -> tuple[str, set]:
+    """The shards' verdict, and the keys of differing attempts that are budget-bound."""
+    a, b = (t.sort_by([(k, "ascending") for k in SORT_KEYS]) for t in (a, b))
+    verdict = compare_tables(a, b, SORT_KEYS)
+    if not verdict.startswith("DIFFERENT in"):
+        return verdict, set()
+    cols = _deterministic(a.column_names)
+    rows_a, rows_b = ([dict(zip(cols, r)) for r in zip(*(t.column(c).to_pylist() for c in cols))] for t in (a, b))
+    differing = {tuple(ra[k] for k in SORT_KEYS) for ra, rb in zip(rows_a, rows_b)
+                 if any(not _same(ra[c], rb[c]) for c in cols)}
+    bound = budget_bound(a, b, time_limit)
+    if differing <= bound:
+        shown = ", ".join(f"rep {k[3]} grasp {k[4]}" for k in sorted(differing))
+        return (f"IDENTICAL but for {len(differing)} of {a.num_rows} attempts that reached the {time_limit:g} s "
+                f"time limit on one side (budget-bound: {shown}); {verdict.removeprefix('DIFFERENT ')}"), differing
+    return f"{verdict}; {len(differing - bound)} of them not budget-bound", differing
+
+
+def compare_maps(a: pa.Table, b: pa.Table, bound: set) -> str:
+    verdict = compare_tables(a, b, SORT_KEYS)
+    if not bound or not verdict.startswith("DIFFERENT in"):
+        return verdict
+    a, b = (t.sort_by([(k, "ascending") for k in SORT_KEYS if k in t.column_names]) for t in (a, b))
+    keys = [k for k in SORT_KEYS if k != "rep"]
+    grasps = {tuple(k[i] for i in (0, 1, 2, 4)) for k in bound}
+    cols = [c for c in _deterministic(a.column_names) if c not in NORMALISED]
+    other = 0
+    for i, g in enumerate(zip(*(a.column(k).to_pylist() for k in keys))):
+        if g not in grasps and any(not _same(a.column(c)[i].as_py(), b.column(c)[i].as_py()) for c in cols):
+            other += 1
+    if other:
+        return f"{verdict}; {other} rows outside the budget-bound attempts differ"
+    return (f"EXPLAINED: differs only at the budget-bound attempts' grasps and in the normalised columns "
+            f"{', '.join(NORMALISED)} their values shift ({verdict.removeprefix('DIFFERENT ')})")
 
 
 def compare_tables(a: pa.Table, b: pa.Table, keys) -> str:
@@ -197,21 +277,34 @@ def main(argv=None) -> int:
         out = os.path.join(args.work, git("rev-parse", "HEAD", cwd=src), "out") if cache else \
             os.path.join(args.work, f"checkout-{os.getpid()}")
         print(f"building {label} in {out}", file=sys.stderr, flush=True)
-        sides.append((label, build_side(src, out, only, args.cpus, grasps)))
-    (la, a), (lb, b) = sides
+        sides.append((label, out, src, build_side(src, out, only, args.cpus, grasps)))
+    (la, _, _, a), (lb, out_b, src_b, b) = sides
+    cross = cross_side(src_b, os.path.join(out_b, f"cross-{git('rev-parse', args.before)[:12]}"), a, only, grasps)
     lines = [f"# equivalence {la} -> {lb}; {time.strftime('%Y-%m-%d %H:%M')} UTC; "
              f"`python benchmarks/equivalence.py {' '.join(argv if argv is not None else sys.argv[1:])}`"]
+    map_verdict = {}
     for name in ("tiny", "default"):
         if name in a and name in only:
-            lines.append(f"{name} shards: {compare_tables(read_shards(a[name]), read_shards(b[name]), SORT_KEYS)}")
+            limit = json.loads(pq.read_schema(os.path.join(a[name], "map.parquet")).metadata[b"config"])["sweep"][
+                "time_limit"]
+            verdict, bound = compare_shards(read_shards(a[name]), read_shards(b[name]), float(limit))
+            lines.append(f"{name} shards: {verdict}")
             maps = [pq.read_table(os.path.join(side[name], "map.parquet")) for side in (a, b)]
-            lines.append(f"{name} map: {compare_tables(*maps, SORT_KEYS)}")
+            map_verdict[name] = compare_maps(*maps, bound)
+            lines.append(f"{name} map: {map_verdict[name]}")
+            re_map = pq.read_table(os.path.join(cross[f"rereduced_{name}"], "map.parquet"))
+            lines.append(f"{name} map re-reduced by the after commit from the before shards: "
+                         f"{compare_tables(maps[0], re_map, SORT_KEYS)}")
             lines.append(f"{name} map config: {compare_config(a[name], b[name])}")
             lines.append(f"{name} sweep id: {os.path.basename(a[name])} -> {os.path.basename(b[name])} "
                          f"(hashes the source code: expected to change)")
     for name in ("rerank_tiny", "rerank_default"):
         if name in a:
-            lines.append(f"{name.replace('_', ' ')}: {compare_csv(a[name], b[name])}")
+            lines.append(f"{name.replace('_', ' ')}, same (before) map: {compare_csv(a[name], cross[name])}")
+            own = compare_csv(a[name], b[name])
+            if own.startswith("DIFFERENT") and map_verdict.get(name.split("_")[1], "").startswith("EXPLAINED"):
+                own = f"EXPLAINED by its map above ({own.removeprefix('DIFFERENT ')})"
+            lines.append(f"{name.replace('_', ' ')}, each side's own map: {own}")
     text = "\n".join(lines)
     print(text)
     if args.out:
