@@ -227,7 +227,7 @@ def test_placement_study_on_the_boxes(boxes_sweep, tmp_path):
     # ... and the command-line overrides compose into a valid sweep over the new bin
     from tasks.config import load_spec
     spec = load_spec(["sweep=tiny", f"output_root={tmp_path}", *a.data["overrides"]])
-    assert spec.sweep["regions"] == ["placed"] and spec.cell_spec().bin.enabled
+    assert spec.sweep.regions == ("placed",) and spec.cell_spec().bin.enabled
     np.testing.assert_allclose(spec.cell_spec().bin.corners(), new.corners(), atol=1e-6)
     np.testing.assert_allclose(spec.grasp_set("placed").points.xyz, gs.points.xyz, atol=1e-6)
 
