@@ -6,6 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from . import BinpickError
+from .cell import CellSpec, build_cell
+from .collision import CollisionChecker, _robot_geoms
+from .ik import IKSolver, _wrap_into_limits
 from .map import ReachabilityMap
 
 GOAL_OK, GOAL_UNCHECKED = "ok", "unchecked"
@@ -14,26 +17,41 @@ GOAL_OK, GOAL_UNCHECKED = "ok", "unchecked"
 class GoalCheck:
     """The planner's goal test of a TCP pose, batched for ranking: every IK branch inside the joint limits,
     collision-checked until one is free (``ok``), else ``goal_in_collision``; no branch: ``no_ik``. The same IK
-    and exact checker as the sweep (``PathPlanner.plan``), so a goal verdict equals the sweep's."""
+    and wrapping as the sweep (``PathPlanner.plan`` → ``IKSolver.solve``); the collision verdicts come from the
+    exact filter (:class:`~binpick_core.exact_filter.FilteredChecker`: the exact checker's verdict at every
+    state), so a goal verdict equals the sweep's.
 
-    def __init__(self, cell):
-        from .collision import CollisionChecker
-        from .ik import IKSolver
+    Speed (benchmarks/bench_goal_check.py): branches nearest the scan configuration first (the one most often
+    free); when the first branch collides, the tool–environment pairs alone are tested at it: the links on the
+    last joint (flange and tool) sit where the TCP pose puts them in every branch, so a tool–scene collision
+    there is one at every branch and decides the pose without checking the others.
+
+    ``checker``: ``filtered`` (default: ~2 ms less per 400 grasps) or ``exact`` (the sweep's default
+    :class:`~binpick_core.collision.CollisionChecker`: no ~1 s build of the filter's covers on the first use in a
+    process, for one-shot ranking); the same verdicts."""
+
+    def __init__(self, cell, checker: str = "filtered"):
+        import pinocchio as pin
+        if checker == "filtered":
+            from .exact_filter import FilteredChecker as make  # (numba: 0.25 s to import, only when used)
+        elif checker == "exact":
+            make = CollisionChecker
+        else:
+            raise BinpickError(f"goal_check.checker: {checker!r} is not one of exact, filtered")
+        self._pin = pin
         self.cell = cell
-        self.checker = CollisionChecker(cell)
+        self.checker = make(cell)
         self.ik = IKSolver(cell, self.checker)
         self._ref = cell.scan()
-        # links on the last joint (the flange and the tool) sit where the TCP pose puts them in every branch:
-        # one of them in collision with the environment at one branch is in collision at all
-        from .collision import _robot_geoms
         gos, last, robot = cell.mesh_model.geometryObjects, cell.model.njoints - 1, _robot_geoms(cell)
-        self._tool = {cell.geom_links[g] for g in range(len(gos)) if gos[g].parentJoint == last}
-        self._env = {cell.geom_links[g] for g in range(len(gos)) if g not in robot}
+        tool = {g for g in range(len(gos)) if gos[g].parentJoint == last}
+        self._tool_env = np.array([(a in tool and b not in robot) or (b in tool and a not in robot)
+                                   for a, b in self.checker.pairs], bool)
+        self._tool_pairs = np.flatnonzero(self._tool_env).tolist()
 
     @staticmethod
     def for_map(rmap: ReachabilityMap) -> "GoalCheck":
         """The goal check of the cell a map was made with (from the map's config)."""
-        from .cell import CellSpec, build_cell
         cfg = rmap.config.get("cell")
         if cfg is None:
             raise BinpickError("ranking.goal_check: the map carries no cell config (a hand-built map?); "
@@ -50,24 +68,22 @@ class GoalCheck:
             for i, t in enumerate(T):
                 out[i] = self._verdict(ik.solve(t, ref=self._ref, check_collision=False).branches)
             return out
-        # analytic IK for all poses, then the planner's wrapping into the joint limits in one batch
+        # analytic IK pose by pose (the solver has no batch call), then the planner's wrapping in one batch
         mod, A_inv = ik._ur
         tips = A_inv @ T @ ik._tcp_inv.homogeneous
-        raw = np.full((len(T), 8, cell.nq), np.nan)
+        sols, owner = [], []
         for i, t in enumerate(tips):
-            sols = mod.inverse_kinematics(np.ascontiguousarray(t))
-            if len(sols):
-                raw[i, :len(sols)] = np.asarray(sols)[:8]
-        finite = np.all(np.isfinite(raw), axis=2)
-        two_pi, ref = 2 * np.pi, self._ref
-        W = raw + two_pi * np.round((ref - np.nan_to_num(raw)) / two_pi)
-        W = np.where(W > cell.upper + 1e-12, W - two_pi, W)
-        W = np.where(W < cell.lower - 1e-12, W + two_pi, W)
-        inside = finite & np.all((W >= cell.lower - 1e-12) & (W <= cell.upper + 1e-12), axis=2)
-        near = np.where(inside, np.linalg.norm(W - ref, axis=2), np.inf)
+            s = mod.inverse_kinematics(t)
+            sols += s
+            owner += [i] * len(s)
+        owner = np.asarray(owner, np.int64)
+        W, ok = _wrap_into_limits(np.array(sols).reshape(-1, cell.nq), cell.lower, cell.upper, self._ref)
+        pose = owner[ok]  # (rows with a NaN fail the limit test: IKSolver leaves them out)
+        by = np.lexsort((np.linalg.norm(W - self._ref, axis=1), pose))  # per pose, nearest the scan first
+        W, pose = W[by], pose[by]
+        bounds = np.searchsorted(pose, np.arange(len(T) + 1))
         for i in range(len(T)):
-            # nearest the scan configuration first: the branch most often free (a verdict needs one)
-            out[i] = self._verdict([W[i, k] for k in np.argsort(near[i]) if inside[i, k]])
+            out[i] = self._verdict(W[bounds[i]:bounds[i + 1]])
         return out
 
     def _verdict(self, branches) -> str:
@@ -76,9 +92,25 @@ class GoalCheck:
         ck = self.checker
         if not ck.in_collision(branches[0]):
             return GOAL_OK
-        if len(branches) > 1 and any((a in self._tool and b in self._env) or (b in self._tool and a in self._env)
-                                     for a, b in ck.colliding_pairs(branches[0])):
-            return "goal_in_collision"  # the tool hits the scene: the same in every branch
+        if len(branches) > 1 and self._tool_hits_scene(branches[0]):
+            return "goal_in_collision"  # the same in every branch
         if any(not ck.in_collision(q) for q in branches[1:]):  # (stops at the first free one)
             return GOAL_OK
         return "goal_in_collision"
+
+    def _tool_hits_scene(self, q) -> bool:
+        """Whether a tool–environment pair collides at q, exactly: coal (hulls, then meshes where they touch)
+        on those pairs, as the checkers' own pair tests."""
+        ck, pin, cell = self.checker, self._pin, self.cell
+        pairs = self._tool_pairs
+        if hasattr(ck, "flag"):  # the filter: only the pairs its proofs cannot clear (FilteredChecker.flag)
+            nf, _ = ck.flag(q)
+            pairs = [k for k in ck._flagged[:nf].tolist() if self._tool_env[k]]
+        if not pairs:
+            return False
+        pin.updateGeometryPlacements(ck.model, ck.data, cell.hull_model, ck.hull_data, q)
+        hulls_touch = [k for k in pairs if pin.computeCollision(cell.hull_model, ck.hull_data, k)]
+        if not hulls_touch:
+            return False
+        pin.updateGeometryPlacements(ck.model, ck.data, cell.mesh_model, ck.mesh_data)
+        return any(pin.computeCollision(cell.mesh_model, ck.mesh_data, k) for k in hulls_touch)

@@ -594,27 +594,6 @@ def _grid_map(cell_cfg=None):
     return ReachabilityMap.from_table(t), gs
 
 
-def test_goal_check_equals_the_planners_ik_verdict(cell):
-    """GoalCheck's batched verdicts = PathPlanner's IK step (IKSolver.solve: branches in the limits, exact
-    collision) on 400 detector grasps and on poses into the bin walls and far outside reach."""
-    from binpick_core.detector import detect, make_scene
-    from binpick_core.ik import IKSolver
-    from binpick_core.collision import CollisionChecker
-    from binpick_core.ranking import GoalCheck
-    gc = GoalCheck(cell)
-    T = detect(make_scene(3)).poses()
-    far = pose([3.0, 0, 0], DOWN)[None]
-    c = np.asarray(cell.spec.bin.center)
-    wall = pose(c + [0.13, 0.0, 0.035], DOWN)[None]
-    T = np.concatenate([T, far, wall])
-    got = gc(T)
-    ik = IKSolver(cell, CollisionChecker(cell))
-    want = np.array([ik.solve(t, ref=cell.scan()).outcome or "ok" for t in T], object)
-    assert np.array_equal(got, want)
-    assert got[-2] == "no_ik" and got[-1] == "goal_in_collision"
-    assert {"ok", "goal_in_collision"} <= set(got[:-2])
-
-
 def test_goal_check_makes_a_colliding_grasp_unreachable_whatever_its_neighbour_says(cell):
     from binpick_core.ranking import GoalCheck
     m, gs = _grid_map(cell_cfg={})

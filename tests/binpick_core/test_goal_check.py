@@ -1,0 +1,81 @@
+"""GoalCheck (the ranking's batched goal test) against the planner's own goal test: PathPlanner.plan with the
+IK-only pseudo-planner (IKSolver.solve on the exact checker), on detector grasps and on random poses in and
+around the bin that take every shortcut of the batched check."""
+
+import numpy as np
+import pytest
+
+from binpick_core.collision import CollisionChecker, _robot_geoms
+from binpick_core.detector import detect, make_scene
+from binpick_core.goal_check import GoalCheck
+from binpick_core.grasps import DOWN, rot_x, rot_y, rot_z
+from binpick_core.ik import IKSolver
+from binpick_core.planning import IK_ONLY, PathPlanner
+
+
+def pose(p, R):
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def planner_verdicts(cell, T):
+    pp = PathPlanner(cell)  # the sweep's planner, default (exact) checker
+    return np.array([{"success": "ok"}.get(o, o) for o in (pp.plan(t, IK_ONLY).outcome for t in T)], object)
+
+
+def test_goal_check_equals_the_planners_ik_verdict(cell):
+    """400 detector grasps, a pose far outside reach and one into a bin wall."""
+    gc = GoalCheck(cell)
+    c = np.asarray(cell.spec.bin.center)
+    T = np.concatenate([detect(make_scene(3)).poses(), pose([3.0, 0, 0], DOWN)[None],
+                        pose(c + [0.13, 0.0, 0.035], DOWN)[None]])
+    got = gc(T)
+    assert np.array_equal(got, planner_verdicts(cell, T))
+    assert got[-2] == "no_ik" and got[-1] == "goal_in_collision"
+    assert {"ok", "goal_in_collision"} <= set(got[:-2])
+
+
+@pytest.mark.parametrize("checker", ["filtered", "exact"])
+def test_goal_check_equals_the_planner_on_random_poses_through_every_path(cell, checker):
+    """600 random poses in and around the bin (walls, floor, 10 cm beyond, tilted up to 70° from straight
+    down, any spin): verdicts equal the planner's, and the poses cover every way GoalCheck reaches one
+    (classified independently here with the exact checker on IKSolver's branches)."""
+    rng = np.random.default_rng(7)
+    b = cell.spec.bin
+    half = np.array([b.inner[0] / 2 + 0.1, b.inner[1] / 2 + 0.1])
+    n = 600
+    local = np.column_stack([rng.uniform(-half, half, (n, 2)), rng.uniform(-0.02, 0.25, n)])
+    P = local @ b.pose[:3, :3].T + b.pose[:3, 3]
+    R = [rot_z(s) @ rot_x(a) @ rot_y(t) @ DOWN
+         for s, a, t in zip(rng.uniform(-np.pi, np.pi, n), rng.uniform(-1.2, 1.2, n), rng.uniform(-0.4, 0.4, n))]
+    T = np.array([pose(p, r) for p, r in zip(P, R)])
+    got = GoalCheck(cell, checker)(T)
+    assert np.array_equal(got, planner_verdicts(cell, T))
+
+    ik, ck = IKSolver(cell), CollisionChecker(cell)
+    last, robot = cell.model.njoints - 1, _robot_geoms(cell)
+    gos = cell.mesh_model.geometryObjects
+    tool = {cell.geom_links[g] for g in range(len(gos)) if gos[g].parentJoint == last}
+    env = {cell.geom_links[g] for g in range(len(gos)) if g not in robot}
+    ways = {"no_ik": 0, "first free": 0, "tool hits": 0, "later free": 0, "all hit, no tool": 0}
+    for t in T:
+        br = sorted(ik.solve(t, ref=cell.scan(), check_collision=False).branches,
+                    key=lambda q: np.linalg.norm(q - cell.scan()))
+        if not br:
+            ways["no_ik"] += 1
+        elif not ck.in_collision(br[0]):
+            ways["first free"] += 1
+        elif any({a, b} & tool and {a, b} & env for a, b in ck.colliding_pairs(br[0])):
+            ways["tool hits"] += 1
+        elif any(not ck.in_collision(q) for q in br[1:]):
+            ways["later free"] += 1
+        else:
+            ways["all hit, no tool"] += 1
+    assert min(ways.values()) >= 3, ways
+
+
+def test_goal_check_refuses_an_unknown_checker(cell):
+    from binpick_core import BinpickError
+    with pytest.raises(BinpickError, match="goal_check.checker: 'fast' is not one of"):
+        GoalCheck(cell, "fast")
