@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import BinpickError
+
 
 # ---- elementary rotations -------------------------------------------------------------------------------------
 def rot_x(a):
@@ -113,3 +115,53 @@ def quat_angle(qa, qb) -> np.ndarray:
     vy = bw * ay - aw * by - (az * bx - ax * bz)
     vz = bw * az - aw * bz - (ax * by - ay * bx)
     return 2.0 * np.arctan2(np.sqrt(vx * vx + vy * vy + vz * vz), np.abs(w))
+
+
+# ---- Eq 8.1–8.3: grasps from one bin placement into another ----------------------------------------------------
+def _bin_corners(b) -> np.ndarray:
+    c = np.asarray(b.corners() if hasattr(b, "corners") else b, float)
+    if c.shape != (4, 3) or not np.all(np.isfinite(c)):
+        raise BinpickError("bin: give a BinSpec (or a Placement) or its 4 inner-bottom corners (4×3, counter-clockwise "
+                           f"from (−w/2, −l/2)), got shape {c.shape}")
+    return c
+
+
+def bin_transform(old, new, tol: float | None = None) -> dict:
+    """The transform carrying grasps given in the ``old`` bin placement into the ``new`` one (seed §8.2.1).
+    ``old``/``new``: anything with ``.corners()`` (BinSpec, Placement) or the 4 × 3 inner-bottom corners in
+    ``BinSpec.corners()``'s order (corner 0 → 1 is a short side).
+
+    Eq 8.1: α is the signed angle from the old short side s_o to the new one s_n about the base z axis:
+    cos α = s_o·s_n / (|s_o||s_n|) with the sign of (s_o × s_n)·z, computed as atan2 of both (exact near 0 and
+    π). T2 = Rz(α) (pre-multiplied: about the base z axis); T1 = translation by p = mean over the corners k of
+    (n_k − Rz(α)·o_k), the translation between corresponding corners, the same for every k when the bins have
+    the same size. Eq 8.2: T = T1·T2. Returns alpha [rad], alpha_deg, p, T1, T2, T (4×4) and corner_residual
+    = max_k |T o_k − n_k| [m]; with ``tol`` a residual beyond it (not the same bin moved in the plane) is refused."""
+    co, cn = _bin_corners(old), _bin_corners(new)
+    so, sn = co[1] - co[0], cn[1] - cn[0]
+    if np.linalg.norm(so[:2]) < 1e-9 or np.linalg.norm(sn[:2]) < 1e-9:
+        raise BinpickError("bin: the short side of a bin has zero length in the base xy plane")
+    alpha = float(np.arctan2(so[0] * sn[1] - so[1] * sn[0], so[0] * sn[0] + so[1] * sn[1]))
+    T2 = np.eye(4)
+    T2[:3, :3] = rot_z(alpha)
+    p = (cn - co @ T2[:3, :3].T).mean(axis=0)
+    T1 = np.eye(4)
+    T1[:3, 3] = p
+    T = T1 @ T2
+    res = float(np.linalg.norm(co @ T[:3, :3].T + T[:3, 3] - cn, axis=1).max())
+    if tol is not None and res > tol:
+        raise BinpickError(f"bin: the two placements are not the same bin moved in the plane (corners differ by "
+                           f"{res * 1000:.1f} mm after the transform); check sizes and corner order")
+    return {"alpha": alpha, "alpha_deg": float(np.degrees(alpha)), "p": p, "T1": T1, "T2": T2, "T": T,
+            "corner_residual": res}
+
+
+def transform_grasp(transform, T_grasp, T_tp_ee=None) -> np.ndarray:
+    """Eq 8.3: T1·T2·T_grasp·T_tp^ee for one grasp pose (4×4) or many (n, 4, 4). ``transform``: the dict of
+    :func:`bin_transform` or its 4×4 T. ``T_tp_ee`` (post-multiplied: it acts in the grasp's own frame) turns
+    end-effector (flange) poses into tool-point poses; None (the identity) when the grasps are TCP poses."""
+    T = transform["T"] if isinstance(transform, dict) else np.asarray(transform, float)
+    out = T @ np.asarray(T_grasp, float)
+    if T_tp_ee is not None:
+        out = out @ np.asarray(T_tp_ee, float)
+    return out

@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import BinpickError
+from .geometry import bin_transform, rot_z, transform_grasp  # noqa: F401  (Eq 8.1–8.3: placement.bin_transform in docs)
 
 DEFAULT_INNER = (0.26, 0.36)
 DEFAULT_ORIENTATIONS = {"tilt_deg": 30.0, "tilts": 3, "spins_deg": [0.0, 120.0, 240.0]}
@@ -190,21 +191,16 @@ class LevelMap:
 
 
 # ---- placements -----------------------------------------------------------------------------------------
-def _rz(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s], [s, c]])
-
-
 def rect_corners(center_xy, yaw: float, inner) -> np.ndarray:
     """(4, 2) corners counter-clockwise from (−w/2, −l/2), as ``BinSpec.corners``."""
     w, l = inner
     local = np.array([[-w / 2, -l / 2], [w / 2, -l / 2], [w / 2, l / 2], [-w / 2, l / 2]])
-    return local @ _rz(yaw).T + np.asarray(center_xy, float)[:2]
+    return local @ rot_z(yaw)[:2, :2].T + np.asarray(center_xy, float)[:2]
 
 
 def rect_distance_to_origin(center_xy, yaw: float, inner) -> float:
     """Distance from the base z axis (x = y = 0) to the nearest point of the rectangle (0 if it covers it)."""
-    local = _rz(yaw).T @ (-np.asarray(center_xy, float)[:2])
+    local = rot_z(yaw)[:2, :2].T @ (-np.asarray(center_xy, float)[:2])
     d = np.maximum(np.abs(local) - np.asarray(inner, float) / 2, 0.0)
     return float(np.linalg.norm(d))
 
@@ -310,7 +306,7 @@ def place_bin(level: LevelMap, inner=DEFAULT_INNER, min_base_distance: float = 0
         gx, gy, gv = GX[finite], GY[finite], level.values[finite]
     best = []  # (score, dist, yaw, cx, cy) of every feasible candidate
     for a in yaws:
-        R = _rz(a)
+        R = rot_z(a)[:2, :2]
         corners = rect_corners((0, 0), a, inner)
         cc = level.interpolate(CX[:, None] + corners[None, :, 0], CY[:, None] + corners[None, :, 1])
         ok = np.all(np.isfinite(cc), axis=1)
@@ -363,54 +359,6 @@ def place_from_map(table, planner=None, objective=None, region=None, iz=None, **
         iz = max(levels, key=lambda r: (round(r["mean"], 9), r["z"]))["iz"]
     lm = LevelMap.from_map(table, planner, objective, region, iz)
     return place_bin(lm, **kw), levels
-
-
-# ---- Eq 8.1–8.3: current placement -> new placement -----------------------------------------------------
-def _bin_like(b):
-    """(corners 4×3, pose 4×4) of a BinSpec, a Placement or a dict with center/yaw/inner."""
-    from .cell import BinSpec
-    if isinstance(b, Placement):
-        b = b.cell_bin()
-    if isinstance(b, dict):
-        b = BinSpec.from_dict(b)
-    return np.asarray(b.corners(), float), np.asarray(b.pose, float)
-
-
-def bin_transform(current, new) -> dict:
-    """The transform that carries grasps given in the current bin placement into the new one (seed §8.2.1).
-
-    Eq 8.1: α from the short sides, cos α = s_c·s_n / (|s_c||s_n|), with the sign of (s_c × s_n)·z (a
-    rotation about the base z axis, pre-multiplied); then p = n_k − R(α)·c_k, the translation between
-    corresponding corners of the rotated current bin and the new bin (equal for all k when the bins have the
-    same size). Eq 8.2/8.3: T_grasp,new = T1(p) · T2(α) · T_grasp,current · T4.
-    Returns alpha [rad], p, T1, T2, T = T1·T2 (4×4), and the largest corner residual |T c_k − n_k| [m]."""
-    cc, _ = _bin_like(current)
-    cn, _ = _bin_like(new)
-    sc, sn = cc[1] - cc[0], cn[1] - cn[0]  # short sides (bin x)
-    cos_a = float(np.dot(sc, sn) / (np.linalg.norm(sc) * np.linalg.norm(sn)))
-    sign = 1.0 if float(np.cross(sc, sn)[2]) >= 0 else -1.0
-    alpha = sign * math.acos(max(-1.0, min(1.0, cos_a)))
-    T2 = np.eye(4)
-    T2[:2, :2] = _rz(alpha)
-    rot = (T2[:3, :3] @ cc.T).T
-    p = (cn - rot).mean(axis=0)
-    T1 = np.eye(4)
-    T1[:3, 3] = p
-    T = T1 @ T2
-    res = float(np.abs((T[:3, :3] @ cc.T).T + T[:3, 3] - cn).max())
-    return {"alpha": alpha, "alpha_deg": math.degrees(alpha), "p": p, "T1": T1, "T2": T2, "T": T,
-            "corner_residual": res}
-
-
-def transform_grasp(transform: dict | np.ndarray, T_grasp, T_tp_ee=None) -> np.ndarray:
-    """Eq 8.3: T1 T2 T_grasp T4. ``T4 = T_tp_ee`` turns end-effector (flange) poses into TCP poses; our grasps
-    are already TCP poses (T4 = I)."""
-    T = transform["T"] if isinstance(transform, dict) else np.asarray(transform, float)
-    G = np.asarray(T_grasp, float)
-    out = T @ G if G.ndim == 2 else np.einsum("ij,njk->nik", T, G)
-    if T_tp_ee is not None:
-        out = out @ np.asarray(T_tp_ee, float)
-    return out
 
 
 # ---- Table 7.3 / B.1: per-orientation reachability -------------------------------------------------------
@@ -559,7 +507,7 @@ def check_bin(cell, q, tol: float = CONTACT_TOL) -> dict:
     for o in spec.obstacles:
         if o.type != "box" or abs(o.rpy[0]) > 1e-12 or abs(o.rpy[1]) > 1e-12:
             continue
-        local = _rz(o.rpy[2]).T @ (np.asarray(b.center[:2]) - np.asarray(o.xyz[:2]))
+        local = rot_z(o.rpy[2])[:2, :2].T @ (np.asarray(b.center[:2]) - np.asarray(o.xyz[:2]))
         if np.all(np.abs(local) <= np.asarray(o.dims[:2]) / 2 + 1e-12):
             top = o.xyz[2] + o.dims[2] / 2
             if top <= floor + tol and (support is None or floor - top < support["gap"]):

@@ -12,7 +12,8 @@ normal to ``z`` and normalised; if ``x_ref`` is within 0.06° of ``±z`` (projec
 Bin transform (Eq 8.1–8.3): grasps detected in an old bin placement are moved into the mapped (new) one by
 ``T_new = T1 · T2 · T_old · T_tp^ee``: T2 = Rz(α) about the *base* z axis with α the signed angle between the
 bins' short-side vectors (Eq 8.1), T1 = translation by p = (a corner of the new bin) − Rz(α)·(the same corner of
-the old one); ``T_tp^ee`` (post-multiplied: it acts on the grasp's own frame) maps an end-effector pose to the
+the old one), the same for every corner (one implementation: :func:`binpick_core.geometry.bin_transform`, shared
+with placement); ``T_tp^ee`` (post-multiplied: it acts on the grasp's own frame) maps an end-effector pose to the
 tool point; the identity when grasps are already TCP frames.
 
 Cost (Eq 8.9 and the §9.2 proposal, normalised as the issue states):
@@ -52,7 +53,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import BinpickError, checked_number
+from . import BinpickError, checked_number, geometry
 from .files import write_atomic
 from .goal_check import GOAL_OK, GOAL_UNCHECKED, GoalCheck  # noqa: F401  (GoalCheck: imported from here in docs)
 from .map import ReachabilityMap, quat_angle
@@ -63,13 +64,6 @@ _FALLBACK = (0.0, 1.0, 0.0)
 
 
 # ---- geometry helpers ---------------------------------------------------------------------------------------
-def _rz(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
-    return T
-
-
 def complete_frames(d, v, x_ref=_X_REF) -> np.ndarray:
     """(n, 4, 4) TCP frames from points d (n, 3) and outward normals v (n, 3): z = −v/|v|, x from ``x_ref``
     (see the module doc). Inputs must already be validated (finite, non-zero v)."""
@@ -92,46 +86,16 @@ def complete_frames(d, v, x_ref=_X_REF) -> np.ndarray:
     return T
 
 
-def _corners(b) -> np.ndarray:
-    if hasattr(b, "corners"):
-        return np.asarray(b.corners(), float)
-    c = np.asarray(b, float)
-    if c.shape != (4, 3) or not np.all(np.isfinite(c)):
-        raise BinpickError("bin: give a BinSpec or its 4 inner-bottom corners (4×3, counter-clockwise from "
-                           f"(−w/2, −l/2)), got shape {c.shape}")
-    return c
-
-
 def bin_transform(old, new, tol: float = 1e-3) -> np.ndarray:
-    """T1·T2 of Eq 8.2/8.3 (4×4) moving things from the ``old`` bin placement into the ``new`` one. ``old``/``new``:
-    BinSpec or 4×3 corners as ``BinSpec.corners()`` orders them (corner 0 → 1 is a short side)."""
-    co, cn = _corners(old), _corners(new)
-    sc, sn = co[1] - co[0], cn[1] - cn[0]  # short sides
-    if np.linalg.norm(sc[:2]) < 1e-9 or np.linalg.norm(sn[:2]) < 1e-9:
-        raise BinpickError("bin: the short side of a bin has zero length in the base xy plane")
-    # Eq 8.1 gives cos α = s_c·s_n / (|s_c||s_n|); the sign comes from the z of s_c × s_n (atan2 of both)
-    alpha = math.atan2(sc[0] * sn[1] - sc[1] * sn[0], sc[0] * sn[0] + sc[1] * sn[1])
-    T2 = _rz(alpha)
-    p = cn[0] - T2[:3, :3] @ co[0]
-    T1 = np.eye(4)
-    T1[:3, 3] = p
-    T = T1 @ T2
-    moved = co @ T[:3, :3].T + T[:3, 3]
-    err = np.linalg.norm(moved - cn, axis=1).max()
-    if err > tol:
-        raise BinpickError(f"bin: the two placements are not the same bin moved in the plane (corners differ by "
-                           f"{err * 1000:.1f} mm after the transform); check sizes and corner order")
-    return T
+    """T = T1·T2 of Eq 8.2 (4×4, :func:`binpick_core.geometry.bin_transform`) moving grasps from the ``old`` bin
+    placement into the ``new`` one; placements that are not the same bin moved in the plane (corners more than
+    ``tol`` apart after it) are refused."""
+    return geometry.bin_transform(old, new, tol)["T"]
 
 
 def transform_grasps(T_grasps, old, new, T_tp_ee=None) -> np.ndarray:
     """Eq 8.3: T1·T2·T_grasp·T_tp^ee for every grasp (n, 4, 4)."""
-    T = bin_transform(old, new)
-    G = np.asarray(T_grasps, float).reshape(-1, 4, 4)
-    out = T @ G
-    if T_tp_ee is not None:
-        out = out @ np.asarray(T_tp_ee, float)
-    return out
+    return geometry.transform_grasp(bin_transform(old, new), np.asarray(T_grasps, float).reshape(-1, 4, 4), T_tp_ee)
 
 
 def quadrant_of(points, bin_spec) -> np.ndarray:

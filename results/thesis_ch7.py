@@ -19,6 +19,7 @@ import os
 
 import numpy as np
 
+from binpick_core.geometry import bin_transform
 from binpick_core.map import group_mask, table_columns, table_config
 from results.figures import _plt, draw_heatmap, level_grid
 from results.thesis import IK, Artifact, _boxplot, _default_group, _save, groups
@@ -262,7 +263,7 @@ def placement_study(m, out: str, planner=None, objective=None, region=None, curr
     if current_bin is None:
         current_bin = BinSpec.from_dict((table_config(m).get("cell") or {}).get("bin"), "cell.bin")
     pl, levels = placement.place_from_map(m, planner, objective, region, **kw)
-    tr = placement.bin_transform(current_bin, pl)
+    tr = bin_transform(current_bin, pl)
     lm = placement.LevelMap.from_map(m, planner, objective, region, pl.level_iz)
     fig, ax = plt.subplots(figsize=(7, 6))
     # the field the score uses: bilinear interpolation over the mapped area, with the map's points on top
@@ -280,7 +281,7 @@ def placement_study(m, out: str, planner=None, objective=None, region=None, curr
         for x, y, v in zip(GX[ok], GY[ok], lm.values[ok]):
             ax.annotate(f"{v:.0f}", (x, y), textcoords="offset points", xytext=(3, 3), fontsize=6)
     fig.colorbar(im, ax=ax, label="% reachable orientations (interpolated)")
-    cur = placement._bin_like(current_bin)[0]
+    cur = current_bin.corners()
     ax.add_patch(Polygon(cur[:, :2], closed=True, fill=False, ec="black", ls="--", lw=1.5, label="current bin"))
     ax.add_patch(Polygon(pl.corners()[:, :2], closed=True, fill=False, ec="blue", lw=2.2,
                          label=f"new bin ({pl.score:.1f} %)"))

@@ -10,9 +10,9 @@ import pytest
 from binpick_core import BinpickError
 from binpick_core.cell import BinSpec
 from binpick_core.grasps import make_grasp_set
-from binpick_core.placement import (LevelMap, Placement, best_level, bin_transform, describe_orientations,
-                                    level_averages, orientation_table, place_bin, place_from_map,
-                                    rect_distance_to_origin, transform_grasp)
+from binpick_core.geometry import bin_transform, transform_grasp
+from binpick_core.placement import (LevelMap, Placement, best_level, describe_orientations, level_averages,
+                                    orientation_table, place_bin, place_from_map, rect_distance_to_origin)
 
 
 FAST = {"step": 0.02, "yaw_step_deg": 10.0}  # coarser search than the default (0.01 m, 5°) keeps the tests quick
