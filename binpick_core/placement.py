@@ -1,4 +1,4 @@
-"""Automated bin placement from a path-reachability map (seed §7.4, Eq 8.1–8.3, Table 7.3 / B.1).
+"""Automated bin placement from a path-reachability map (seed §7.4).
 
 The thesis placed the bin by hand: pick the level with the highest average path reachability (Table 7.2:
 z = 0), cover its most reachable patch with the bin's area and move the bin away from the robot base "to
@@ -6,7 +6,8 @@ minimize its impact on possible collisions with the end-effector" (§7.4.1). Her
 made by explicit rules:
 
 **Level.** The level (grid index ``iz``) whose map rows have the highest mean reachability — the thesis's
-"highest average" (Table 7.2, the *Total* column of the merged map). Ties go to the higher level.
+"highest average" (Table 7.2, the *Total* column of the merged map). Ties go to the higher level
+(binpick_core/levels.py, with the level map the score interpolates).
 
 **Score of a placement.** A placement is the pose (centre x, y and yaw about base z) of the bin's inner
 rectangle (``inner`` = short × long side, default 0.26 × 0.36 m, Fig 7.25) on that level. Its score is the
@@ -32,9 +33,10 @@ smaller |yaw|. The search is exhaustive over centres on a ``step`` grid (default
 **Height.** Test grasps of a ``type: bin`` region lie ``grasp_height`` (the region's ``height``, 0.035 m)
 above the inner bottom, so the bin's inner-bottom centre goes to z = level z − grasp_height.
 
-The result converts to a ``regions.<name>`` config (``type: bin`` with ``center``/``yaw``/``inner``), to a
-``cell.bin`` override and to Hydra command-line overrides; :func:`bin_transform` gives the transform from the
-current placement to the new one (Eq 8.1–8.3) that carries the detector's grasps along. Moving the bin does
+The result converts to a ``regions.<name>`` config (``type: bin`` with ``center``/``yaw``/``inner``) and to a
+``cell.bin`` override (as command-line overrides: ``results.place``); :func:`bin_transform`
+(binpick_core/geometry.py) gives the transform from the current placement to the new one (Eq 8.1–8.3) that
+carries the detector's grasps along. Table 7.3 / B.1 (per-orientation reachability): binpick_core/orientation_tables.py. Moving the bin does
 not move the table under it: override ``cell.obstacles`` too when the bin leaves the table.
 
 No Ray/Hydra here; tables are pyarrow tables or plain column dicts.
@@ -42,152 +44,17 @@ No Ray/Hydra here; tables are pyarrow tables or plain column dicts.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import BinpickError
-from .geometry import bin_transform, rot_z, transform_grasp  # noqa: F401  (Eq 8.1–8.3: placement.bin_transform in docs)
+from .geometry import bin_transform, rot_z  # noqa: F401  (bin_transform: placement.bin_transform in docs)
+from .levels import LevelMap, best_level, highest_level, level_averages  # noqa: F401  (best_level: docs)
+from .orientation_tables import DEFAULT_ORIENTATIONS, orientation_table  # noqa: F401  (orientation_table: docs)
 
 DEFAULT_INNER = (0.26, 0.36)
-DEFAULT_ORIENTATIONS = {"tilt_deg": 30.0, "tilts": 3, "spins_deg": [0.0, 120.0, 240.0]}
-ROUND = 6  # decimals for grouping grid coordinates [m]
-
-
-# ---- tables ---------------------------------------------------------------------------------------------
-def _columns(table, names) -> dict:
-    """Columns of a pyarrow table or a dict of sequences as numpy arrays."""
-    if hasattr(table, "column_names"):
-        return {k: table[k].to_numpy(zero_copy_only=False) for k in names if k in table.column_names}
-    return {k: np.asarray(table[k]) for k in names if k in table}
-
-
-def _metadata(table) -> dict:
-    meta = getattr(getattr(table, "schema", None), "metadata", None) or {}
-    return {k.decode() if isinstance(k, bytes) else k: v.decode() if isinstance(v, bytes) else v
-            for k, v in meta.items()}
-
-
-def _reachable(c: dict) -> np.ndarray:
-    if "reachable" in c:
-        return np.asarray(c["reachable"], bool)
-    if "success_count" in c:
-        return np.asarray(c["success_count"]) > 0
-    raise BinpickError("map: needs a 'reachable' (or 'success_count') column")
-
-
-def _select(table, planner=None, objective=None, region=None) -> tuple[dict, np.ndarray]:
-    names = ["planner", "objective", "region", "ix", "iy", "iz", "box", "x", "y", "z", "orientation_id",
-             "reachable", "success_count", "ik_exists", "ik_collision_free"]
-    c = _columns(table, names)
-    n = len(c["x"])
-    sel = np.ones(n, bool)
-    for k, v in (("planner", planner), ("objective", objective), ("region", region)):
-        if v is not None and k in c:
-            sel &= c[k] == v
-    if not sel.any():
-        raise BinpickError(f"map: no rows for planner={planner!r}, objective={objective!r}, region={region!r}")
-    return c, sel
-
-
-def level_averages(table, planner=None, objective=None, region=None, value: str = "reachable") -> list[dict]:
-    """Per level (iz): mean z and 100·mean(value) over the level's rows, highest level first."""
-    c, sel = _select(table, planner, objective, region)
-    v = _reachable(c) if value == "reachable" else np.asarray(c[value], bool)
-    iz = np.asarray(c["iz"]) if "iz" in c else np.zeros(len(v), int)
-    out = []
-    for k in sorted(set(iz[sel].tolist())):
-        s = sel & (iz == k)
-        out.append({"iz": int(k), "z": float(np.mean(np.asarray(c["z"], float)[s])), "points": int(s.sum()),
-                    "mean": float(100.0 * v[s].mean())})
-    return sorted(out, key=lambda r: -r["z"])
-
-
-def best_level(table, planner=None, objective=None, region=None) -> dict:
-    """The thesis's rule (§7.4, Table 7.2): the level with the highest average reachability; ties → higher z."""
-    levels = level_averages(table, planner, objective, region)
-    return max(levels, key=lambda r: (round(r["mean"], 9), r["z"]))
-
-
-# ---- the level map --------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class LevelMap:
-    """A regular grid of per-point reachability [%] on one level: ``values[i, j]`` at ``(xs[i], ys[j])``,
-    NaN where the grid has no mapped point."""
-    xs: np.ndarray
-    ys: np.ndarray
-    values: np.ndarray
-    z: float = 0.0
-    iz: int | None = None
-
-    @staticmethod
-    def from_points(x, y, value, z: float = 0.0, iz: int | None = None) -> "LevelMap":
-        """Rows (x, y, value): value is a bool (one orientation) or a %; averaged per (x, y) point; bools → %."""
-        x, y = np.round(np.asarray(x, float), ROUND), np.round(np.asarray(y, float), ROUND)
-        v = np.asarray(value)
-        v = 100.0 * v.astype(float) if v.dtype == bool else v.astype(float)
-        xs, xi = np.unique(x, return_inverse=True)
-        ys, yi = np.unique(y, return_inverse=True)
-        s = np.zeros((len(xs), len(ys)))
-        n = np.zeros_like(s)
-        np.add.at(s, (xi.ravel(), yi.ravel()), v)
-        np.add.at(n, (xi.ravel(), yi.ravel()), 1)
-        vals = np.full_like(s, np.nan)
-        vals[n > 0] = s[n > 0] / n[n > 0]
-        return LevelMap(xs, ys, vals, float(z), iz)
-
-    @staticmethod
-    def from_map(table, planner=None, objective=None, region=None, iz=None, value: str = "reachable") -> "LevelMap":
-        """One level of a map table (``iz=None``: the best level by :func:`best_level`)."""
-        if iz is None:
-            iz = best_level(table, planner, objective, region)["iz"]
-        c, sel = _select(table, planner, objective, region)
-        sel = sel & (np.asarray(c["iz"]) == iz)
-        if not sel.any():
-            raise BinpickError(f"map: no rows at level iz={iz}")
-        v = _reachable(c) if value == "reachable" else np.asarray(c[value], bool)
-        return LevelMap.from_points(np.asarray(c["x"])[sel], np.asarray(c["y"])[sel], v[sel],
-                                    float(np.mean(np.asarray(c["z"], float)[sel])), int(iz))
-
-    @property
-    def mean(self) -> float:
-        """Mean over the mapped points [%]."""
-        return float(np.nanmean(self.values))
-
-    def _axis(self, grid, p):
-        """Lower index and weight of the upper neighbour per coordinate; NaN weight outside the axis."""
-        if len(grid) == 1:
-            ok = np.abs(p - grid[0]) <= 1e-9
-            return np.zeros(p.shape, int), np.where(ok, 0.0, np.nan)
-        tol = 1e-9
-        i = np.clip(np.searchsorted(grid, p, side="right") - 1, 0, len(grid) - 2)
-        w = (p - grid[i]) / (grid[i + 1] - grid[i])
-        w = np.where((p < grid[0] - tol) | (p > grid[-1] + tol), np.nan, np.clip(w, 0.0, 1.0))
-        return i, w
-
-    def interpolate(self, px, py) -> np.ndarray:
-        """Bilinear interpolation; NaN outside the grid or where a neighbour with non-zero weight is unmapped."""
-        px, py = np.asarray(px, float), np.asarray(py, float)
-        i, wx = self._axis(self.xs, px)
-        j, wy = self._axis(self.ys, py)
-        V = self.values
-        i1 = np.minimum(i + 1, len(self.xs) - 1)
-        j1 = np.minimum(j + 1, len(self.ys) - 1)
-        out = np.zeros(px.shape)
-        bad = ~(np.isfinite(wx) & np.isfinite(wy))
-        wx0, wy0 = np.nan_to_num(wx), np.nan_to_num(wy)
-        for ii, jj, w in ((i, j, (1 - wx0) * (1 - wy0)), (i1, j, wx0 * (1 - wy0)),
-                          (i, j1, (1 - wx0) * wy0), (i1, j1, wx0 * wy0)):
-            v = V[ii, jj]
-            used = w > 1e-12
-            bad |= used & ~np.isfinite(v)
-            out += np.where(used, np.nan_to_num(v) * w, 0.0)
-        return np.where(bad, np.nan, out)
-
-    def extent(self):
-        return float(self.xs[0]), float(self.xs[-1]), float(self.ys[0]), float(self.ys[-1])
 
 
 # ---- placements -----------------------------------------------------------------------------------------
@@ -244,32 +111,11 @@ class Placement:
         return {"type": "bin", **self.cell_bin(), "counts": [int(counts[0]), int(counts[1])], "height": float(h),
                 "orientations": dict(orientations or DEFAULT_ORIENTATIONS)}
 
-    def overrides(self, region_name: str = "placed", counts=(14, 20)) -> list[str]:
-        """Hydra command-line overrides that put the cell's bin here (enabled) and map the new bin area as region
-        ``region_name``. ``++`` (add or override): the cell presets do not spell out ``cell.bin``, so a plain
-        ``cell.bin.yaw=…`` is refused by Hydra. Obstacles (the table) are not moved."""
-        b = self.cell_bin()
-        r = self.region(counts)
-        return ["++cell.bin.enabled=true", f"++cell.bin.center=[{','.join(f'{v:.6f}' for v in b['center'])}]",
-                f"++cell.bin.yaw={b['yaw']:.9f}",
-                f"++cell.bin.inner=[{','.join(f'{v:.6f}' for v in b['inner'])}]",
-                f"++regions.{region_name}={_hydra_value(r)}", f"sweep.regions=[{region_name}]"]
-
     def to_dict(self) -> dict:
         return {"center": list(map(float, self.center)), "yaw": float(self.yaw), "yaw_deg": math.degrees(self.yaw),
                 "inner": list(map(float, self.inner)), "score": self.score, "base_distance": self.base_distance,
                 "level_z": self.level_z, "level_iz": self.level_iz, "method": self.method,
                 "candidates": self.candidates, "feasible": self.feasible, "rule": self.rule, "params": self.params}
-
-
-def _hydra_value(v) -> str:
-    if isinstance(v, dict):
-        return "{" + ",".join(f"{k}:{_hydra_value(x)}" for k, x in v.items()) + "}"
-    if isinstance(v, (list, tuple)):
-        return "[" + ",".join(_hydra_value(x) for x in v) + "]"
-    if isinstance(v, float):
-        return repr(round(v, 9))
-    return str(v)
 
 
 RULE = ("score = mean path reachability over the bin's inner rectangle ({method}); feasible iff the whole "
@@ -356,105 +202,9 @@ def place_from_map(table, planner=None, objective=None, region=None, iz=None, **
     Returns the placement and the per-level averages."""
     levels = level_averages(table, planner, objective, region)
     if iz is None:
-        iz = max(levels, key=lambda r: (round(r["mean"], 9), r["z"]))["iz"]
+        iz = highest_level(levels)["iz"]
     lm = LevelMap.from_map(table, planner, objective, region, iz)
     return place_bin(lm, **kw), levels
-
-
-# ---- Table 7.3 / B.1: per-orientation reachability -------------------------------------------------------
-def orientation_params(table=None, region=None, orientations=None) -> dict:
-    """The region's orientation set: given, else from the map's ``config`` metadata, else the default."""
-    if orientations:
-        return dict(orientations)
-    meta = _metadata(table) if table is not None else {}
-    if "config" in meta:
-        try:
-            cfg = json.loads(meta["config"])
-            regs = cfg.get("regions") or {}
-            r = regs.get(region) if region else (next(iter(regs.values())) if len(regs) == 1 else None)
-            if r and r.get("orientations"):
-                return dict(r["orientations"])
-        except (ValueError, AttributeError):
-            pass
-    return dict(DEFAULT_ORIENTATIONS)
-
-
-def describe_orientations(orientations: dict | None = None) -> list[dict]:
-    """Per orientation id (the order of ``grasps.orientation_set``): tilts about base x / y, spin, the approach
-    vector (tool z, into the part) and where the gripper comes from."""
-    from .grasps import orientation_set
-    o = dict(DEFAULT_ORIENTATIONS, **(orientations or {}))
-    tilts, tilt = int(o["tilts"]), float(o["tilt_deg"])
-    spins = [float(s) for s in o["spins_deg"]]
-    R = orientation_set(tilt, tilts, tuple(spins))
-    angles = np.linspace(-tilt, tilt, tilts) if tilts > 1 else np.zeros(1)
-    out = []
-    for k, Rk in enumerate(R):
-        ia, rest = divmod(k, tilts * len(spins))
-        ib, ig = divmod(rest, len(spins))
-        a, b, g = float(angles[ia]), float(angles[ib]), spins[ig]
-        v = Rk[:, 2]
-        tilt_from_down = math.degrees(math.acos(max(-1.0, min(1.0, -v[2]))))
-        if tilt_from_down < 1e-6:
-            src = "from above"
-        else:  # the gripper moves along v, so it comes from the side -v points to
-            parts = []
-            for comp, pos, neg in ((-v[0], "+x", "-x"), (-v[1], "+y", "-y")):
-                if abs(comp) > 1e-6:
-                    parts.append(pos if comp > 0 else neg)
-            src = "from above, " + " ".join(parts) + " side"
-        desc = ("straight down" if a == 0 and b == 0 else f"tilt {a:+.0f}° about x, {b:+.0f}° about y") + \
-            f", spin {g:.0f}°"
-        out.append({"orientation_id": k, "tilt_x_deg": a, "tilt_y_deg": b, "spin_deg": g,
-                    "tilt_from_down_deg": tilt_from_down, "approach": [float(x) for x in v], "comes": src,
-                    "description": desc})
-    return out
-
-
-def orientation_table(table, planner=None, objective=None, region=None, iz="best", orientations=None,
-                      per_box_table=None) -> tuple[list[dict], str]:
-    """Table 7.3 / B.1: per orientation id, % of the level's points where it is path reachable, per box (voxel)
-    and in total. ``iz``: a level index, ``"best"`` (the thesis's optimal level, :func:`best_level`) or None (all
-    levels). Totals come from ``table`` (the merged map); per-box numbers from ``per_box_table`` when given (the
-    unmerged saturated rows, so a face shared by two boxes counts in both, as in the thesis), else ``table``.
-    Returns (rows, markdown)."""
-    if iz == "best":
-        iz = best_level(table, planner, objective, region)["iz"]
-    desc = describe_orientations(orientation_params(table, region, orientations))
-
-    def per_orientation(t):
-        c, sel = _select(t, planner, objective, region)
-        if iz is not None:
-            sel = sel & (np.asarray(c["iz"]) == iz)
-        return c, sel, _reachable(c), np.asarray(c["orientation_id"]), np.asarray(c.get("box", np.zeros(len(sel))))
-
-    c, sel, reach, oid, _ = per_orientation(table)
-    cb, selb, reachb, oidb, boxb = per_orientation(per_box_table if per_box_table is not None else table)
-    boxes = sorted(set(boxb[selb].tolist()))
-    rows = []
-    for d in desc:
-        k = d["orientation_id"]
-        s = sel & (oid == k)
-        if not s.any():
-            continue
-        r = dict(d)
-        r["points"] = int(s.sum())
-        r["total_pct"] = float(100.0 * reach[s].mean())
-        for b in boxes:
-            sb = selb & (oidb == k) & (boxb == b)
-            r[f"box{b}_pct"] = float(100.0 * reachb[sb].mean()) if sb.any() else float("nan")
-        rows.append(r)
-    head = ["id", "approach", "comes", *[f"box {b} %" for b in boxes], "total %"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in rows:
-        vals = [str(r["orientation_id"]), r["description"], r["comes"],
-                *[_fmt(r[f"box{b}_pct"]) for b in boxes], _fmt(r["total_pct"])]
-        lines.append("| " + " | ".join(vals) + " |")
-    return rows, "\n".join(lines)
-
-
-def _fmt(v, nd=1) -> str:
-    return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{nd}f}"
 
 
 # ---- the placed bin in its cell -------------------------------------------------------------------------

@@ -40,6 +40,27 @@ from results.export import sweep_config
 DEFAULT_NAME = "placed"
 
 
+def hydra_overrides(placement, region_name: str = DEFAULT_NAME, counts=(14, 20)) -> list[str]:
+    """Hydra command-line overrides that put the cell's bin at ``placement`` (enabled) and map the new bin area as
+    region ``region_name``. ``++`` (add or override): the cell presets do not spell out ``cell.bin``, so a plain
+    ``cell.bin.yaw=…`` is refused by Hydra. Obstacles (the table) are not moved."""
+    b = placement.cell_bin()
+    return ["++cell.bin.enabled=true", f"++cell.bin.center=[{','.join(f'{v:.6f}' for v in b['center'])}]",
+            f"++cell.bin.yaw={b['yaw']:.9f}", f"++cell.bin.inner=[{','.join(f'{v:.6f}' for v in b['inner'])}]",
+            f"++regions.{region_name}={_hydra_value(placement.region(counts))}", f"sweep.regions=[{region_name}]"]
+
+
+def _hydra_value(v) -> str:
+    """A config value in Hydra's override grammar (dicts as {k:v,...}, lists as [...])."""
+    if isinstance(v, dict):
+        return "{" + ",".join(f"{k}:{_hydra_value(x)}" for k, x in v.items()) + "}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(_hydra_value(x) for x in v) + "]"
+    if isinstance(v, float):
+        return repr(round(v, 9))
+    return str(v)
+
+
 def _pair(text: str, flag: str, integer=False) -> tuple:
     try:
         v = tuple((int if integer else float)(x) for x in str(text).split(","))
@@ -108,7 +129,7 @@ def place(root: str, inner=DEFAULT_INNER, height: float | None = None, planner=N
     write_text_atomic(cell_yaml, f"# The cell of sweep {os.path.basename(os.path.abspath(root))} with the bin placed by "
                                  f"python -m results.place (map {g[0]}/{g[1]}/{g[2]}).\n"
                       + yaml.safe_dump(json.loads(json.dumps(cell.spec.to_dict(), default=float)), sort_keys=False))
-    overrides = placement.overrides(name, counts)
+    overrides = hydra_overrides(placement, name, counts)
     write_text_atomic(os.path.join(out, "overrides.txt"), "\n".join(overrides) + "\n")
     region_override = next(o for o in overrides if o.startswith(f"++regions.{name}="))
     command = ["python", "-m", "sweep", "-cd", out, f"cell={name}", region_override, f"sweep.regions=[{name}]",

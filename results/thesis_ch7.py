@@ -22,6 +22,7 @@ import numpy as np
 from binpick_core.geometry import bin_transform
 from binpick_core.map import group_mask, table_columns, table_config
 from results.figures import _plt, draw_heatmap, level_grid
+from results.place import hydra_overrides
 from results.thesis import IK, Artifact, _boxplot, _default_group, _save, groups
 
 # ---- Fig 7.13 / 7.14 -------------------------------------------------------------------------------------
@@ -311,6 +312,6 @@ def placement_study(m, out: str, planner=None, objective=None, region=None, curr
     return Artifact(title="§7.4: bin placement from the map", path=out, rows=rows, markdown=md,
                     caption=f"Rule: {pl.rule}.",
                     data={"placement": pl.to_dict(), "region_config": pl.region(), "cell_bin": pl.cell_bin(),
-                          "overrides": pl.overrides(), "levels": levels, "transform": {
+                          "overrides": hydra_overrides(pl), "levels": levels, "transform": {
                               k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in tr.items()},
                           "group": (planner, objective, region)})

@@ -11,8 +11,9 @@ from binpick_core import BinpickError
 from binpick_core.cell import BinSpec
 from binpick_core.grasps import make_grasp_set
 from binpick_core.geometry import bin_transform, transform_grasp
-from binpick_core.placement import (LevelMap, Placement, best_level, describe_orientations, level_averages,
-                                    orientation_table, place_bin, place_from_map, rect_distance_to_origin)
+from binpick_core.orientation_tables import describe_orientations
+from binpick_core.placement import (LevelMap, Placement, best_level, level_averages, orientation_table, place_bin,
+                                    place_from_map, rect_distance_to_origin)
 
 
 FAST = {"step": 0.02, "yaw_step_deg": 10.0}  # coarser search than the default (0.01 m, 5°) keeps the tests quick
@@ -111,9 +112,6 @@ def test_placement_outputs_are_usable_configs():
     b = BinSpec.from_dict(p.cell_bin())
     np.testing.assert_allclose(b.corners(), p.corners(), atol=1e-12)
     assert p.center[2] == pytest.approx(lm.z - 0.035)
-    ov = p.overrides("placed")
-    assert "++cell.bin.enabled=true" in ov and ov[1].startswith("++cell.bin.center=[")
-    assert any(o.startswith("++regions.placed={type:bin") for o in ov)
 
 
 def test_eq_8_1_to_8_3_rotated_and_shifted_bin():
