@@ -23,8 +23,9 @@ class GoalCheck:
 
     Speed (benchmarks/bench_goal_check.py): branches nearest the scan configuration first (the one most often
     free); when the first branch collides, the tool–environment pairs alone are tested at it: the links on the
-    last joint (flange and tool) sit where the TCP pose puts them in every branch, so a tool–scene collision
-    there is one at every branch and decides the pose without checking the others.
+    last joint (flange and tool) sit where the TCP pose puts them in every branch (to the IK's round-off), so a
+    tool–scene collision there is one at every branch and decides the pose without checking the others
+    (tests/binpick_core/test_goal_check.py: the planner's verdicts on 1000 poses, every path taken).
 
     ``checker``: ``filtered`` (default: ~2 ms less per 400 grasps) or ``exact`` (the sweep's default
     :class:`~binpick_core.collision.CollisionChecker`: no ~1 s build of the filter's covers on the first use in a

@@ -15,8 +15,9 @@ from binpick_core.cell import BinSpec, CellSpec
 from binpick_core.grasps import DOWN, orientation_set, rot_x, rot_y, rot_z
 from binpick_core.map import (ReachabilityMap, geodesic_distance, load_map, match_scan, matrix_to_quat,
                               quat_angle, quat_to_matrix)
-from binpick_core.ranking import (Grasps, Ranker, RankSettings, bin_transform, complete_frames, quadrant_of,
-                                  rank, read_grasps, transform_grasps)
+from binpick_core.grasp_io import complete_frames, quadrant_of
+from binpick_core.ranking import (Grasps, Ranker, RankSettings, bin_transform, rank, read_grasps,
+                                  transform_grasps)
 from results.rank import main as rank_main
 
 INF = math.inf
