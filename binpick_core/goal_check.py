@@ -51,13 +51,13 @@ class GoalCheck:
         self._tool_pairs = np.flatnonzero(self._tool_env).tolist()
 
     @staticmethod
-    def for_map(rmap: ReachabilityMap) -> "GoalCheck":
+    def for_map(rmap: ReachabilityMap, checker: str = "filtered") -> "GoalCheck":
         """The goal check of the cell a map was made with (from the map's config)."""
         cfg = rmap.config.get("cell")
         if cfg is None:
             raise BinpickError("ranking.goal_check: the map carries no cell config (a hand-built map?); "
                                "pass goal_check='off' or a GoalCheck of the cell")
-        return GoalCheck(build_cell(CellSpec.from_dict(cfg)))
+        return GoalCheck(build_cell(CellSpec.from_dict(cfg)), checker)
 
     def __call__(self, T) -> np.ndarray:
         T = np.asarray(T, float).reshape(-1, 4, 4)

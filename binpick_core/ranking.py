@@ -56,6 +56,7 @@ class RankSettings:
     tolerance: float = 0.05  # m: φ1 beyond this → untrusted
     angle_tolerance: float | str | None = "auto"  # rad: φ2 beyond this → untrusted (auto: the map's spacing)
     goal_check: str = "auto"  # on | off | auto (on when the map carries its cell config)
+    checker: str = "filtered"  # the goal check's collisions: filtered (faster a call, ~1 s to build) | exact
     phi1_max: float | None = None  # m: φ1 normaliser of J'; None → tolerance
     match: str = "auto"  # auto (joint iff χ or ψ > 0) | sequential | joint
     untrusted: str = "demote"  # demote | keep | drop
@@ -73,6 +74,8 @@ class RankSettings:
             checked_number(self.angle_tolerance, "ranking.angle_tolerance", above=0)
         if self.goal_check not in ("auto", "on", "off"):
             raise BinpickError(f"ranking.goal_check: {self.goal_check!r} is not one of auto, on, off")
+        if self.checker not in ("filtered", "exact"):
+            raise BinpickError(f"ranking.checker: {self.checker!r} is not one of filtered, exact")
         if self.phi1_max is not None:
             checked_number(self.phi1_max, "ranking.phi1_max", above=0)
         if self.phi1_max is None and not math.isfinite(self.tolerance) and self.chi > 0:
@@ -210,7 +213,7 @@ class Ranker:
         if s.goal_check == "off":
             goal_checker = None
         elif goal_checker is None and (s.goal_check == "on" or rmap.config.get("cell")):
-            goal_checker = GoalCheck.for_map(rmap)
+            goal_checker = GoalCheck.for_map(rmap, s.checker)
         self.goal_check = goal_checker
 
     def score_poses(self, T) -> Scores:

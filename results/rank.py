@@ -2,7 +2,7 @@
 
     python -m results.rank --map outputs/<id>/map.parquet --grasps grasps.csv --out ranked.csv
            [--planner P --objective O --region R] [--chi X --psi Y --tolerance M --alpha A --beta B --delta D]
-           [--angle-tolerance DEG|auto|off] [--goal-check auto|on|off] [--phi1-max M]
+           [--angle-tolerance DEG|auto|off] [--goal-check auto|on|off] [--checker exact|filtered] [--phi1-max M]
            [--match auto|sequential|joint] [--untrusted demote|keep|drop]
            [--from-bin X,Y,Z,YAW] [--x-ref X,Y,Z] [--no-quadrants]
 
@@ -14,7 +14,9 @@ and yaw (same size as the map's bin); they are moved into the map's bin by Eq 8.
 
 ``--goal-check`` (default auto: on when the map carries its cell): each grasp's own pose is checked as the planner
 would (IK branches in the limits, collision at the goal); ``reachable`` is then that verdict and the map gives the
-path cost. ``--angle-tolerance`` (default auto: the map's orientation spacing): φ2 beyond it → untrusted.
+path cost. ``--checker`` (default exact): the goal check's collision checker; the exact filter (``filtered``, the
+library's default) saves ~2 ms per 400 grasps but takes ~1 s to build, which a one-shot command never wins back.
+``--angle-tolerance`` (default auto: the map's orientation spacing): φ2 beyond it → untrusted.
 
 Output (same formats): one row per grasp, by quadrant and new rank: ``quadrant, new_rank, detector_rank, cost
 (J', inf = unreachable or no map cost), reachable, map_reachable, goal (ok | no_ik | goal_in_collision |
@@ -71,6 +73,8 @@ def parser() -> argparse.ArgumentParser:
                         "φ2 beyond it → untrusted")
     p.add_argument("--goal-check", default="auto", choices=["auto", "on", "off"],
                    help="check each grasp's own goal (IK + collision); auto: when the map carries its cell")
+    p.add_argument("--checker", default="exact", choices=["exact", "filtered"],
+                   help="collision checker of the goal check (default exact: no ~1 s filter build for one run)")
     p.add_argument("--phi1-max", type=float, default=None, help="m; φ1 normaliser of J' (default: --tolerance)")
     p.add_argument("--alpha", type=float, default=None, help="weight of φ3 (default: the map's)")
     p.add_argument("--beta", type=float, default=None, help="weight of φ4 (default: the map's)")
@@ -97,7 +101,8 @@ def run(args) -> dict:
     settings = RankSettings(chi=args.chi, psi=args.psi, alpha=args.alpha, beta=args.beta, delta=args.delta,
                             tolerance=args.tolerance, phi1_max=args.phi1_max, match=args.match,
                             untrusted=args.untrusted, angle_tolerance=_angle(args.angle_tolerance),
-                            goal_check=args.goal_check, x_ref=tuple(_vec(args.x_ref, 3, "x-ref")))
+                            goal_check=args.goal_check, checker=args.checker,
+                            x_ref=tuple(_vec(args.x_ref, 3, "x-ref")))
     grasps = read_grasps(args.grasps)
     b = rmap.bin_spec()
     if args.from_bin:

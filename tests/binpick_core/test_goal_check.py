@@ -79,3 +79,21 @@ def test_goal_check_refuses_an_unknown_checker(cell):
     from binpick_core import BinpickError
     with pytest.raises(BinpickError, match="goal_check.checker: 'fast' is not one of"):
         GoalCheck(cell, "fast")
+
+
+def test_the_checker_setting_reaches_the_goal_check(cell, monkeypatch):
+    """RankSettings.checker picks the goal check's collision checker (the CLI's --checker); unknown names fail."""
+    from binpick_core import BinpickError
+    from binpick_core.exact_filter import FilteredChecker
+    from binpick_core.ranking import Ranker, RankSettings
+    from test_ranking import _grid_map
+    assert type(GoalCheck(cell, "exact").checker) is CollisionChecker
+    assert isinstance(GoalCheck(cell).checker, FilteredChecker)
+    asked = []
+    monkeypatch.setattr(GoalCheck, "for_map", staticmethod(lambda rmap, checker: asked.append(checker) or "gc"))
+    m, _ = _grid_map(cell_cfg={})
+    assert Ranker(m, goal_check="on").goal_check == "gc"
+    assert Ranker(m, goal_check="on", checker="exact").goal_check == "gc"
+    assert asked == ["filtered", "exact"]
+    with pytest.raises(BinpickError, match="ranking.checker: 'fast' is not one of filtered, exact"):
+        RankSettings(checker="fast")
