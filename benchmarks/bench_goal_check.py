@@ -112,7 +112,9 @@ def main(argv=None) -> int:
     print(f"  {'ms (median; wall | CPU)':30s}" + "".join(f"{w:>22s}" for w in VARIANTS))
     w, c = med["map only"]
     print(f"  {'rank, map only':30s}{w:12.2f} |{c:7.2f}")
-    cells = lambda key: "".join(f"{med[f'{key}, {v}'][0]:12.2f} |{med[f'{key}, {v}'][1]:7.2f}" for v in VARIANTS)  # noqa: E731
+
+    def cells(key):
+        return "".join(f"{med[f'{key}, {v}'][0]:12.2f} |{med[f'{key}, {v}'][1]:7.2f}" for v in VARIANTS)
     print(f"  {'rank, map + goal check':30s}{cells('rank')}   "
           + ", ".join(f"{v} {'PASS' if med[f'rank, {v}'][1] <= TARGET_MS else 'MISS'}" for v in VARIANTS)
           + f" (target ≤ {TARGET_MS:g} ms CPU)")

@@ -121,8 +121,8 @@ def quat_angle(qa, qb) -> np.ndarray:
 def _bin_corners(b) -> np.ndarray:
     c = np.asarray(b.corners() if hasattr(b, "corners") else b, float)
     if c.shape != (4, 3) or not np.all(np.isfinite(c)):
-        raise BinpickError("bin: give a BinSpec (or a Placement) or its 4 inner-bottom corners (4×3, counter-clockwise "
-                           f"from (−w/2, −l/2)), got shape {c.shape}")
+        raise BinpickError("bin: give a BinSpec (or a Placement) or its 4 inner-bottom corners (4×3, "
+                           f"counter-clockwise from (−w/2, −l/2)), got shape {c.shape}")
     return c
 
 
