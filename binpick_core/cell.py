@@ -292,9 +292,12 @@ def _attached_shapes(spec: CellSpec):
     return out
 
 
-def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike | None = None) -> Cell:
+def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike | None = None,
+               content_hash: str | None = None) -> Cell:
     """Build and validate a cell (default: the thesis cell). Scan configurations must be inside the joint
-    limits and collision-free."""
+    limits and collision-free. ``content_hash``: the cell's hash as the driver computed it, for a spec whose file
+    paths point at verified copies of the driver's files (``tasks.shipment``); the paths are part of the hash, the
+    copies' bytes are the same, so the cell keeps its name for the caches (ACM, certificates) and the shards."""
     import pinocchio as pin
 
     from . import collision
@@ -349,7 +352,7 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
         if bad or not proj_names:
             fail("cell.robot.projection", f"{bad or proj_names} are not joints of the planning group")
         projection = tuple(qidx[j] for j in proj_names)
-    draft = Cell(spec=spec, hash=spec.content_hash(), model=model, mesh_model=mesh_model, hull_model=hull_model,
+    draft = Cell(spec=spec, hash=content_hash or spec.content_hash(), model=model, mesh_model=mesh_model, hull_model=hull_model,
                  geom_links=tuple(links), static_geoms=frozenset(static), base_pose=base_pose, tip_frame_id=tip_id,
                  tcp=pin.SE3(spec.tool.tcp.matrix), lower=lower, upper=upper, acm=None, environment=frozenset(env),
                  attached=frozenset(a[0] for a in attached), planned=planned, locked_q=locked_q,

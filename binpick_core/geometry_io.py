@@ -62,25 +62,40 @@ def file_sha256(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def urdf_mesh_files(urdf: str, package_dirs) -> list[str]:
-    """The mesh files a URDF's links use (collision and visual), resolved; unresolvable ones are skipped
-    (pinocchio reports those when it loads the robot)."""
+def urdf_mesh_refs(urdf: str, package_dirs) -> dict[str, str]:
+    """The mesh files a URDF's links use (collision and visual): each ``<mesh filename>`` as the URDF writes it
+    -> the file it resolves to. Unresolvable ones are skipped (pinocchio reports those when it loads the robot)."""
     try:
         root = ET.parse(urdf).getroot()
     except (ET.ParseError, OSError):
-        return []
-    out = []
+        return {}
+    out = {}
     for m in root.iter("mesh"):
-        name = m.get("filename") or ""
+        raw = name = m.get("filename") or ""
         if name.startswith("file://"):
             name = name[len("file://"):]
         elif not name.startswith("package://") and not os.path.isabs(name):
             name = os.path.join(os.path.dirname(urdf), name)
         try:
-            out.append(resolve(name, package_dirs, "urdf mesh"))
+            out[raw] = resolve(name, package_dirs, "urdf mesh")
         except ValueError:
             continue
-    return sorted(set(out))
+    return out
+
+
+def urdf_mesh_files(urdf: str, package_dirs) -> list[str]:
+    """The mesh files a URDF's links use, resolved (see :func:`urdf_mesh_refs`)."""
+    return sorted(set(urdf_mesh_refs(urdf, package_dirs).values()))
+
+
+def urdf_with_meshes(text: str, paths: dict) -> str:
+    """The URDF ``text`` with every ``<mesh filename>`` that is a key of ``paths`` replaced by its value (e.g. a
+    node's local copy of the file), everything else as it was."""
+    root = ET.fromstring(text)
+    for m in root.iter("mesh"):
+        if m.get("filename") in paths:
+            m.set("filename", str(paths[m.get("filename")]))
+    return ET.tostring(root, encoding="unicode")
 
 
 def load_mesh(path: str, scale, where: str):

@@ -21,7 +21,8 @@ from pathlib import Path
 
 from binpick_core import BinpickError
 from binpick_core.files import Storage, is_deterministic_os_error
-from tasks.shards import ACM_KEY, SHARD_DIR, run_chunk, scan_shards, store_shard, summary
+from tasks.shards import SHARD_DIR, run_chunk, scan_shards, store_shard, summary
+from tasks.shipment import Shipment
 from tasks.spec import SweepSpec
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -174,9 +175,10 @@ def _first_line(e: BaseException) -> str:
 
 
 def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage: Storage | None = None,
-            reused: int = 0) -> list[dict]:
+            reused: int = 0, shipment: Shipment | None = None) -> list[dict]:
     """Run the chunks on Ray; the driver writes each returned shard. Returns the summaries (chunk, rows,
-    success, node). ``on_chunk(done)`` is called after every written chunk."""
+    success, node). ``on_chunk(done)`` is called after every written chunk. ``shipment``: the cell's files and
+    caches for the workers (default: collected from the spec's cell here)."""
     from tqdm import tqdm
     storage = storage or Storage(spec.root)
     ray_cfg = spec.raw.get("ray") or {}
@@ -188,6 +190,10 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
     cpus = int(ray.cluster_resources().get("CPU", 1))
     max_in_flight = int(ray_cfg.get("max_in_flight") or 2 * cpus)
     raw_ref = ray.put(spec.raw)
+    if shipment is None:
+        from binpick_core.cell import build_cell
+        shipment = Shipment.collect(build_cell(spec.cell_spec()))
+    ship_ref = ray.put(shipment)  # once: a node fetches it once, a worker installs it once per sweep
     queue, pending, chunk_of, done = list(todo), [], {}, []
     bar = tqdm(total=sum(len(c) for c in todo), unit="plan", disable=not progress, smoothing=0.05,
                desc=f"sweep {spec.sweep_id} on {cpus} CPUs", file=sys.stderr, dynamic_ncols=True)
@@ -195,7 +201,7 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
         while queue or pending:
             while queue and len(pending) < max_in_flight:
                 c = queue.pop(0)
-                ref = remote.remote(raw_ref, c)
+                ref = remote.remote(raw_ref, ship_ref, c)
                 chunk_of[ref] = c
                 pending.append(ref)
             ready, pending = ray.wait(pending, num_returns=1)
@@ -269,8 +275,9 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
 
     t0 = time.time()
     resume = bool(spec.sweep.get("resume", True))
-    cell = build_cell(spec.cell_spec())  # fail on a bad cell before any work; computes the collision matrix once,
-    spec.raw[ACM_KEY] = cell.acm.to_srdf(cell.spec.name)  # here; the workers get it with the config (install_acm)
+    cell = build_cell(spec.cell_spec())  # fail on a bad cell before any work; the collision matrix is computed here
+    # (driver-side preparation of the cell's other caches goes here: the shipment collects them after it)
+    shipment = Shipment.collect(cell)  # the cell's files and caches, the workers' only source of the cell
     ray_cfg = spec.raw.get("ray") or {}
     if ray_cfg.get("address"):  # an unreachable cluster fails before anything is written
         _probe_address(ray_cfg["address"], float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT))
@@ -306,7 +313,7 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
 
         try:
             if todo:
-                execute(spec, todo, progress, on_chunk, storage, len(chunks) - len(todo))
+                execute(spec, todo, progress, on_chunk, storage, len(chunks) - len(todo), shipment)
         except BaseException as e:
             status = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
             try:

@@ -1,7 +1,7 @@
 """Plan one chunk of test grasps into one Arrow table (a shard), and the shard's identity on storage.
 
-A worker process builds its cell, planner and grasp sets once (cached by the sweep id) and keeps them for
-every chunk it is given. It returns the table; the driver writes it through :class:`binpick_core.files.Storage`
+A worker process builds its cell (from the driver's shipped files, ``tasks.shipment``), planner and grasp sets
+once (cached by the sweep id) and keeps them for every chunk it is given. It returns the table; the driver writes it through :class:`binpick_core.files.Storage`
 (local, s3://, ...), so workers need no shared file system and no storage credentials.
 
 A shard stands for exactly one chunk: its metadata names the sweep id and the chunk (planner, objective, region,
@@ -45,35 +45,20 @@ PARTITIONING = pa.schema([("planner", pa.string()), ("objective", pa.string()), 
 _WORKER: dict = {}
 
 
-def _worker_state(spec: SweepSpec):
-    """Per-process cache: (cell, PathPlanner, grasp sets) for this sweep."""
+def _worker_state(spec: SweepSpec, shipment=None):
+    """Per-process cache: (cell, PathPlanner, grasp sets) for this sweep. With the driver's
+    :class:`tasks.shipment.Shipment` the cell is built from this node's copies of the driver's files and caches
+    (the ACM included), else from the spec's own paths (a serial run in the driver's process)."""
     key = spec.sweep_id
     if key not in _WORKER:
         from binpick_core.cell import build_cell
         from binpick_core.planning import PathPlanner
         _WORKER.clear()
-        install_acm(spec)
-        cell = build_cell(spec.cell_spec())
+        cell = shipment.build_cell() if shipment is not None else build_cell(spec.cell_spec())
         planner = PathPlanner(cell, spec.plan_settings())
         _WORKER[key] = (cell, planner, {})
     cell, planner, sets = _WORKER[key]
     return cell, planner, sets
-
-
-ACM_KEY = "_acm_srdf"  # the driver's collision matrix, shipped in the sweep's raw config
-
-
-def install_acm(spec: SweepSpec) -> None:
-    """Put the driver's collision matrix into this node's ACM cache, so a node computes no ACM of its own
-    (seconds of sampling per node) and every node plans with the same matrix."""
-    from binpick_core.collision import cache_root
-    from binpick_core.files import write_text_atomic
-    srdf = spec.raw.get(ACM_KEY)
-    if not srdf:
-        return
-    path = cache_root() / f"acm_{spec.cell_spec().content_hash()}.srdf"
-    if not path.is_file():
-        write_text_atomic(path, srdf)
 
 
 def node_name() -> str:
@@ -86,8 +71,8 @@ def node_name() -> str:
     return socket.gethostname()
 
 
-def plan_chunk(spec: SweepSpec, chunk: Chunk) -> pa.Table:
-    cell, planner, sets = _worker_state(spec)
+def plan_chunk(spec: SweepSpec, chunk: Chunk, shipment=None) -> pa.Table:
+    cell, planner, sets = _worker_state(spec, shipment)
     if chunk.region not in sets:
         sets[chunk.region] = spec.grasp_set(chunk.region)
     gs = sets[chunk.region]
@@ -207,9 +192,10 @@ def scan_shards(storage: Storage, spec: SweepSpec, chunks=None):
     return good, bad, extra, tmp
 
 
-def run_chunk(raw: dict, chunk: Chunk) -> pa.Table:
-    """Plan a chunk on a worker; the driver writes the returned shard."""
-    return plan_chunk(SweepSpec(raw), chunk)
+def run_chunk(raw: dict, shipment, chunk: Chunk) -> pa.Table:
+    """Plan a chunk on a worker (``shipment``: the driver's cell files and caches, ``tasks.shipment``); the driver
+    writes the returned shard."""
+    return plan_chunk(SweepSpec(raw), chunk, shipment)
 
 
 def summary(chunk: Chunk, table: pa.Table) -> dict:
