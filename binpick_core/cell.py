@@ -393,3 +393,53 @@ def joint_table(spec: CellSpec) -> list[dict]:
         out.append({"name": model.names[j], "planned": i in planned, "lower": float(lower[i]),
                     "upper": float(upper[i]), "velocity": float(vel[i]), "acceleration": float(acc[i])})
     return out
+
+
+# ---- reach --------------------------------------------------------------------------------------------------
+def reach_envelope(cell: Cell) -> tuple[np.ndarray, float, str]:
+    """(centre in the base frame, radius [m], joint name) of a sphere that holds the TCP in every configuration:
+    centred on the first planned joint of the tip's kinematic chain (the joints before it are fixed), radius the
+    sum of the offsets after it — each joint's origin from its parent's, the tip frame's from its joint, the TCP's
+    from the tip, plus the stroke of a prismatic joint — by the triangle inequality an upper bound of the reach,
+    from the URDF alone (no robot is hard-coded)."""
+    import pinocchio as pin
+    model = cell.model
+    tip = model.frames[cell.tip_frame_id]
+    chain, j = [], tip.parentJoint
+    while j > 0:
+        chain.append(j)
+        j = model.parents[j]
+    chain.reverse()
+    planned = set(cell.planned)
+    first = next((j for j in chain if model.joints[j].idx_q in planned), None)
+    if first is None:
+        fail("cell.robot", f"no planned joint moves the tip frame {model.frames[cell.tip_frame_id].name}")
+    radius = 0.0
+    for j in chain[chain.index(first) + 1:]:
+        radius += float(np.linalg.norm(model.jointPlacements[j].translation))
+    for j in chain[chain.index(first):]:
+        if model.joints[j].shortname().startswith("JointModelP"):  # prismatic: its stroke
+            q = model.joints[j].idx_q
+            radius += float(max(abs(cell.lower[q]), abs(cell.upper[q])))
+    radius += float(np.linalg.norm(tip.placement.translation)) + float(np.linalg.norm(cell.tcp.translation))
+    data = model.createData()
+    pin.forwardKinematics(model, data, cell.locked_q)
+    centre = (cell.base_pose.inverse() * data.oMi[first]).translation
+    return np.array(centre, float), radius, model.names[first]
+
+
+def check_reach(cell: Cell, xyz, where: str) -> str | None:
+    """Grasp points (n × 3, base frame) beyond :func:`reach_envelope` cannot be reached: all of them is an error,
+    some of them a warning line (returned), none None."""
+    xyz = np.asarray(xyz, float).reshape(-1, 3)
+    centre, radius, joint = reach_envelope(cell)
+    far = np.linalg.norm(xyz - centre, axis=1) > radius
+    if not len(xyz) or not far.any():
+        return None
+    what = (f"farther than {radius:.2f} m from the robot's {joint} at "
+            f"[{centre[0]:.3f}, {centre[1]:.3f}, {centre[2]:.3f}] (its maximum reach, from the URDF's kinematic chain)")
+    if far.all():
+        raise BinpickError(f"{where}: all {len(xyz)} grasp points are {what}: no grasp can be reached; move the "
+                           f"region or the robot")
+    return (f"warning: {where}: {far.mean():.0%} of the grasp points ({int(far.sum())} of {len(xyz)}) are {what}; "
+            f"they cannot be reached")

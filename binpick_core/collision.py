@@ -190,6 +190,16 @@ def compute_acm(cell, samples: int | None = None, seed: int | None = None) -> Al
     return acm
 
 
+def _field_of(cell, name: str) -> str:
+    """The config field an environment shape comes from, for the hint of an error."""
+    for i, s in enumerate(cell.spec.obstacles):
+        if s.name == name:
+            return f"cell.obstacles[{i}]"
+    if cell.spec.bin.enabled and name in {s.name for s in cell.spec.bin.shapes()}:
+        return "cell.bin.center / cell.bin.inner"
+    return "cell.scene"
+
+
 def check_environment_pairs(cell, always, samples=None) -> None:
     """A robot link that collides with an obstacle or the bin in *every* sampled configuration is a broken cell
     (the obstacle cuts through the robot), not a pair to allow: refuse it, naming the pair."""
@@ -197,7 +207,39 @@ def check_environment_pairs(cell, always, samples=None) -> None:
     for pair in always:
         a, b = sorted(pair, key=lambda n: n in robot_links)  # (environment, robot link)
         raise BinpickError(f"cell: {a} collides with the robot's {b} in every one of {samples or 'the'} sampled "
-                           f"configurations: the obstacle or bin cuts through the robot; move or resize it (cell.bin.center / cell.bin.inner / cell.obstacles)")
+                           f"configurations: the obstacle or bin cuts through the robot; move or resize it "
+                           f"({_field_of(cell, a)})")
+
+
+# m: how deep an obstacle may overlap the robot's fixed base and still be the surface it is mounted on (the UR5's
+# base mesh reaches 3 mm below its base frame, into a pedestal whose top is at z = 0)
+MOUNT_TOL = 5e-3
+
+
+def check_fixed_base(cell) -> None:
+    """An obstacle, scene object or bin part that overlaps a robot geometry no joint moves (the base link, a
+    pedestal link of the URDF, a part fixed to them) is a broken cell: no configuration is free of it, and no
+    sampled pair shows it, as two fixed objects are never checked against each other. Refused with one line
+    naming both, unless it only touches (≤ ``MOUNT_TOL`` deep: the surface the robot is mounted on). Overlap is
+    the checker's: the meshes' (surfaces) decide whether they touch, the convex hulls' penetration how deep."""
+    import coal
+    gos = cell.mesh_model.geometryObjects
+    hulls = cell.hull_model.geometryObjects
+    fixed = sorted(set(cell.static_geoms) - set(cell.environment))
+    for e in sorted(cell.environment):
+        for f in fixed:
+            T = [coal.Transform3s(gos[i].placement.rotation, gos[i].placement.translation) for i in (e, f)]
+            res = coal.CollisionResult()
+            if not coal.collide(gos[e].geometry, T[0], gos[f].geometry, T[1], coal.CollisionRequest(), res):
+                continue
+            depth = -coal.distance(hulls[e].geometry, T[0], hulls[f].geometry, T[1], coal.DistanceRequest(),
+                                   coal.DistanceResult())
+            if depth > MOUNT_TOL:
+                obstacle, link = cell.geom_links[e], cell.geom_links[f]
+                raise BinpickError(f"cell: {obstacle} overlaps the robot's fixed {link} by {depth * 1000:.1f} mm "
+                                   f"(no joint moves {link}, so every configuration collides): the obstacle cuts "
+                                   f"through the robot's base; move or resize it ({_field_of(cell, obstacle)}); a "
+                                   f"surface the robot stands on may touch its base, not cut into it")
 
 
 def cache_root(cache_dir=None) -> Path:
@@ -207,6 +249,7 @@ def cache_root(cache_dir=None) -> Path:
 def load_or_compute_acm(cell, cache_dir=None) -> AllowedCollisionMatrix:
     """ACM from ``<cache>/acm_<cell hash>.srdf``, computed and written atomically when missing or older than
     the constant-distance pairs (no ``constant_samples`` mark)."""
+    check_fixed_base(cell)  # (no ACM sample shows it: fixed pairs are never checked)
     path = cache_root(cache_dir) / f"acm_{cell.hash}.srdf"
     if path.is_file():
         try:

@@ -314,20 +314,86 @@ def test_s3_output_root_interrupted_and_resumed(reference, s3_server, monkeypatc
     assert not os.path.exists(os.path.join(ROOT, "s3:"))  # no local folder named after the scheme
 
 
+def test_s3_lock_object_refuses_a_second_driver_and_is_taken_over_when_stale(s3_server, monkeypatch, capsys):
+    """Object stores have no lock primitive: an advisory lock object with a heartbeat (sweep.run.SweepLock)."""
+    import threading
+
+    from binpick_core import BinpickError
+    from binpick_core.files import Storage
+    from sweep.run import LOCK_OBJECT, SweepLock
+    port, env = s3_server
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    uri = f"s3://sweeps/locks?endpoint_override=127.0.0.1:{port}&scheme=http&allow_bucket_creation=true"
+    store = Storage(uri)
+    store.check_writable()
+    first = SweepLock(store, "abc", heartbeat=0.2, settle=0.1)
+    info = json.loads(store.read_bytes(LOCK_OBJECT))
+    assert (info["pid"], info["host"]) == (os.getpid(), socket.gethostname())
+    assert {"token", "owner", "started", "heartbeat"} <= set(info)
+    time.sleep(0.7)
+    assert json.loads(store.read_bytes(LOCK_OBJECT))["heartbeat"] > info["heartbeat"]  # renewed while held
+    with pytest.raises(BinpickError) as e:
+        SweepLock(store, "abc", settle=0.1)
+    msg = str(e.value)
+    assert "\n" not in msg and "is being run by another driver" in msg and f"pid {os.getpid()}" in msg
+    assert "nothing was changed" in msg and "endpoint" not in msg
+    first.release()
+    assert not store.exists(LOCK_OBJECT)
+    # a driver killed with -9 leaves its lock object: once it is older than `stale`, the next driver takes it over
+    dead = {"token": "dead", "pid": 4711, "host": "node3", "owner": "lab", "started": "2026-01-01T00:00:00Z",
+            "heartbeat": time.time() - 500}
+    store.write_text(LOCK_OBJECT, json.dumps(dead))
+    second = SweepLock(store, "abc", settle=0.1)
+    assert "taking over the stale lock of sweep abc (pid 4711 of lab on node3" in capsys.readouterr().err
+    second.release()
+    # two drivers that both found no lock: the one that wrote last holds it, the other refuses on reading back
+    racer = threading.Timer(0.2, lambda: store.write_text(LOCK_OBJECT, json.dumps({**dead, "heartbeat": time.time()})))
+    racer.start()
+    with pytest.raises(BinpickError, match="pid 4711 of lab on node3"):
+        SweepLock(store, "abc", settle=0.8)
+    racer.join()
+
+
+def test_s3_second_driver_is_one_line_and_changes_nothing(s3_server, monkeypatch):
+    from binpick_core.files import Storage
+    from sweep.run import SweepLock
+    port, env = s3_server
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    uri = f"s3://sweeps/second?endpoint_override=127.0.0.1:{port}&scheme=http&allow_bucket_creation=true"
+    spec = tiny_spec(f"'{uri}'", SMALL)
+    store = Storage(spec.root)
+    store.check_writable()
+    lock = SweepLock(store, spec.sweep_id, settle=0.1)  # this process is the first driver
+    try:
+        r = run_cli(sweep_cmd(uri), env=env)
+    finally:
+        lock.release()
+    assert r.returncode == 2
+    assert f"pid {os.getpid()}" in one_line(r.stderr, "error:")
+    assert store.list_files() == []  # no config.json, run.json or shard of the second driver
+
+
 def test_workers_plan_with_the_collision_matrix_the_driver_ships(tmp_path, monkeypatch):
-    """A node computes no matrix of its own: the one in the config (the driver's) is what its cell uses."""
+    """A node computes no matrix of its own: the one in the driver's shipment is what its cell uses."""
+    import dataclasses
+
     from binpick_core.cell import build_cell
     from tasks import shards
+    from tasks.shipment import Shipment
     spec = tiny_spec(tmp_path, SMALL)
-    acm = build_cell(spec.cell_spec()).acm
-    marked = type(acm)(dict(acm.disabled))
+    cell = build_cell(spec.cell_spec())
+    acm = cell.acm
+    marked = type(acm)(dict(acm.disabled), dict(acm.constant))
     marked.disabled[frozenset(("shoulder_link", "wrist_3_link"))] = "User"  # sampling would not disable this pair
     assert not acm.allowed("shoulder_link", "wrist_3_link")
-    spec.raw[shards.ACM_KEY] = marked.to_srdf()
+    shipment = Shipment.collect(cell)
+    shipment = dataclasses.replace(shipment, cache={f"acm_{cell.hash}.srdf": marked.to_srdf().encode()})
     monkeypatch.setenv("BINPICK_CACHE", str(tmp_path / "node_cache"))  # a fresh node
     monkeypatch.setattr(shards, "_WORKER", {})
-    cell, _, _ = shards._worker_state(spec)
-    assert cell.acm.disabled == marked.disabled
+    node_cell, _, _ = shards._worker_state(spec, shipment)
+    assert node_cell.acm.disabled == marked.disabled
 
 
 @pytest.fixture()

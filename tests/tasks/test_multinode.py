@@ -1,13 +1,15 @@
 """A head and one extra node on this machine (ray.cluster_utils.Cluster), its processes started in a working
 directory other than the driver's, and nothing shared by assumption: the driver writes every shard (a relative
-output_root is made absolute on the driver), chunks run on both nodes, and the map equals a serial one-process
-computation of the same sweep."""
+output_root is made absolute on the driver), the cell is the user's own robot whose files are hidden while the
+workers plan (they build it from the driver's shipment), chunks run on both nodes, and the map equals a serial
+one-process computation of the same sweep."""
 
 import os
 
 import pyarrow.parquet as pq
 import pytest
 
+from cell_files import copy_ur5
 from sweep_helpers import SMALL, assert_same_map, tiny_spec
 
 pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
@@ -39,11 +41,11 @@ def two_node_cluster(tmp_path):
     cluster.shutdown()
 
 
-def _serial_map_path(root: str) -> str:
+def _serial_map_path(root: str, extra) -> str:
     from binpick_core.files import Storage
     from results.reduce import reduce_sweep
     from tasks.shards import plan_chunk, store_shard
-    serial = tiny_spec(root, SMALL)
+    serial = tiny_spec(root, extra)
     storage = Storage(serial.root)
     storage.write_text("config.json", __import__("json").dumps(serial.raw))
     for c in serial.chunks():
@@ -51,13 +53,13 @@ def _serial_map_path(root: str) -> str:
     return reduce_sweep(serial, figures=False)["map"]
 
 
-def serial_map(spec, tmp_path):
+def serial_map(tmp_path, extra):
     """The same sweep planned chunk by chunk in one fresh process (no Ray), reduced by the same reducer. Fresh, as
     a node's worker is: planned inside this test process after the other tests, min_clearance came out different
     (not reproduced in a fresh process; an open question of issue 13)."""
     import multiprocessing as mp
     with mp.get_context("spawn").Pool(1) as pool:
-        return pq.read_table(pool.apply(_serial_map_path, (str(tmp_path / "serial"),)))
+        return pq.read_table(pool.apply(_serial_map_path, (str(tmp_path / "serial"), extra)))
 
 
 def test_chunks_run_on_both_nodes_and_the_map_equals_the_serial_one(two_node_cluster, tmp_path, monkeypatch):
@@ -70,16 +72,31 @@ def test_chunks_run_on_both_nodes_and_the_map_equals_the_serial_one(two_node_clu
     def cwd():
         return os.getcwd()
 
+    from sweep import run
+
     (tmp_path / "driver").mkdir()
     monkeypatch.chdir(tmp_path / "driver")
-    spec = tiny_spec("out", SMALL)  # relative: made absolute here, on the driver
+    own = tmp_path / "own_robot"
+    extra = [*SMALL, f"cell.robot.urdf={copy_ur5(own)}"]  # absolute and file:// mesh paths into own/
+    spec = tiny_spec("out", extra)  # relative: made absolute here, on the driver
     assert spec.root == str(tmp_path / "driver" / "out" / spec.sweep_id)
     assert all(c != os.getcwd() for c in ray.get([cwd.remote() for _ in range(4)]))
+    execute = run.execute
+
+    def hidden(*args, **kwargs):  # the driver has built and shipped the cell: its files vanish while nodes plan
+        own.rename(tmp_path / "gone")
+        try:
+            return execute(*args, **kwargs)
+        finally:
+            (tmp_path / "gone").rename(own)
+    monkeypatch.setattr(run, "execute", hidden)
     out = run_sweep(spec, progress=False)
     alive = {n["NodeID"] for n in ray.nodes() if n["Alive"]}
     assert len(alive) == 2
     assert set(out["nodes"]) == alive  # every node computed chunks
     assert set(load_attempts(spec.root).column("node").to_pylist()) == alive
     assert not any(f.endswith(".arrow") for _, _, fs in os.walk(tmp_path / "nodes") for f in fs)
-    assert_same_map(pq.read_table(out["map"]), serial_map(spec, tmp_path))
+    assert_same_map(pq.read_table(out["map"]), serial_map(tmp_path, extra))
     assert len(list((tmp_path / "node_cache").glob("acm_*.srdf"))) == 1  # the shipped matrix (test_faults)
+    cell_hash = spec.cell_spec().content_hash()
+    assert (tmp_path / "node_cache" / "cells" / cell_hash / "my_ur5.urdf").is_file()  # built from its copies
