@@ -11,16 +11,19 @@ runs only on the pairs (and, along a motion, the states) whose bound can still b
 The allowed-collision matrix (ACM) is computed by sampling as MoveIt's setup assistant does — adjacent
 links, pairs in collision at the default pose, pairs always in collision, pairs never in collision in N random
 configurations — written and read as SRDF ``<disable_collisions link1 link2 reason/>`` and cached on disk
-by the cell hash. Robot-vs-obstacle pairs are only ever disabled when they are *always* in collision:
+by the cell hash and the version of the code that computes it (:func:`acm_path`). Robot-vs-obstacle pairs are only ever disabled when they are *always* in collision:
 "never in N samples" is no proof of safety against the scene.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -246,19 +249,45 @@ def cache_root(cache_dir=None) -> Path:
     return Path(cache_dir or os.environ.get("BINPICK_CACHE") or Path.home() / ".cache" / "binpick")
 
 
+# What an ACM is a function of besides the cell: the code that builds the cell's geometry and samples the matrix,
+# and the libraries that compute the collisions and distances.
+ACM_CODE = ("collision.py", "cell.py", "cell_schema.py", "geometry_io.py")
+ACM_PACKAGES = ("pin", "coal")
+
+
+@functools.lru_cache(maxsize=None)
+def acm_version() -> str:
+    """8 hex digits naming the ACM's code and library versions (part of the cache file's name)."""
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for name in ACM_CODE:
+        h.update(name.encode() + b"\0" + (here / name).read_bytes())
+    for pkg in ACM_PACKAGES:
+        try:
+            h.update(f"{pkg}={metadata.version(pkg)}".encode())
+        except metadata.PackageNotFoundError:
+            h.update(f"{pkg}=absent".encode())
+    return h.hexdigest()[:8]
+
+
+def acm_path(cell, cache_dir=None) -> Path:
+    """``<cache>/acm_<cell hash>_<acm_version>.srdf``. The cache is shared by every checkout and process of a
+    machine: keyed by the cell alone, a matrix computed by other code (another branch, an older release, other
+    pin/coal versions) was silently reused — and one that differs only in its constant-distance pairs changes
+    ``min_clearance`` and nothing else (that was the two-node map's unexplained difference, docs/robustness.md)."""
+    return cache_root(cache_dir) / f"acm_{cell.hash}_{acm_version()}.srdf"
+
+
 def load_or_compute_acm(cell, cache_dir=None) -> AllowedCollisionMatrix:
-    """ACM from ``<cache>/acm_<cell hash>.srdf``, computed and written atomically when missing or older than
-    the constant-distance pairs (no ``constant_samples`` mark)."""
+    """ACM from :func:`acm_path`, computed and written atomically when missing."""
     check_fixed_base(cell)  # (no ACM sample shows it: fixed pairs are never checked)
-    path = cache_root(cache_dir) / f"acm_{cell.hash}.srdf"
+    path = acm_path(cell, cache_dir)
     if path.is_file():
         try:
-            text = path.read_text()
-            acm = (AllowedCollisionMatrix.from_srdf(text, set(cell.geom_links), str(path))
-                   if f'constant_samples="{CONSTANT_SAMPLES}"' in text else None)  # older: recompute
+            acm = AllowedCollisionMatrix.from_srdf(path.read_text(), set(cell.geom_links), str(path))
         except BinpickError:
             acm = None  # a damaged cache is recomputed, not trusted
-        if acm is not None:  # a cache written before the check existed may allow such pairs
+        if acm is not None:  # (a user-edited file may allow such pairs)
             robot = {cell.geom_links[i] for i in _robot_geoms(cell)}
             check_environment_pairs(cell, [p for p, why in acm.disabled.items()
                                            if why == "Always" and len(p & robot) == 1])

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.collision import AllowedCollisionMatrix, cache_root, candidate_pairs, load_or_compute_acm
+from binpick_core.collision import AllowedCollisionMatrix, acm_path, candidate_pairs, load_or_compute_acm
 
 
 def _obstacles(cell):
@@ -112,7 +112,7 @@ def test_sampled_reasons_against_independent_recount(cell):
 
 
 def test_acm_cache_is_written_and_reused(cell, tmp_path):
-    path = cache_root(tmp_path) / f"acm_{cell.hash}.srdf"
+    path = acm_path(cell, tmp_path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(cell.acm.to_srdf())
     assert load_or_compute_acm(cell, tmp_path) == cell.acm
@@ -121,3 +121,37 @@ def test_acm_cache_is_written_and_reused(cell, tmp_path):
     edited.disabled[frozenset(("forearm_link", "table"))] = "User"
     path.write_text(edited.to_srdf())
     assert load_or_compute_acm(cell, tmp_path) == edited
+
+
+def test_a_matrix_other_code_computed_for_this_cell_is_not_reused(cell, tmp_path, monkeypatch):
+    """The ACM cache is shared by every checkout and process of a machine. A matrix computed by other code for the
+    same cell (another branch, an older release; here: one without its constant-distance pairs) must not be read:
+    it changes min_clearance and nothing else — the two-node map's unexplained difference of issue 13."""
+    import dataclasses
+
+    from binpick_core import collision
+    from binpick_core.grasps import make_grasp_set
+    from binpick_core.planning import PathPlanner, PlanSettings
+    (pair, constant), = cell.acm.constant.items()  # shoulder_link–pedestal: the shoulder turns about it
+    other = AllowedCollisionMatrix(dict(cell.acm.disabled))
+    (tmp_path / f"acm_{cell.hash}.srdf").write_text(other.to_srdf())  # the cache's name before the fix
+    with monkeypatch.context() as m:
+        m.setattr(collision, "acm_version", lambda: "0the2c0d")
+        acm_path(cell, tmp_path).write_text(other.to_srdf())  # the name under other code
+    monkeypatch.setattr(collision, "compute_acm", lambda c: cell.acm)  # (no sampling: it is computed, not read)
+    assert load_or_compute_acm(cell, tmp_path) is cell.acm
+
+    # what reading it would have done: the same paths, min_clearance capped at the constant pair's distance
+    gs = make_grasp_set({"type": "bin", "counts": [2, 3]}, cell.spec)
+    mine = PathPlanner(cell, PlanSettings(time_limit=2.0))
+    theirs = PathPlanner(dataclasses.replace(cell, acm=other), PlanSettings(time_limit=2.0))
+    for g in range(len(gs)):
+        a = mine.plan(gs.pose(g), seed=g + 1)
+        if a.outcome == "success" and a.min_clearance > constant + 1e-3:
+            break
+    else:
+        pytest.fail("no path clears the pedestal by more than the shoulder's constant distance")
+    b = theirs.plan(gs.pose(g), seed=g + 1)
+    assert b.outcome == "success" and np.array_equal(a.goal, b.goal) and a.path_length == b.path_length
+    assert (a.waypoints, a.n_checks, a.execution_time) == (b.waypoints, b.n_checks, b.execution_time)
+    assert b.min_clearance == pytest.approx(constant, abs=1e-9) and constant < a.min_clearance

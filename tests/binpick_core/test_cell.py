@@ -11,6 +11,7 @@ import pytest
 
 from binpick_core import BinpickError
 from binpick_core.cell import CellSpec, build_cell
+from binpick_core.collision import acm_path
 
 THESIS = CellSpec.default().to_dict()  # conf/cell/sintef_ur5.yaml
 
@@ -237,7 +238,7 @@ def test_content_hash_tracks_spec_and_urdf(tmp_path):
 
 def test_acm_cache_file_written(tmp_path):
     c = build_cell(SMALL, cache_dir=tmp_path)
-    f = tmp_path / f"acm_{c.hash}.srdf"
+    f = acm_path(c, tmp_path)
     assert f.is_file()
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
     c2 = build_cell(SMALL, cache_dir=tmp_path)  # from the cache

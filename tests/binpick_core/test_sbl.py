@@ -15,6 +15,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
+from binpick_core.collision import acm_path
 from binpick_core.grasps import make_grasp_set
 from binpick_core.metrics import dense_states, joint_sweep_radii
 from binpick_core.planning import PathPlanner, PlanSettings, _ompl_seed
@@ -328,7 +329,7 @@ def test_pdf_matches_cumulative_weights():
 # --- lifetimes: a script using SBL exits cleanly -----------------------------------------------------------
 
 def test_interpreter_exits_cleanly_after_sbl(cell, tmp_path):
-    (tmp_path / f"acm_{cell.hash}.srdf").write_text(cell.acm.to_srdf(cell.spec.name))  # reuse this session's ACM
+    acm_path(cell, tmp_path).write_text(cell.acm.to_srdf(cell.spec.name))  # reuse this session's ACM
     script = textwrap.dedent(f"""
         import numpy as np
         from binpick_core.cell import build_cell

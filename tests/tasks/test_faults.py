@@ -380,6 +380,7 @@ def test_workers_plan_with_the_collision_matrix_the_driver_ships(tmp_path, monke
     import dataclasses
 
     from binpick_core.cell import build_cell
+    from binpick_core.collision import acm_path
     from tasks import shards
     from tasks.shipment import Shipment
     spec = tiny_spec(tmp_path, SMALL)
@@ -389,7 +390,7 @@ def test_workers_plan_with_the_collision_matrix_the_driver_ships(tmp_path, monke
     marked.disabled[frozenset(("shoulder_link", "wrist_3_link"))] = "User"  # sampling would not disable this pair
     assert not acm.allowed("shoulder_link", "wrist_3_link")
     shipment = Shipment.collect(cell)
-    shipment = dataclasses.replace(shipment, cache={f"acm_{cell.hash}.srdf": marked.to_srdf().encode()})
+    shipment = dataclasses.replace(shipment, cache={acm_path(cell).name: marked.to_srdf().encode()})
     monkeypatch.setenv("BINPICK_CACHE", str(tmp_path / "node_cache"))  # a fresh node
     monkeypatch.setattr(shards, "_WORKER", {})
     node_cell, _, _ = shards._worker_state(spec, shipment)

@@ -54,9 +54,9 @@ def _serial_map_path(root: str, extra) -> str:
 
 
 def serial_map(tmp_path, extra):
-    """The same sweep planned chunk by chunk in one fresh process (no Ray), reduced by the same reducer. Fresh, as
-    a node's worker is: planned inside this test process after the other tests, min_clearance came out different
-    (not reproduced in a fresh process; an open question of issue 13)."""
+    """The same sweep planned chunk by chunk in one fresh process (no Ray), reduced by the same reducer. (Once its
+    min_clearance differed from the nodes': the shared ACM cache held a matrix of other code with other
+    constant-distance pairs; the cache is now keyed by the ACM code's version, test_acm.py.)"""
     import multiprocessing as mp
     with mp.get_context("spawn").Pool(1) as pool:
         return pq.read_table(pool.apply(_serial_map_path, (str(tmp_path / "serial"), extra)))

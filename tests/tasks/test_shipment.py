@@ -10,7 +10,7 @@ import pytest
 
 from binpick_core import BinpickError
 from binpick_core.cell import CellSpec, build_cell
-from binpick_core.collision import CollisionChecker
+from binpick_core.collision import CollisionChecker, acm_path
 from binpick_core.geometry_io import box_mesh, file_sha256, write_stl
 from cell_files import copy_ur5
 from tasks.shipment import Shipment
@@ -60,7 +60,7 @@ def test_a_node_builds_the_drivers_cell_from_the_shipment_alone(shipped, tmp_pat
     cell, shipment = shipped
     assert set(shipment.roles) >= {"robot.urdf", "robot.srdf", "obstacles[1].file", "scene.file"}
     assert len(shipment.urdf_meshes) == 14  # the UR5's 7 links × (visual, collision)
-    assert set(shipment.cache) == {f"acm_{cell.hash}.srdf", f"certificates_{cell.hash}_0123.npz"}
+    assert set(shipment.cache) == {acm_path(cell).name, f"certificates_{cell.hash}_0123.npz"}
 
     def no_sampling(*a, **k):
         raise AssertionError("a node sampled a collision matrix of its own")
@@ -88,7 +88,7 @@ def test_damaged_copies_are_rewritten_and_a_damaged_shipment_is_one_line(shipped
     shipment.install(node_cache)
     copy = next(p for p in (node_cache / "files").rglob("*.stl"))
     copy.write_bytes(b"solid broken\nendsolid broken\n")  # a node's copy damaged (disk, another process)
-    (node_cache / f"acm_{cell.hash}.srdf").write_text("<robot/>")  # a stale matrix: the driver's wins
+    acm_path(cell, node_cache).write_text("<robot/>")  # a stale matrix: the driver's wins
     assert shipment.build_cell(node_cache).acm.disabled == cell.acm.disabled
     assert file_sha256(str(copy)) == copy.parent.name
     sha = shipment.roles["robot.srdf"][0]
