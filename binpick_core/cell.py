@@ -352,8 +352,9 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
         if bad or not proj_names:
             fail("cell.robot.projection", f"{bad or proj_names} are not joints of the planning group")
         projection = tuple(qidx[j] for j in proj_names)
-    draft = Cell(spec=spec, hash=content_hash or spec.content_hash(), model=model, mesh_model=mesh_model, hull_model=hull_model,
-                 geom_links=tuple(links), static_geoms=frozenset(static), base_pose=base_pose, tip_frame_id=tip_id,
+    draft = Cell(spec=spec, hash=content_hash or spec.content_hash(), model=model, mesh_model=mesh_model,
+                 hull_model=hull_model, geom_links=tuple(links), static_geoms=frozenset(static), base_pose=base_pose,
+                 tip_frame_id=tip_id,
                  tcp=pin.SE3(spec.tool.tcp.matrix), lower=lower, upper=upper, acm=None, environment=frozenset(env),
                  attached=frozenset(a[0] for a in attached), planned=planned, locked_q=locked_q,
                  velocity_limits=vel, acceleration_limits=acc, projection=projection)

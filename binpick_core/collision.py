@@ -11,8 +11,9 @@ runs only on the pairs (and, along a motion, the states) whose bound can still b
 The allowed-collision matrix (ACM) is computed by sampling as MoveIt's setup assistant does — adjacent
 links, pairs in collision at the default pose, pairs always in collision, pairs never in collision in N random
 configurations — written and read as SRDF ``<disable_collisions link1 link2 reason/>`` and cached on disk
-by the cell hash and the version of the code that computes it (:func:`acm_path`). Robot-vs-obstacle pairs are only ever disabled when they are *always* in collision:
-"never in N samples" is no proof of safety against the scene.
+by the cell hash and the version of the code that computes it (:func:`acm_path`). Robot-vs-obstacle pairs are
+only ever disabled when they are *always* in collision: "never in N samples" is no proof of safety against the
+scene.
 """
 
 from __future__ import annotations
