@@ -358,12 +358,12 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
     t0 = time.time()
     resume = bool(spec.sweep.get("resume", True))
     cell = build_cell(spec.cell_spec())  # fail on a bad cell before any work; the collision matrix is computed here
+    # (driver-side preparation of the cell's other caches goes here: the shipment collects them after it)
+    shipment = Shipment.collect(cell)  # the cell's files and caches, the workers' only source of the cell
     for name in spec.sweep["regions"]:  # a region beyond the arm's reach is refused, partly beyond it warned of
         warning = check_reach(cell, spec.grasp_set(name).points.xyz, f"regions.{name}")
         if warning:
             print(warning, file=sys.stderr)
-    # (driver-side preparation of the cell's other caches goes here: the shipment collects them after it)
-    shipment = Shipment.collect(cell)  # the cell's files and caches, the workers' only source of the cell
     ray_cfg = spec.raw.get("ray") or {}
     if ray_cfg.get("address"):  # an unreachable cluster fails before anything is written
         _probe_address(ray_cfg["address"], float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT))
