@@ -172,8 +172,12 @@ class SweepLock:
         self.info = {"token": uuid.uuid4().hex, "owner": getpass.getuser(), "host": socket.gethostname(),
                      "pid": os.getpid(), "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
         self._write_object()
-        time.sleep(settle)
-        back = self._read_object()
+        try:
+            time.sleep(settle)
+            back = self._read_object()
+        except BaseException:  # Ctrl-C, SIGTERM: leave no lock behind
+            self._delete_own()
+            raise
         if back is None or back["token"] != self.info["token"]:
             self._refuse(self._holder(back) if back else "it removed the lock object just now")
         self._thread = threading.Thread(target=self._beat, args=(heartbeat,), daemon=True, name="sweep-lock")
@@ -202,12 +206,15 @@ class SweepLock:
             self._stop.set()
             self._thread.join()
             self._thread = None
-            try:
-                now = self._read_object()
-                if now is not None and now["token"] == self.info["token"]:
-                    self.storage.delete(LOCK_OBJECT)
-            except Exception:
-                pass  # left behind, it goes stale
+            self._delete_own()
+
+    def _delete_own(self) -> None:
+        try:
+            now = self._read_object()
+            if now is not None and now["token"] == self.info["token"]:
+                self.storage.delete(LOCK_OBJECT)
+        except Exception:
+            pass  # left behind, it goes stale
 
 
 def pending_chunks(spec: SweepSpec, resume: bool, storage: Storage | None = None, extra: list | None = None):
