@@ -76,6 +76,7 @@ def test_chunks_run_on_both_nodes_and_the_map_equals_the_serial_one(two_node_clu
 
     (tmp_path / "driver").mkdir()
     monkeypatch.chdir(tmp_path / "driver")
+    monkeypatch.setenv("BINPICK_CACHE", str(tmp_path / "driver_cache"))  # (this run's own cell: not the user's cache)
     own = tmp_path / "own_robot"
     extra = [*SMALL, f"cell.robot.urdf={copy_ur5(own)}"]  # absolute and file:// mesh paths into own/
     spec = tiny_spec("out", extra)  # relative: made absolute here, on the driver
