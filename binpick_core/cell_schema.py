@@ -306,7 +306,7 @@ class CellSpec:
         the files are installed."""
         import hashlib
         import json
-        h = hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode())
+        h = hashlib.sha256(json.dumps(_without_locations(self.to_dict()), sort_keys=True, default=str).encode())
         for role, f in sorted(self.file_hashes().items()):
             h.update(f"{role}={f['sha256']}".encode())
         return h.hexdigest()[:16]
@@ -321,6 +321,19 @@ class CellSpec:
     acm_seed = property(lambda self: self.acm.seed)
 
 
+
+
+# Keys that name where a file is, not what it holds: its content enters the hash by role (``files()``), so the
+# same cell copied to another folder (or shipped to a node) keeps its hash and its sweep id.
+LOCATION_KEYS = ("urdf", "srdf", "package_dirs", "file")
+
+
+def _without_locations(d):
+    if isinstance(d, dict):
+        return {k: (v is not None) if k in LOCATION_KEYS else _without_locations(v) for k, v in d.items()}
+    if isinstance(d, list | tuple):
+        return [_without_locations(v) for v in d]
+    return d
 
 
 if __name__ == "__main__":  # python -m binpick_core.cell_schema: the reference in docs/bring-your-own-cell.md

@@ -231,6 +231,7 @@ def test_content_hash_tracks_spec_and_urdf(tmp_path):
     shutil.copy(a.resolved_urdf(), urdf)
     s1 = CellSpec.from_dict(_spec(robot={"urdf": str(urdf)}))
     h1 = s1.content_hash()
+    assert h1 == CellSpec.from_dict(SMALL).content_hash()  # the same bytes elsewhere: the same cell (a node's shipped copy, a moved folder)
     with open(urdf, "a") as f:
         f.write("\n<!-- edited -->\n")
     assert s1.content_hash() != h1
