@@ -11,16 +11,20 @@ runs only on the pairs (and, along a motion, the states) whose bound can still b
 The allowed-collision matrix (ACM) is computed by sampling as MoveIt's setup assistant does — adjacent
 links, pairs in collision at the default pose, pairs always in collision, pairs never in collision in N random
 configurations — written and read as SRDF ``<disable_collisions link1 link2 reason/>`` and cached on disk
-by the cell hash. Robot-vs-obstacle pairs are only ever disabled when they are *always* in collision:
-"never in N samples" is no proof of safety against the scene.
+by the cell hash and the version of the code that computes it (:func:`acm_path`). Robot-vs-obstacle pairs are
+only ever disabled when they are *always* in collision: "never in N samples" is no proof of safety against the
+scene.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -190,6 +194,16 @@ def compute_acm(cell, samples: int | None = None, seed: int | None = None) -> Al
     return acm
 
 
+def _field_of(cell, name: str) -> str:
+    """The config field an environment shape comes from, for the hint of an error."""
+    for i, s in enumerate(cell.spec.obstacles):
+        if s.name == name:
+            return f"cell.obstacles[{i}]"
+    if cell.spec.bin.enabled and name in {s.name for s in cell.spec.bin.shapes()}:
+        return "cell.bin.center / cell.bin.inner"
+    return "cell.scene"
+
+
 def check_environment_pairs(cell, always, samples=None) -> None:
     """A robot link that collides with an obstacle or the bin in *every* sampled configuration is a broken cell
     (the obstacle cuts through the robot), not a pair to allow: refuse it, naming the pair."""
@@ -197,25 +211,84 @@ def check_environment_pairs(cell, always, samples=None) -> None:
     for pair in always:
         a, b = sorted(pair, key=lambda n: n in robot_links)  # (environment, robot link)
         raise BinpickError(f"cell: {a} collides with the robot's {b} in every one of {samples or 'the'} sampled "
-                           f"configurations: the obstacle or bin cuts through the robot; move or resize it (cell.bin.center / cell.bin.inner / cell.obstacles)")
+                           f"configurations: the obstacle or bin cuts through the robot; move or resize it "
+                           f"({_field_of(cell, a)})")
+
+
+# m: how deep an obstacle may overlap the robot's fixed base and still be the surface it is mounted on (the UR5's
+# base mesh reaches 3 mm below its base frame, into a pedestal whose top is at z = 0)
+MOUNT_TOL = 5e-3
+
+
+def check_fixed_base(cell) -> None:
+    """An obstacle, scene object or bin part that overlaps a robot geometry no joint moves (the base link, a
+    pedestal link of the URDF, a part fixed to them) is a broken cell: no configuration is free of it, and no
+    sampled pair shows it, as two fixed objects are never checked against each other. Refused with one line
+    naming both, unless it only touches (≤ ``MOUNT_TOL`` deep: the surface the robot is mounted on). Overlap is
+    the checker's: the meshes' (surfaces) decide whether they touch, the convex hulls' penetration how deep."""
+    import coal
+    gos = cell.mesh_model.geometryObjects
+    hulls = cell.hull_model.geometryObjects
+    fixed = sorted(set(cell.static_geoms) - set(cell.environment))
+    for e in sorted(cell.environment):
+        for f in fixed:
+            T = [coal.Transform3s(gos[i].placement.rotation, gos[i].placement.translation) for i in (e, f)]
+            res = coal.CollisionResult()
+            if not coal.collide(gos[e].geometry, T[0], gos[f].geometry, T[1], coal.CollisionRequest(), res):
+                continue
+            depth = -coal.distance(hulls[e].geometry, T[0], hulls[f].geometry, T[1], coal.DistanceRequest(),
+                                   coal.DistanceResult())
+            if depth > MOUNT_TOL:
+                obstacle, link = cell.geom_links[e], cell.geom_links[f]
+                raise BinpickError(f"cell: {obstacle} overlaps the robot's fixed {link} by {depth * 1000:.1f} mm "
+                                   f"(no joint moves {link}, so every configuration collides): the obstacle cuts "
+                                   f"through the robot's base; move or resize it ({_field_of(cell, obstacle)}); a "
+                                   f"surface the robot stands on may touch its base, not cut into it")
 
 
 def cache_root(cache_dir=None) -> Path:
     return Path(cache_dir or os.environ.get("BINPICK_CACHE") or Path.home() / ".cache" / "binpick")
 
 
+# What an ACM is a function of besides the cell: the code that builds the cell's geometry and samples the matrix,
+# and the libraries that compute the collisions and distances.
+ACM_CODE = ("collision.py", "cell.py", "cell_schema.py", "geometry_io.py")
+ACM_PACKAGES = ("pin", "coal")
+
+
+@functools.lru_cache(maxsize=None)
+def acm_version() -> str:
+    """8 hex digits naming the ACM's code and library versions (part of the cache file's name)."""
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for name in ACM_CODE:
+        h.update(name.encode() + b"\0" + (here / name).read_bytes())
+    for pkg in ACM_PACKAGES:
+        try:
+            h.update(f"{pkg}={metadata.version(pkg)}".encode())
+        except metadata.PackageNotFoundError:
+            h.update(f"{pkg}=absent".encode())
+    return h.hexdigest()[:8]
+
+
+def acm_path(cell, cache_dir=None) -> Path:
+    """``<cache>/acm_<cell hash>_<acm_version>.srdf``. The cache is shared by every checkout and process of a
+    machine: keyed by the cell alone, a matrix computed by other code (another branch, an older release, other
+    pin/coal versions) was silently reused — and one that differs only in its constant-distance pairs changes
+    ``min_clearance`` and nothing else (that was the two-node map's unexplained difference, docs/robustness.md)."""
+    return cache_root(cache_dir) / f"acm_{cell.hash}_{acm_version()}.srdf"
+
+
 def load_or_compute_acm(cell, cache_dir=None) -> AllowedCollisionMatrix:
-    """ACM from ``<cache>/acm_<cell hash>.srdf``, computed and written atomically when missing or older than
-    the constant-distance pairs (no ``constant_samples`` mark)."""
-    path = cache_root(cache_dir) / f"acm_{cell.hash}.srdf"
+    """ACM from :func:`acm_path`, computed and written atomically when missing."""
+    check_fixed_base(cell)  # (no ACM sample shows it: fixed pairs are never checked)
+    path = acm_path(cell, cache_dir)
     if path.is_file():
         try:
-            text = path.read_text()
-            acm = (AllowedCollisionMatrix.from_srdf(text, set(cell.geom_links), str(path))
-                   if f'constant_samples="{CONSTANT_SAMPLES}"' in text else None)  # older: recompute
+            acm = AllowedCollisionMatrix.from_srdf(path.read_text(), set(cell.geom_links), str(path))
         except BinpickError:
             acm = None  # a damaged cache is recomputed, not trusted
-        if acm is not None:  # a cache written before the check existed may allow such pairs
+        if acm is not None:  # (a user-edited file may allow such pairs)
             robot = {cell.geom_links[i] for i in _robot_geoms(cell)}
             check_environment_pairs(cell, [p for p, why in acm.disabled.items()
                                            if why == "Always" and len(p & robot) == 1])

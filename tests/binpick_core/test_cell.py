@@ -11,6 +11,7 @@ import pytest
 
 from binpick_core import BinpickError
 from binpick_core.cell import CellSpec, build_cell
+from binpick_core.collision import acm_path
 
 THESIS = CellSpec.default().to_dict()  # conf/cell/sintef_ur5.yaml
 
@@ -230,6 +231,7 @@ def test_content_hash_tracks_spec_and_urdf(tmp_path):
     shutil.copy(a.resolved_urdf(), urdf)
     s1 = CellSpec.from_dict(_spec(robot={"urdf": str(urdf)}))
     h1 = s1.content_hash()
+    assert h1 == CellSpec.from_dict(SMALL).content_hash()  # the same bytes elsewhere: the same cell (a node's shipped copy, a moved folder)
     with open(urdf, "a") as f:
         f.write("\n<!-- edited -->\n")
     assert s1.content_hash() != h1
@@ -237,7 +239,7 @@ def test_content_hash_tracks_spec_and_urdf(tmp_path):
 
 def test_acm_cache_file_written(tmp_path):
     c = build_cell(SMALL, cache_dir=tmp_path)
-    f = tmp_path / f"acm_{c.hash}.srdf"
+    f = acm_path(c, tmp_path)
     assert f.is_file()
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
     c2 = build_cell(SMALL, cache_dir=tmp_path)  # from the cache

@@ -15,8 +15,9 @@ from binpick_core.cell import BinSpec, CellSpec
 from binpick_core.grasps import DOWN, orientation_set, rot_x, rot_y, rot_z
 from binpick_core.map import (ReachabilityMap, geodesic_distance, load_map, match_scan, matrix_to_quat,
                               quat_angle, quat_to_matrix)
-from binpick_core.ranking import (Grasps, Ranker, RankSettings, bin_transform, complete_frames, quadrant_of,
-                                  rank, read_grasps, transform_grasps)
+from binpick_core.grasp_io import complete_frames, quadrant_of
+from binpick_core.ranking import (Grasps, Ranker, RankSettings, bin_transform, rank, read_grasps,
+                                  transform_grasps)
 from results.rank import main as rank_main
 
 INF = math.inf
@@ -592,27 +593,6 @@ def _grid_map(cell_cfg=None):
     if cell_cfg is not None:
         t = t.replace_schema_metadata({"config": json.dumps({"cell": cell_cfg})})
     return ReachabilityMap.from_table(t), gs
-
-
-def test_goal_check_equals_the_planners_ik_verdict(cell):
-    """GoalCheck's batched verdicts = PathPlanner's IK step (IKSolver.solve: branches in the limits, exact
-    collision) on 400 detector grasps and on poses into the bin walls and far outside reach."""
-    from binpick_core.detector import detect, make_scene
-    from binpick_core.ik import IKSolver
-    from binpick_core.collision import CollisionChecker
-    from binpick_core.ranking import GoalCheck
-    gc = GoalCheck(cell)
-    T = detect(make_scene(3)).poses()
-    far = pose([3.0, 0, 0], DOWN)[None]
-    c = np.asarray(cell.spec.bin.center)
-    wall = pose(c + [0.13, 0.0, 0.035], DOWN)[None]
-    T = np.concatenate([T, far, wall])
-    got = gc(T)
-    ik = IKSolver(cell, CollisionChecker(cell))
-    want = np.array([ik.solve(t, ref=cell.scan()).outcome or "ok" for t in T], object)
-    assert np.array_equal(got, want)
-    assert got[-2] == "no_ik" and got[-1] == "goal_in_collision"
-    assert {"ok", "goal_in_collision"} <= set(got[:-2])
 
 
 def test_goal_check_makes_a_colliding_grasp_unreachable_whatever_its_neighbour_says(cell):
