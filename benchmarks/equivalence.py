@@ -21,7 +21,8 @@ map) and the after commit's ranker re-ranks with the before commit's maps (``rer
 One verdict line per artefact; exit code 1 if any deterministic difference remains.
 
 A side of a commit is cached in ``--work/<sha>/`` (its outputs are a function of the commit), so a rerun against
-the same ``--before`` computes only the other side.
+the same ``--before`` computes only the other side; ``--work/<sha>/src`` is a registered worktree (``git worktree
+remove`` it, or delete ``--work`` and ``git worktree prune``).
 """
 
 from __future__ import annotations

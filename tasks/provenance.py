@@ -3,8 +3,8 @@ seeds), for the sweep id (``tasks.spec``), the shards' and the map's metadata an
 
 - :func:`code_hash`: every source file of ``binpick_core`` and ``tasks`` (the sweep id: an attempt depends on
   the planning code and on this module's seed function).
-- :func:`planning_code_hash`: ``binpick_core`` without the ranking side (``map.py``, ``ranking.py``,
-  ``detector.py``): what a *planned* attempt of the evaluation depends on, so re-ranking work does not discard
+- :func:`planning_code_hash`: ``binpick_core`` without the ranking side (``RANKING_MODULES``: the map, the
+  ranking, the detector): what a *planned* attempt of the evaluation depends on, so re-ranking work does not discard
   its planned ground truth while a changed planner does.
 - :func:`attempt_seed` (a sweep's attempts) and :func:`derived_seed` (the evaluation's scenes and poses).
 """
@@ -23,7 +23,9 @@ import tasks
 PLANNING_PACKAGES = ("ompl", "pin", "coal", "numpy", "ur-analytic-ik")
 RECORDED_PACKAGES = ("ompl", "pin", "coal", "numpy", "pyarrow", "ray", "hydra-core", "ur-analytic-ik", "python-fcl")
 # binpick_core modules that rank with a map but never plan: not part of the evaluation's planned-attempt key
-RANKING_MODULES = ("binpick_core/map.py", "binpick_core/ranking.py", "binpick_core/detector.py")
+# (ranking.py's former content now also lives in grasp_io.py and goal_check.py)
+RANKING_MODULES = ("binpick_core/map.py", "binpick_core/ranking.py", "binpick_core/grasp_io.py",
+                   "binpick_core/goal_check.py", "binpick_core/detector.py")
 
 
 def source_hash(packages=(binpick_core, tasks), skip=(), digits: int = 16) -> str:
