@@ -402,6 +402,8 @@ class CollisionChecker:
         return bool(self._pin.computeCollisions(self.model, self.data, self.cell.mesh_model, self.mesh_data,
                                                 np.asarray(q, dtype=float), True))
 
+    FK_SLACK = 1e-9  # m off the clearance bounds: their vectorized FK may differ from pinocchio's in the last bits
+
     def clearance(self, q, exact: bool = False) -> float:
         """Distance [m] from the robot to the environment (the obstacles; ≤ 0 in contact): the minimum over the
         active robot–obstacle pairs. Self pairs are left out as MoveIt's distance to the world leaves them out:
@@ -422,19 +424,14 @@ class CollisionChecker:
         Q = np.asarray(Q, dtype=float).reshape(-1, self.model.nq)
         if not self._env or not len(Q):
             return float("inf")
-        R, t = self._fk(Q)  # n × joints × 3 × 3, n × joints × 3
-        centres = (np.einsum("nsij,sj->nsi", R[:, self._sphere_joint], self._sphere_centre)
-                   + t[:, self._sphere_joint])
-        c = centres[:, self._env_sphere]  # n × pairs × 3
-        gap = np.maximum(np.maximum(self._env_lo - c, c - self._env_hi), 0.0)
-        # (1e-9: the vectorized FK may differ from pinocchio's in the last bits)
-        bound = (np.sqrt(np.einsum("npi,npi->np", gap, gap)) - self._env_radius).ravel() - 1e-9
-        best, placed = np.inf, -1
-        for f in np.argsort(bound):
-            if bound[f] >= best and bound[f] > 0.0:  # (penetration depths are not bounded: go on while ≤ 0)
+        bound, order = self._clearance_bounds(Q)
+        best, placed, env, ne = np.inf, -1, self._env, len(self._env)
+        for f in order.tolist():
+            b = float(bound[f])
+            if b >= best and b > 0.0:  # (penetration depths are not bounded: go on while ≤ 0)
                 break
-            i, k = divmod(int(f), len(self._env))
-            k = self._env[k]
+            i, k = divmod(f, ne)
+            k = env[k]
             if i != placed:
                 pin.updateGeometryPlacements(self.model, self.data, self.cell.hull_model, self.hull_data, Q[i])
                 if exact:
@@ -447,6 +444,17 @@ class CollisionChecker:
                 d = self.mesh_data.distanceResults[k].min_distance
             best = min(best, d)
         return float(best)
+
+    def _clearance_bounds(self, Q):
+        """Lower bounds of the (state, pair) distances of :meth:`clearance_along` (state-major, flat) and their
+        increasing order (the filtered checker computes the same bounds compiled)."""
+        R, t = self._fk(Q)  # n × joints × 3 × 3, n × joints × 3
+        centres = (np.einsum("nsij,sj->nsi", R[:, self._sphere_joint], self._sphere_centre)
+                   + t[:, self._sphere_joint])
+        c = centres[:, self._env_sphere]  # n × pairs × 3
+        gap = np.maximum(np.maximum(self._env_lo - c, c - self._env_hi), 0.0)
+        bound = (np.sqrt(np.einsum("npi,npi->np", gap, gap)) - self._env_radius).ravel() - self.FK_SLACK
+        return bound, np.argsort(bound)
 
     def _clearance_all(self, q, exact: bool = False) -> float:
         """Reference for tests and benchmarks: the same minimum from every robot–obstacle pair, no pruning."""

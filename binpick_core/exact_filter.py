@@ -26,6 +26,8 @@ from __future__ import annotations
 import atexit
 import hashlib
 import io
+import os
+import time
 import weakref
 
 import numpy as np
@@ -37,7 +39,6 @@ from .files import write_atomic
 MARGIN = 1e-5  # m: a pair is cleared only when apart by more (FK round-off, coal's tolerances are ≪ this)
 CERT_EPS = 1e-5  # m: extra slack on a certificate (GJK's distance tolerance is 1e-9 relative)
 CELL_WIDTH = 0.01  # rad, certificate cells
-BLOCK = 8  # cells per joint of the blocks tried first
 TABLE_SAMPLES = 400  # uniform states to decide which tables pay
 TABLE_PAYS = 0.05  # ... a table where the spheres flag a free pair in at least this fraction of them
 MESH_TRY = 0.03  # m: a cell is tried on the meshes only when the hulls overlap by less
@@ -184,12 +185,19 @@ def pair_joints(model, ja, jb):
 
 
 def _reach(model, k, j, cover_reach):
-    """Bound on the distance from joint k's origin (on its axis) to any point of a body of joint j below k."""
-    r, c = cover_reach, j
-    while c != k:
-        r += float(np.linalg.norm(model.jointPlacements[c].translation))
-        c = model.parents[c]
-    return r
+    """Bound on the distance from joint k's origin (on its axis) to any point of a body of joint j, in any
+    configuration: the body's reach from its joint's origin plus the lengths of the joint offsets on the tree
+    path between the two origins."""
+    A, K = set(_ancestors(model, j)), set(_ancestors(model, k))
+    return cover_reach + sum(float(np.linalg.norm(model.jointPlacements[c].translation)) for c in A ^ K)
+
+
+def _turn_bound(model, js, ga, gb, reach_a, reach_b):
+    """Bound on how far the pair's distance changes per rad of each of its joints, summed: turning joint k
+    moves one side about k's axis relative to the other, and as the distance is the same when the *other* side
+    turns back, the side nearer the axis bounds it (UR5 base–upper arm: the base, 0.2 m from the pan axis,
+    instead of the arm's 0.6 m)."""
+    return sum(min(_reach(model, k, ga, reach_a), _reach(model, k, gb, reach_b)) for k, _ in js)
 
 
 class Certificates:
@@ -198,8 +206,9 @@ class Certificates:
     States per cell (int8): 0 not yet computed, 1 proven free, 2 not proven. Only proofs are ever written, so
     files from concurrent workers are merged by taking any computed state."""
 
-    def __init__(self, cell, checker, pairs, joint_frame_reach, cache_dir=None):
+    def __init__(self, cell, checker, pairs, joint_frame_reach, cache_dir=None, lazy=False):
         import pinocchio as pin
+        self.lazy = lazy
         self._pin = pin
         model = cell.model
         self.cell, self.model = cell, model
@@ -223,9 +232,8 @@ class Certificates:
             n = np.ceil((hi - lo) / CELL_WIDTH).astype(int)
             if np.any(n > MAX_CELLS_PER_JOINT):
                 continue
-            side_geom = (a, b)
-            bound = sum(_reach(model, j, gos[side_geom[s]].parentJoint, joint_frame_reach[side_geom[s]])
-                        for j, s in js) * CELL_WIDTH / 2
+            bound = _turn_bound(model, js, gos[a].parentJoint, gos[b].parentJoint, joint_frame_reach[a],
+                                joint_frame_reach[b]) * CELL_WIDTH / 2
             self.tab_of_pair[k] = len(rows)
             rows.append((k, idx, lo, n, bound))
             sizes.append(int(np.prod(n)))
@@ -240,27 +248,35 @@ class Certificates:
         self.n2 = np.array([r[3][1] if len(r[1]) > 1 else 1 for r in rows], np.int64)
         self.off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)[:T] if T else np.zeros(0, np.int64)
         self.states = np.zeros(int(sum(sizes)), np.int8)
+        self.kernel = self.states  # what the kernel reads: see _publish
         self.bound = np.array([r[4] for r in rows], float)
         links = cell.geom_links
         self.names = [f"{links[pairs[r[0]][0]]}|{links[pairs[r[0]][1]]}" for r in rows]
         key = hashlib.sha256(repr((_FORMAT, CELL_WIDTH, CERT_EPS, MARGIN, self.names,
                                    [(list(r[1]), r[3].tolist(), round(r[4], 12)) for r in rows])).encode())
         self.path = cache_root(cache_dir) / f"certificates_{cell.hash}_{key.hexdigest()[:12]}.npz"
-        self._coarse = {}  # per table: its blocks' states (this process only)
         self.computed = 0  # cells proven (or not) by this process
         self._unsaved = 0
         self._load()
 
+    def _publish(self):
+        """The states the kernel reads: lazily (``lazy``) the table itself, so a cell not yet computed is proven
+        when a state meets it; else a copy where such a cell counts as "not proven" (the pair goes to the spheres
+        and coal), so no attempt ever pays for a proof (10–100 µs a cell: a short run would be slower than
+        exact). Tables are then filled once, where it pays, by :func:`prepare`."""
+        self.kernel = self.states if self.lazy else np.where(self.states == 0, 2, self.states).astype(np.int8)
+
     def _load(self):
-        if not self.path.is_file():
-            return
         try:
             with np.load(self.path) as z:
                 disk = z["states"]
             if disk.shape == self.states.shape and disk.dtype == np.int8 and disk.max(initial=0) <= 2:
                 self.states[:] = np.where(self.states == 0, disk, self.states)
+        except FileNotFoundError:
+            pass
         except Exception:  # a damaged cache is recomputed, not trusted
             pass
+        self._publish()
 
     def save(self):
         """Merge this process's cells into the cache file (atomically)."""
@@ -273,37 +289,64 @@ class Certificates:
         self._unsaved = 0
 
     def fill(self, tables=None):
-        """Prove every cell not yet computed of the used tables (block by block), then save. Once per cell hash:
-        afterwards no attempt pays for a proof."""
+        """Prove every cell not yet computed of the used tables (in raster order, skipping those a neighbour's
+        distance settled), then save: once per cell hash (:func:`prepare`)."""
         q = 0.5 * (self.cell.lower + self.cell.upper)
         for k in np.flatnonzero(self.tab_of_pair >= 0) if tables is None else tables:
             ti = int(self.tab_of_pair[k])
             n1, n2 = int(self.n1[ti]), int(self.n2[ti])
             fine = self.states[self.off[ti]:self.off[ti] + n1 * n2].reshape(n1, n2)
-            step2 = BLOCK if self.j2[ti] >= 0 else 1
-            for b1 in range(0, n1, BLOCK):
-                for b2 in range(0, n2, step2):
-                    block = fine[b1:b1 + BLOCK, b2:b2 + step2]
-                    for i1, i2 in np.argwhere(block == 0):  # (the first proof may settle the whole block)
-                        if fine[b1 + i1, b2 + i2] == 0:
-                            self.prove(int(k), (b1 + i1) * n2 + b2 + i2, q)
+            for c in np.flatnonzero(fine.ravel() == 0).tolist():
+                i1, i2 = divmod(c, n2)
+                if not fine[i1, i2]:
+                    self._settle(ti, int(k), i1, i2, q)
         self._unsaved = max(self._unsaved, 1)
         self.save()
 
-    def _apart(self, k, qc, bound, meshes: bool) -> bool:
-        """Coal's distance of pair k at qc exceeds ``bound`` (+ CERT_EPS): on the hulls (cheap, a lower bound of
-        the meshes' distance), then if ``meshes`` on the meshes, which prove more where the hulls overlap (UR5
-        forearm–wrist 2: 77 % of planner states on the hulls, 99.7 % on the meshes)."""
+    def _settle(self, ti, k, i1, i2, q):
+        """Compute cell (i1, i2) of table ti (pair k) from one distance d at its centre (the other joints as in q:
+        they do not move the pair), which also settles cells around it.
+
+        A proof covers every cell up to m cells away in each joint when d − (2m + 1)·bound > CERT_EPS: from the
+        centre, a point of such a cell is reached by turning each joint by ≤ (m + ½)·width, which moves it
+        ≤ Σ ρ_j (m + ½)·width = (2m + 1)·bound. Where the pair is far apart one distance proves hundreds of
+        cells. Where the hulls are deep in each other (the meshes are not tried), so are they in the cells
+        around whose points move less than the excess: those are marked "not proven" too (which needs no proof:
+        a wrong guess only loses cells)."""
+        n1, n2 = int(self.n1[ti]), int(self.n2[ti])
+        fine = self.states[self.off[ti]:self.off[ti] + n1 * n2].reshape(n1, n2)
+        bound, two = float(self.bound[ti]), self.j2[ti] >= 0
+        d = self._distance(k, self._centre(ti, q, i1 + 0.5, i2 + 0.5, CELL_WIDTH), bound)
+        if d - bound > CERT_EPS:
+            m, mark = max(0, int(((d - CERT_EPS) / bound - 1.0) // 2.0)), 1
+            while m and not d - (2 * m + 1) * bound > CERT_EPS:  # (the floor may round up)
+                m -= 1
+        else:
+            m, mark = (max(0, int(((-d - MESH_TRY) / bound - 1.0) // 2.0)) if d < -MESH_TRY else 0), 2
+        block = fine[max(0, i1 - m):i1 + m + 1, max(0, i2 - m) if two else 0:i2 + m + 1 if two else 1]
+        new = block == 0
+        n = int(new.sum())
+        if mark == 1:
+            block[:] = 1  # (a proof also overrules "not proven")
+        else:
+            block[new] = 2
+        self.computed += n
+        self._unsaved += n
+
+    def _distance(self, k, qc, bound, meshes: bool = True) -> float:
+        """Coal's distance of pair k at qc on the hulls (cheap, a lower bound of the meshes'), or, where it does
+        not exceed ``bound``, the hulls overlap by less than MESH_TRY and ``meshes``, on the meshes, which prove
+        more where the hulls overlap (UR5 forearm–wrist 2: 77 % of planner states on the hulls, 99.7 % on the
+        meshes)."""
         pin = self._pin
+        d = -np.inf
         for gm, gd in ((self.cell.hull_model, self.hull_data), (self.cell.mesh_model, self.mesh_data))[:1 + meshes]:
             pin.updateGeometryPlacements(self.model, self.data, gm, gd, qc)
             pin.computeDistance(gm, gd, int(k))
-            d = gd.distanceResults[int(k)].min_distance
-            if d - bound > CERT_EPS:
-                return True
-            if d < -MESH_TRY:  # hulls deep in each other: the meshes' distance (~100 µs) rarely proves it
-                return False
-        return False
+            d = max(d, gd.distanceResults[int(k)].min_distance)
+            if d - bound > CERT_EPS or d < -MESH_TRY:  # (hulls deep in each other: the meshes rarely prove it)
+                break
+        return d
 
     def _centre(self, ti, q, c1, c2, width):
         qc = np.array(q, float)
@@ -313,31 +356,10 @@ class Certificates:
         return qc
 
     def prove(self, k, cell_index, q):
-        """Compute one cell of pair k (index into the checker's pairs), from the state q that fell in it. Its
-        block of BLOCK × BLOCK cells is tried first (hulls only, BLOCK × the bound): where the pair is far apart,
-        one distance proves the whole block."""
+        """Compute the cell of pair k (index into the checker's pairs) the state q fell in (lazily)."""
         ti = int(self.tab_of_pair[k])
-        n1, n2 = int(self.n1[ti]), int(self.n2[ti])
-        i1, i2 = divmod(int(cell_index), n2)
-        two = self.j2[ti] >= 0
-        b1, b2 = i1 // BLOCK, (i2 // BLOCK if two else 0)
-        nb2 = -(-n2 // BLOCK) if two else 1
-        coarse = self._coarse.setdefault(ti, np.zeros(-(-n1 // BLOCK) * nb2, np.int8))
-        fine = self.states[self.off[ti]:self.off[ti] + n1 * n2].reshape(n1, n2)
-        ci = b1 * nb2 + b2
-        if coarse[ci] == 0:
-            qc = self._centre(ti, q, BLOCK * (b1 + 0.5), BLOCK * (b2 + 0.5), CELL_WIDTH)
-            coarse[ci] = 1 if self._apart(k, qc, self.bound[ti] * BLOCK, meshes=False) else 2
-            if coarse[ci] == 1:
-                block = fine[b1 * BLOCK:(b1 + 1) * BLOCK, (b2 * BLOCK if two else 0):((b2 + 1) * BLOCK if two else 1)]
-                self.computed += int((block == 0).sum())
-                self._unsaved += int((block == 0).sum())
-                block[block == 0] = 1
-        if fine[i1, i2] == 0:
-            qc = self._centre(ti, q, i1 + 0.5, i2 + 0.5, CELL_WIDTH)
-            fine[i1, i2] = 1 if self._apart(k, qc, self.bound[ti], meshes=True) else 2
-            self.computed += 1
-            self._unsaved += 1
+        i1, i2 = divmod(int(cell_index), int(self.n2[ti]))
+        self._settle(ti, int(k), i1, i2, q)
         if self._unsaved >= 200000:
             self.save()
 
@@ -348,7 +370,7 @@ _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevolute
 class FilteredChecker(CollisionChecker):
     """:class:`CollisionChecker` with the exact filter in front of :meth:`in_collision` (same verdicts)."""
 
-    def __init__(self, cell, cache_dir=None):
+    def __init__(self, cell, cache_dir=None, lazy=False):
         super().__init__(cell)
         from . import filter_kernels as fk
         self._kern = fk
@@ -409,9 +431,12 @@ class FilteredChecker(CollisionChecker):
         self.box_h = np.array([b[2] for b in boxes], float).reshape(-1, 3)
         self.pa = np.array([a for a, _ in self.pairs], np.int64)
         self.pb = np.array([b for _, b in self.pairs], np.int64)
-        self.certs = Certificates(cell, self, self.pairs, reach, cache_dir)
+        self.certs = Certificates(cell, self, self.pairs, reach, cache_dir, lazy)
         atexit.register(_save_certificates, weakref.ref(self.certs))
         self._pack()
+        self._clearance_data = tuple(np.ascontiguousarray(x, dt) for x, dt in (
+            (self._sphere_joint, np.int64), (self._sphere_centre, float), (self._env_sphere, np.int64),
+            (self._env_radius, float), (self._env_lo, float), (self._env_hi, float)))
         self._keep_paying_tables()
         self.flagged_states = 0  # states that needed coal on some pair
         self.flagged_pairs = 0
@@ -489,7 +514,7 @@ class FilteredChecker(CollisionChecker):
             for j in range(1, self.model.njoints):
                 R[j], t[j] = self.data.oMi[j].rotation, self.data.oMi[j].translation
         return self._kern.check_packed(q, self._F, self._LF, self._I, self._LI, self._S, self._LS, self._SI,
-                                       self._LSI, self.certs.states, self._chain is not None)
+                                       self._LSI, self.certs.kernel, self._chain is not None)
 
     def in_collision(self, q) -> bool:
         """Exact (the same verdict as :meth:`CollisionChecker.in_collision`): coal only on the flagged pairs."""
@@ -519,6 +544,14 @@ class FilteredChecker(CollisionChecker):
                     return True
         return False
 
+    def _clearance_bounds(self, Q):
+        """The same bounds as the exact checker's, compiled (FK, bounding spheres against the obstacles' AABBs,
+        the order): the `clearance` objective asks for them on every motion it costs."""
+        if self._chain is None:
+            return super()._clearance_bounds(Q)
+        return self._kern.clearance_bounds(Q, self._F, self._LF, self._I, self._LI, self._S, self._LS,
+                                           *self._clearance_data, self.FK_SLACK)
+
     def motion_in_collision(self, a, b, n) -> bool:
         """OMPL's DiscreteMotionValidator in one call: ``b``, then the interior states ``a + (b − a)·k/n`` in its
         order, up to the first in collision; the kernel runs through the states that need no Python."""
@@ -526,7 +559,7 @@ class FilteredChecker(CollisionChecker):
         kern, i = self._kern, 0
         while True:
             i, nf, nu = kern.motion_scan(Q, i, self._F, self._LF, self._I, self._LI, self._S, self._LS, self._SI,
-                                         self._LSI, self.certs.states, self._chain is not None)
+                                         self._LSI, self.certs.kernel, self._chain is not None)
             if i < 0:
                 self.checks += len(Q)
                 return False
@@ -572,15 +605,21 @@ def _motion_states(a, b, n):
 USES_LAST_VALID = frozenset({"KPIECE1", "LBKPIECE1", "BKPIECE1"})
 
 
-def motion_validator(si, checker: FilteredChecker):
+def motion_validator(si, checker: FilteredChecker, count=None):
     """A Python MotionValidator making one :meth:`FilteredChecker.motion_in_collision` call per motion, with the
-    same verdicts as OMPL's DiscreteMotionValidator (same states; the order only changes the work)."""
+    same verdicts as OMPL's DiscreteMotionValidator (same states, same order). ``count(n)`` is told the number of
+    states OMPL's validator would have checked (up to the first in collision): the attempt's effort stays the
+    same (``weights.phi4: checks``)."""
     from ompl import base as ob
     space, nq = si.getStateSpace(), checker.model.nq
 
     class PerMotion(ob.MotionValidator):
         def checkMotion(self, s1, s2, *_):
-            return not checker.motion_in_collision(s1[0:nq], s2[0:nq], space.validSegmentCount(s1, s2))
+            before = checker.checks
+            hit = checker.motion_in_collision(s1[0:nq], s2[0:nq], space.validSegmentCount(s1, s2))
+            if count is not None:
+                count(checker.checks - before)
+            return not hit
     return PerMotion(si)
 
 
@@ -596,6 +635,45 @@ def _save_certificates(ref):
 CHECKERS = {"exact": CollisionChecker, "filtered": FilteredChecker}
 
 
+def has_tables(cell, cache_dir=None) -> bool:
+    """Certificate tables of this cell are in the cache (written by :func:`prepare`, or shipped with the cell)."""
+    return any(cache_root(cache_dir).glob(f"certificates_{cell.hash}_*.npz"))
+
+
 def make_checker(cell, kind: str = "filtered"):
-    """The collision checker named by ``planning.checker``."""
-    return CHECKERS[kind](cell)
+    """The collision checker named by ``planning.checker``. ``filtered`` is the filter where it pays: where the
+    cell's certificate tables exist; without them it would be slower than coal alone (the pairs they clear go
+    to coal in most states: RRTConnect + length 33.5 vs 30.0 ms per attempt), so it is the exact checker,
+    which gives the same verdicts."""
+    if kind == "filtered" and has_tables(cell):
+        checker = FilteredChecker(cell)
+        if checker.certs.path.is_file():  # (not tables of another code version)
+            return checker
+    return CollisionChecker(cell) if kind == "filtered" else CHECKERS[kind](cell)
+
+
+# When the certificate tables pay (measured with benchmarks/bench_filter.py on the UR5 cell): filling them costs
+# ~35 CPU s (1.19 M cells), serially on the driver, while the workers wait; with them an attempt costs
+# TABLE_SAVING less CPU than with the exact checker (RRTConnect + length, the cheapest pair: 30.9 -> 17.5 ms;
+# others save 20-40 ms). On W cores they pay from W · FILL_CPU / TABLE_SAVING attempts (2 cores: ~5400; the
+# default sweep, 3780, stays exact on a fresh machine, thesis_bin fills them).
+FILL_CPU = 35.0  # s, estimate (the cell's tables are only known after building the covers, ~1 s)
+TABLE_SAVING = 13e-3  # s per attempt
+
+
+def prepare(cell, n_attempts: int, checker: str = "filtered", cache_dir=None, workers: int | None = None) -> dict:
+    """Driver side, once per run, before any worker plans: fill the certificate tables of ``cell`` when a run
+    of ``n_attempts`` attempts on ``workers`` parallel workers (default: this machine's cores) saves more wall
+    time than filling them costs; this also compiles the kernel once (numba's cache), so that the workers only
+    load it. The tables land in ``cache_root()`` as ``certificates_<cell hash>_<key>.npz``; a worker uses the
+    filter only where they exist (:func:`make_checker`). Returns what it did."""
+    workers = workers or os.cpu_count() or 1
+    if checker != "filtered" or n_attempts * TABLE_SAVING <= workers * FILL_CPU:
+        return {"tables": "not worth filling" if checker == "filtered" else "not used"}
+    t0 = time.process_time()
+    c = FilteredChecker(cell, cache_dir).certs
+    used = c.tab_of_pair[c.tab_of_pair >= 0]
+    todo = sum(int((c.states[c.off[t]:c.off[t] + c.n1[t] * c.n2[t]] == 0).sum()) for t in used)
+    if todo or not c.path.is_file():
+        c.fill()
+    return {"tables": "filled" if todo else "complete", "cells": todo, "cpu_s": round(time.process_time() - t0, 1)}

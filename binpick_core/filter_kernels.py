@@ -260,3 +260,25 @@ def motion_scan(Q, start, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
         if nf > 0 or nu > 0:
             return i, nf, nu
     return -1, 0, 0
+
+
+@njit(cache=True)
+def clearance_bounds(Q, F, LF, I, LI, S, LS, sph_joint, sph_centre, env_sphere, env_radius, env_lo, env_hi, slack):
+    """CollisionChecker._clearance_bounds compiled: for every state of Q and robot–obstacle pair, |bounding
+    sphere centre − obstacle AABB| − radius − slack (state-major), and the bounds' increasing order."""
+    n, ns, ne = Q.shape[0], sph_joint.shape[0], env_sphere.shape[0]
+    oR, ot = LS[S_R], LS[S_T]
+    c = np.empty((ns, 3))
+    bound = np.empty(n * ne)
+    for i in range(n):
+        chain_fk(Q[i], F, LF, I, LI, S, LS)
+        for s in range(ns):
+            _to_world(S, oR, ot, sph_joint[s], sph_centre[s], 0, c[s], 0)
+        for p in range(ne):
+            g2 = 0.0
+            for a in range(3):
+                x = c[env_sphere[p], a]
+                e = max(max(env_lo[p, a] - x, x - env_hi[p, a]), 0.0)
+                g2 += e * e
+            bound[i * ne + p] = np.sqrt(g2) - env_radius[p] - slack
+    return bound, np.argsort(bound)

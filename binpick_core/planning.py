@@ -23,7 +23,8 @@ import numpy as np
 
 from . import BinpickError, checked_number
 from .certify import PathCertifier
-from .exact_filter import CHECKERS, USES_LAST_VALID, make_checker, motion_validator  # planning.checker
+from .exact_filter import (CHECKERS, USES_LAST_VALID, FilteredChecker, make_checker,  # planning.checker
+                           motion_validator)
 from .ik import IKSolver
 from .metrics import (execution_time, first_collision, joint_sweep_radii, min_clearance, moveit_waypoint_count,
                       path_length)
@@ -111,9 +112,9 @@ class PlanSettings:
     min_waypoints: int = 10  # MoveIt's minimum_waypoint_count
     path_clearance: bool = True  # compute the min robot-to-environment clearance along the path (exact meshes)
     keep_path: bool = False  # return the waypoints
-    checker: str = "exact"  # "filtered": the exact filter in front of coal (binpick_core/exact_filter.py), same
+    checker: str = "filtered"  # "filtered": the exact filter in front of coal (binpick_core/exact_filter.py), same
     #                         verdicts; compiled with numba on first use (docs/performance.md)
-    per_motion: bool = False  # with checker=filtered: one validator call per motion (OMPL's states, same
+    per_motion: bool = True  # with checker=filtered: one validator call per motion (OMPL's states, same
     #                           verdicts) except for planners that use lastValid (KPIECE family: OMPL's validator)
 
     def __post_init__(self):
@@ -205,7 +206,8 @@ class PathPlanner:
         self._certificate = None  # of the last path checked
         self.si = self._space_information(st.resolution, st.motion_check_mm)
         self.si_motion = (self._space_information(st.resolution, 0.0, per_motion=True)  # planning.per_motion
-                          if st.per_motion and st.motion_check_mm == 0 else self.si)
+                          if st.per_motion and st.motion_check_mm == 0 and isinstance(self.checker, FilteredChecker)
+                          else self.si)  # (without tables, filtered is the exact checker: OMPL's validator)
         self.si_repair = (self._space_information(st.resolution, st.repair_check_mm, certified=st.certify)
                           if st.repair_check_mm > 0 else None)
 
@@ -267,11 +269,14 @@ class PathPlanner:
             keep.append(SweptMotionValidator(si))
             si.setMotionValidator(keep[-1])
         elif per_motion:  # (set before the first setup: a second setup draws new random projections)
-            keep.append(motion_validator(si, checker))
+            keep.append(motion_validator(si, checker, count=self._count_checks))
             si.setMotionValidator(keep[-1])
         si.setup()
         self._keep = getattr(self, "_keep", []) + keep
         return si
+
+    def _count_checks(self, n: int) -> None:
+        self._counting.n_checks += n
 
     def _waypoints(self, path) -> np.ndarray:
         """MoveIt-style interpolation of a solution path, as an (n × nq) array."""

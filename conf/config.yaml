@@ -29,8 +29,8 @@ planning:
   simplify_time_cap: 30.0      # s, guard only
   min_waypoints: 10            # MoveIt's minimum_waypoint_count
   path_clearance: true         # record the minimum clearance along each path
-  checker: exact               # exact | filtered (exact filter in front of coal, same verdicts; docs/performance.md)
-  per_motion: false            # with checker=filtered: one validator call per motion (not for the KPIECE family)
+  checker: filtered            # exact | filtered (exact filter in front of coal, same verdicts; docs/performance.md)
+  per_motion: true             # with checker=filtered: one validator call per motion (not for the KPIECE family)
 
 weights:                       # cost J = alpha*phi3 (path length) + beta*phi4 (planning effort) + delta*phi5 (execution time)
   alpha: 1.0

@@ -265,12 +265,14 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
     """Plan what is missing, reduce, report. ``snapshot``: files for ``<root>/.hydra/`` (the CLI passes Hydra's
     composed config and the overrides, as a Hydra app keeps them next to its outputs)."""
     from binpick_core.cell import build_cell
+    from binpick_core.exact_filter import prepare
     from results.reduce import reduce_sweep, warn_extra
 
     t0 = time.time()
     resume = bool(spec.sweep.get("resume", True))
     cell = build_cell(spec.cell_spec())  # fail on a bad cell before any work; computes the collision matrix once,
     spec.raw[ACM_KEY] = cell.acm.to_srdf(cell.spec.name)  # here; the workers get it with the config (install_acm)
+    prepare(cell, sum(map(len, spec.chunks())), spec.plan_settings().checker)  # certificate tables, where they pay
     ray_cfg = spec.raw.get("ray") or {}
     if ray_cfg.get("address"):  # an unreachable cluster fails before anything is written
         _probe_address(ray_cfg["address"], float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT))

@@ -9,7 +9,8 @@ import pinocchio as pin
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.exact_filter import FilteredChecker, _mesh_arrays, pair_joints
+from binpick_core.collision import CollisionChecker
+from binpick_core.exact_filter import FilteredChecker, _mesh_arrays, pair_joints, prepare
 from binpick_core.grasps import make_grasp_set
 from binpick_core.planning import PathPlanner, PlanSettings
 from test_collision import _configs
@@ -17,7 +18,7 @@ from test_collision import _configs
 
 @pytest.fixture(scope="module")
 def filtered(cell, tmp_path_factory):
-    return FilteredChecker(cell, cache_dir=tmp_path_factory.mktemp("certs"))
+    return FilteredChecker(cell, cache_dir=tmp_path_factory.mktemp("certs"), lazy=True)
 
 
 def test_every_cover_encloses_its_mesh(cell, filtered, rng):
@@ -48,7 +49,7 @@ def test_pair_joints_follow_the_tree(cell):
 
 def _planner_states(cell):
     """States OMPL's planners really check (recorded from seeded attempts)."""
-    pp = PathPlanner(cell, PlanSettings(time_limit=1.0))
+    pp = PathPlanner(cell, PlanSettings(time_limit=1.0, checker="exact", per_motion=False))
     seen, exact = [], pp.checker.in_collision
     pp.checker.in_collision = lambda q: (seen.append(np.array(q, float)), exact(q))[1]
     gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
@@ -103,18 +104,28 @@ def test_certificates_are_cached(cell, filtered, tmp_path):
     assert np.array_equal(again.certs.states, filtered.certs.states)
 
 
+def _with_tables(cell, cache):
+    """A certificate file for the cell in ``cache`` (no cell proven: a worker then runs the filter)."""
+    c = FilteredChecker(cell, cache_dir=cache).certs
+    c._unsaved = 1
+    c.save()
+
+
 def test_planning_checker_setting(cell, tmp_path, monkeypatch):
     monkeypatch.setenv("BINPICK_CACHE", str(tmp_path))  # the planner's certificates go to the default cache
     with pytest.raises(BinpickError, match="planning.checker"):
         PlanSettings(checker="fast")
     with pytest.raises(BinpickError, match="planning.per_motion"):
-        PlanSettings(per_motion=True)  # the per-motion validator is the filter's
+        PlanSettings(checker="exact", per_motion=True)  # the per-motion validator is the filter's
+    # without the cell's certificate tables, "filtered" is the exact checker (the filter would be slower)
+    assert type(PathPlanner(cell, PlanSettings(checker="filtered")).checker) is CollisionChecker
+    _with_tables(cell, tmp_path)
+    assert isinstance(PathPlanner(cell, PlanSettings(checker="filtered")).checker, FilteredChecker)
     gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
     runs = {}
     for kind in ("exact", "filtered"):
-        pp = PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True, checker=kind))
+        pp = PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True, checker=kind, per_motion=False))
         runs[kind] = [pp.plan(gs.pose(g), "RRTConnect", "length", seed=g) for g in (7, 101, 250)]
-    assert isinstance(PathPlanner(cell, PlanSettings(checker="filtered")).checker, FilteredChecker)
     for a, b in zip(runs["exact"], runs["filtered"]):  # same verdicts, same seeds: the same paths
         assert a.outcome == b.outcome
         if a.path is not None:
@@ -132,7 +143,8 @@ def test_ompl_order_is_the_discrete_motion_validators():
 def test_per_motion_validator_same_verdicts(cell, tmp_path, monkeypatch):
     """One call per motion gives OMPL's verdict on every motion, and RRTConnect the same paths."""
     monkeypatch.setenv("BINPICK_CACHE", str(tmp_path))
-    exact = PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True))
+    _with_tables(cell, tmp_path)
+    exact = PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True, checker="exact", per_motion=False))
     fast = PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True, checker="filtered", per_motion=True))
     assert fast.si_motion is not fast.si
     rng = np.random.default_rng(5)
@@ -153,5 +165,50 @@ def test_per_motion_validator_same_verdicts(cell, tmp_path, monkeypatch):
         a = exact.plan(gs.pose(g), "RRTConnect", "length", seed=g)
         b = fast.plan(gs.pose(g), "RRTConnect", "length", seed=g)
         assert a.outcome == b.outcome
+        assert a.n_checks == b.n_checks  # the effort counts OMPL's validator's states (weights.phi4: checks)
         if a.path is not None:
             assert np.array_equal(a.path, b.path)
+
+
+def test_prepare_fills_only_where_it_pays(cell, tmp_path):
+    """The cost model: a short run fills nothing (and builds nothing); workers then run the exact checker."""
+    assert prepare(cell, 216, cache_dir=tmp_path, workers=2)["tables"] == "not worth filling"
+    assert prepare(cell, 10 ** 7, checker="exact", cache_dir=tmp_path)["tables"] == "not used"
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.slow
+def test_prepare_fills_sound_tables(cell, tmp_path, rng):
+    """A long run fills every cell of the used tables once (~35 CPU s); states inside the cells the fill proved
+    (mostly by a neighbour's distance) have a positive exact mesh distance (coal, not the proof's bound)."""
+    did = prepare(cell, 453600, cache_dir=tmp_path, workers=2)
+    assert did["tables"] == "filled" and did["cells"] > 100000
+    assert prepare(cell, 453600, cache_dir=tmp_path, workers=2)["tables"] == "complete"
+    c = FilteredChecker(cell, cache_dir=tmp_path).certs
+    gd, data = pin.GeometryData(cell.mesh_model), cell.model.createData()
+    used = [(ti, row) for ti, row in enumerate(c.rows) if ti in set(c.tab_of_pair[c.tab_of_pair >= 0].tolist())]
+    assert len(used) >= 2
+    for ti, (k, idx, lo, n, _) in used:
+        st = c.states[c.off[ti]:c.off[ti] + int(np.prod(n))]
+        assert not (st == 0).any() and (st == 1).mean() > 0.5
+        for cell_index in rng.choice(np.flatnonzero(st == 1), 500, replace=False):
+            i = np.unravel_index(cell_index, n) if len(n) > 1 else (cell_index,)
+            q = rng.uniform(cell.lower, cell.upper)
+            q[idx] = lo + (np.array(i) + rng.uniform(0, 1, len(idx))) * 0.01
+            pin.updateGeometryPlacements(cell.model, data, cell.mesh_model, gd, q)
+            pin.computeDistance(cell.mesh_model, gd, int(k))
+            assert gd.distanceResults[int(k)].min_distance > 0.0, (c.names[ti], q.tolist())
+
+
+def test_compiled_clearance_is_the_pythons(cell, checker, filtered, rng):
+    """The filtered checker's compiled bound step gives the exact checker's clearance minimum, bit for bit, on
+    motions as the clearance objective costs them (14 states), on hulls and on meshes."""
+    for exact, n in ((False, 600), (True, 150)):
+        for _ in range(n):
+            a = rng.uniform(cell.lower, cell.upper)
+            b = a + rng.normal(0, 0.3, cell.nq)
+            Q = np.vstack([a + (b - a) * (np.arange(1, 14) / 14)[:, None], b])
+            assert filtered.clearance_along(Q, exact) == checker.clearance_along(Q, exact)
+    bound, order = filtered._clearance_bounds(Q)
+    want, _ = CollisionChecker._clearance_bounds(filtered, Q)
+    assert np.allclose(bound, want, rtol=0, atol=1e-12) and np.all(np.diff(bound[order]) >= 0)
