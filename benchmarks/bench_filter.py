@@ -6,14 +6,18 @@ One process, CPU time (time.process_time: other load on the shared machine does 
 does). Everything is interleaved: the same states, motions, grasps and seeds go through both checkers in turn.
 
 Sections
-  0. first run  numba compile (empty cache) vs a cached load, the covers' build, in fresh subprocesses.
+  0. first run  numba compile (empty cache) vs a cached load, the covers' build, filling the certificate tables
+                (exact_filter.prepare), in fresh subprocesses with empty caches.
   1. per check  the states the planners check on ``--grasps`` bin grasps (recorded from the exact runs of
                 section 3) plus ``--random`` uniform states: CPU µs per check, verdict differences, how often
-                coal still runs, the certificate cells proven and their CPU cost.
+                coal still runs.
   2. per motion OMPL's discrete motion check (si.checkMotion) on motions between recorded states.
-  3. attempt    every planner × objective pair of ``--pairs``: exact, filtered, filtered + per-motion validator,
-                attempt by attempt, each attempt twice (cold / warm certificate tables): CPU ms, identical paths.
-  4. sweep      ``python -m sweep sweep=tiny`` wall time, exact then filtered (fresh output roots).
+  3. attempt    every planner × objective pair of ``--pairs`` (default: thesis_bin's 12): exact, filtered,
+                filtered + per-motion validator, attempt by attempt, each attempt twice: CPU ms, identical
+                paths and efforts (n_checks); the thesis_bin mix extrapolated from the exact run's 5.4 h.
+  4. sweep      wall times of ``python -m sweep sweep=tiny`` and of the default sweep: exact, then the default
+                settings (filtered + per-motion) with the tables warm, then the default settings with empty
+                certificate and numba caches (a fresh machine), each with a fresh output root.
 """
 
 from __future__ import annotations
@@ -32,34 +36,41 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from binpick_core.exact_filter import FilteredChecker, prepare  # noqa: E402
 from binpick_core.planning import PathPlanner, PlanSettings  # noqa: E402
 from bench_thesis_bin import sample_grasps  # noqa: E402
 
-PAIRS = "RRTConnect:length,RRTConnect:clearance,LBKPIECE1:length,LBKPIECE1:clearance,SBL:length,SBL:clearance"
+PAIRS = ",".join(f"{p}:{o}" for p in ("LBKPIECE1", "RRTConnect", "SBL") for o in ("length", "clearance", "work",
+                                                                                "statecost"))
+FULL_ATTEMPTS = 453600  # thesis_bin: 7560 grasps x 12 pairs x 5 repetitions
+FULL_EXACT_H = 5.4  # its measured wall time with the exact checker (docs/benchmarks.md)
 
 FIRST_RUN = """
-import time; t0 = time.process_time(); w0 = time.time()
+import sys, time; t0 = time.process_time(); w0 = time.time()
 from binpick_core.cell import build_cell
 from binpick_core.collision import CollisionChecker
 cell = build_cell(); t1 = time.process_time()
 CollisionChecker(cell).in_collision(cell.scan()); t2 = time.process_time()
-from binpick_core.exact_filter import FilteredChecker
+from binpick_core.exact_filter import FilteredChecker, prepare
 f = FilteredChecker(cell); t3 = time.process_time()
 f.in_collision(cell.scan()); t4 = time.process_time()
-print(f"{t1 - t0:.2f} {t2 - t1:.2f} {t3 - t2:.2f} {t4 - t3:.2f} {time.time() - w0:.2f}")
+f.clearance_along(cell.scan()[None]); t5 = time.process_time()
+fill = prepare(cell, 10 ** 9)["cpu_s"] if sys.argv[1] == "fill" else 0.0
+print(f"{t1 - t0:.2f} {t2 - t1:.2f} {t3 - t2:.2f} {t4 - t3:.2f} {t5 - t4:.2f} {fill:.1f} {time.time() - w0:.2f}")
 """
 
 
 def first_run():
-    print("# 0. first run (fresh subprocesses; CPU s): cell build | exact checker | filter covers + tables | "
-          "first filtered check (numba compile or cache load) | wall s")
+    print("# 0. first run (fresh subprocesses; CPU s): cell build | exact checker | filter covers + table choice | "
+          "first filtered check (numba compile or cache load) | first clearance (same) | prepare's table fill | "
+          "wall s")
     with tempfile.TemporaryDirectory() as numba_cache, tempfile.TemporaryDirectory() as certs:
         env = dict(os.environ, NUMBA_CACHE_DIR=numba_cache, BINPICK_CACHE=certs, PYTHONPATH=str(ROOT))
-        for label in ("empty numba cache", "cached", "cached"):
-            out = subprocess.run([sys.executable, "-c", FIRST_RUN], env=env, capture_output=True, text=True,
+        for label, fill in (("empty caches", "fill"), ("cached", "-"), ("cached", "-")):
+            out = subprocess.run([sys.executable, "-c", FIRST_RUN, fill], env=env, capture_output=True, text=True,
                                  check=True).stdout.split()
-            print(f"{label:18s} cell {out[0]} | exact {out[1]} | covers {out[2]} | first check {out[3]} | "
-                  f"wall {out[4]}", flush=True)
+            print(f"{label:13s} cell {out[0]} | exact {out[1]} | covers {out[2]} | first check {out[3]} | "
+                  f"first clearance {out[4]} | fill {out[5]} | wall {out[6]}", flush=True)
 
 
 def run_attempt(pp, pose, planner, objective, seed):
@@ -69,19 +80,19 @@ def run_attempt(pp, pose, planner, objective, seed):
 
 
 def attempts_section(V, gs, ids, pairs, record):
-    """Each attempt twice: pass 1 with the certificate tables as this run has them so far (cold: cells are
-    proven as the attempts meet them), pass 2 with the cells pass 1 proved (warm, as in a long run)."""
+    """Each attempt twice (pass 1, pass 2: the tables are filled before, so both are warm; two passes show
+    the noise), every variant in turn on the same grasp and seed."""
     print(f"\n# 3. per attempt ({len(ids)} bin grasps per pair, seed = grasp id, 5 s; CPU ms per attempt, all "
-          f"outcomes; variants interleaved attempt by attempt; cold = pass 1, warm = pass 2 of the same attempts; "
-          f"identical = same waypoints as exact in the same pass, of the attempts exact planned)")
-    print(f"{'pair':22s} {'exact':>7s} {'filt cold':>9s} {'filt warm':>9s} {'ratio':>6s} {'per-motion warm':>15s} "
-          f"{'ratio':>6s}  identical (filtered, per-motion)")
-    tot = dict(exact=0.0, cold=0.0, warm=0.0, motion=0.0)
+          f"outcomes, mean of 2 passes; variants interleaved attempt by attempt; identical = same outcome, same "
+          f"waypoints and same n_checks as exact in the same pass)")
+    print(f"{'pair':22s} {'exact':>7s} {'filtered':>8s} {'ratio':>6s} {'per-motion':>10s} {'ratio':>6s}  "
+          f"identical (filtered, per-motion) of attempts (planned)")
+    tot = dict.fromkeys(V, 0.0)
     mismatch = []
     for pair in pairs:
         planner, objective = pair.split(":")
-        t = dict(exact=0.0, cold=0.0, warm=0.0, motion=0.0, motion_cold=0.0)
-        same = {"filtered": 0, "per_motion": 0}
+        t = dict.fromkeys(V, 0.0)
+        same = dict.fromkeys(V, 0)
         planned = 0
         for rep in (0, 1):
             for g in ids:
@@ -91,28 +102,32 @@ def attempts_section(V, gs, ids, pairs, record):
                     record[0] = rep == 0 and name == "exact"
                     dt, res[name] = run_attempt(pp, pose, planner, objective, int(g))
                     record[0] = False
-                    key = {"exact": "exact", "filtered": "warm" if rep else "cold",
-                           "per_motion": "motion" if rep else "motion_cold"}[name]
-                    t[key] += dt / (2 if name == "exact" else 1)
+                    t[name] += dt / 2
                 a = res["exact"]
                 planned += a.path is not None
-                for name in same:
-                    b = res[name]
-                    ok = a.outcome == b.outcome and (a.path is None or (b.path is not None and
-                                                                         np.array_equal(a.path, b.path)))
-                    same[name] += a.path is not None and ok
+                for name, b in res.items():
+                    ok = (a.outcome == b.outcome and a.n_checks == b.n_checks
+                          and (a.path is None or (b.path is not None and np.array_equal(a.path, b.path))))
+                    same[name] += ok
                     if not ok:
-                        mismatch.append(f"{pair} grasp {g} pass {rep + 1}: exact {a.outcome} "
-                                        f"({a.planning_time:.2f} s), {name} {b.outcome} ({b.planning_time:.2f} s)")
+                        mismatch.append(f"{pair} grasp {g} pass {rep + 1}: exact {a.outcome} ({a.n_checks} checks, "
+                                        f"{a.planning_time:.2f} s), {name} {b.outcome} ({b.n_checks} checks, "
+                                        f"{b.planning_time:.2f} s)")
         n = len(ids)
         for k in tot:
             tot[k] += t[k]
-        print(f"{pair:22s} {t['exact'] / n * 1e3:7.1f} {t['cold'] / n * 1e3:9.1f} {t['warm'] / n * 1e3:9.1f} "
-              f"{t['exact'] / t['warm']:5.2f}x {t['motion'] / n * 1e3:15.1f} {t['exact'] / t['motion']:5.2f}x  "
-              f"{same['filtered']}, {same['per_motion']} of {planned}", flush=True)
+        print(f"{pair:22s} {t['exact'] / n * 1e3:7.1f} {t['filtered'] / n * 1e3:8.1f} "
+              f"{t['exact'] / t['filtered']:5.2f}x {t['per_motion'] / n * 1e3:10.1f} "
+              f"{t['exact'] / t['per_motion']:5.2f}x  {same['filtered']}, {same['per_motion']} of {2 * n} "
+              f"({planned})", flush=True)
     m = len(ids) * len(pairs)
-    print(f"{'all pairs':22s} {tot['exact'] / m * 1e3:7.1f} {tot['cold'] / m * 1e3:9.1f} {tot['warm'] / m * 1e3:9.1f} "
-          f"{tot['exact'] / tot['warm']:5.2f}x {tot['motion'] / m * 1e3:15.1f} {tot['exact'] / tot['motion']:5.2f}x")
+    print(f"{'all pairs':22s} {tot['exact'] / m * 1e3:7.1f} {tot['filtered'] / m * 1e3:8.1f} "
+          f"{tot['exact'] / tot['filtered']:5.2f}x {tot['per_motion'] / m * 1e3:10.1f} "
+          f"{tot['exact'] / tot['per_motion']:5.2f}x")
+    if len(pairs) == 12:  # the preset's mix: every pair is a twelfth of its attempts
+        print(f"thesis_bin ({FULL_ATTEMPTS} attempts), extrapolated from its measured {FULL_EXACT_H} h with exact by "
+              f"the CPU ratio of this mix: filtered {FULL_EXACT_H * tot['filtered'] / tot['exact']:.2f} h, "
+              f"per-motion (the default) {FULL_EXACT_H * tot['per_motion'] / tot['exact']:.2f} h")
     for line in mismatch:
         print("  differs:", line)
     return tot
@@ -143,33 +158,26 @@ def main(argv=None):
     ap.add_argument("--random", type=int, default=30000)
     ap.add_argument("--states", type=int, default=100000, help="planner states re-checked in section 1")
     ap.add_argument("--no-sweep", action="store_true")
+    ap.add_argument("--sweeps", default="tiny,default", help="sweep presets timed in section 4")
+    ap.add_argument("--only-sweeps", action="store_true", help="section 4 alone")
     args = ap.parse_args(argv)
+    if args.only_sweeps:
+        return sweeps(args.sweeps.split(","))
     first_run()
     cell, gs, ids = sample_grasps(args.grasps, args.seed)
     st = dict(time_limit=5.0, keep_path=True)
-    exact = PathPlanner(cell, PlanSettings(**st, checker="exact"))
-    filt = PathPlanner(cell, PlanSettings(**st, checker="filtered"))
-    motion = PathPlanner(cell, PlanSettings(**st, checker="filtered", per_motion=True))
-    motion.checker.certs = filt.checker.certs  # one table, as workers share the cache file
-    motion.checker._pack()
+    print("prepare (the driver's table fill, where this machine's cache lacks them):", prepare(cell, 10 ** 9),
+          flush=True)
+    exact = PathPlanner(cell, PlanSettings(**st, checker="exact", per_motion=False))
+    filt = PathPlanner(cell, PlanSettings(**st, checker="filtered", per_motion=False))
+    motion = PathPlanner(cell, PlanSettings(**st))  # the defaults: filtered + per-motion
+    assert isinstance(motion.checker, FilteredChecker) and motion.si_motion is not motion.si
     for pp in (filt, motion):
         pp.checker.in_collision(cell.scan())  # numba's cache load is in section 0
     certs = filt.checker.certs
-    t = time.process_time()
-    certs.fill()
-    cells_filled = certs.computed
-    print(f"certificate tables used: {filt.checker.tables_used}; filling them (once per cell hash, then cached): "
-          f"{time.process_time() - t:.1f} CPU s, {certs.computed} cells, "
-          + ", ".join(f"{certs.names[certs.tab_of_pair[k]]} {np.mean(certs.states[certs.off[certs.tab_of_pair[k]]:certs.off[certs.tab_of_pair[k]] + certs.n1[certs.tab_of_pair[k]] * certs.n2[certs.tab_of_pair[k]]] == 1):.0%}"
-                      for k in np.flatnonzero(certs.tab_of_pair >= 0)) + " of cells proven free", flush=True)
-    prove_cpu = [0.0]
-    prove = certs.prove
-
-    def timed_prove(*a):
-        t = time.process_time()
-        prove(*a)
-        prove_cpu[0] += time.process_time() - t
-    certs.prove = timed_prove
+    print(f"certificate tables used: {filt.checker.tables_used}: "
+          + ", ".join(f"{certs.names[t]} {np.mean(certs.states[certs.off[t]:certs.off[t] + certs.n1[t] * certs.n2[t]] == 1):.0%}"
+                      for t in certs.tab_of_pair[certs.tab_of_pair >= 0]) + " of cells proven free", flush=True)
     seen, record, exact_check = [], [False], exact.checker.in_collision
 
     def recording(q):
@@ -180,27 +188,23 @@ def main(argv=None):
     pairs = args.pairs.split(",")
     attempts_section({"exact": exact, "filtered": filt, "per_motion": motion}, gs, ids, pairs, record)
     del exact.checker.in_collision
-    cells_in_attempts = certs.computed - cells_filled
 
     P = np.array(seen)
     P = P[np.random.default_rng(args.seed).permutation(len(P))[:args.states]]
     rng = np.random.default_rng(args.seed)
     U = rng.uniform(cell.lower, cell.upper, (args.random, cell.nq))
-    print(f"\n# 1. per check (CPU µs; the filter's certificate cells proven so far: {certs.computed}, "
-          f"{prove_cpu[0]:.1f} CPU s, {prove_cpu[0] / max(certs.computed, 1) * 1e6:.0f} µs per cell, "
-          f"{cells_in_attempts} of them after the fill)")
+    print("\n# 1. per check (CPU µs)")
     print(f"{'states':28s} {'n':>7s} {'colliding':>9s} {'exact':>7s} {'filtered':>8s} {'ratio':>6s}  coal runs on"
           f"  verdict differences")
     total = 0
-    for name, Q in (("planner states", P), ("uniform random (cold)", U), ("uniform random (warm)", U)):
+    for name, Q in (("planner states", P), ("uniform random", U)):
         s0, c0 = filt.checker.flagged_states, filt.checker.checks
         te, tf, diff, coll = per_check(exact.checker, filt.checker, Q)
         frac = (filt.checker.flagged_states - s0) / max(filt.checker.checks - c0, 1)
         total += len(Q)
         print(f"{name:28s} {len(Q):7d} {coll:9d} {te:7.2f} {tf:8.2f} {te / tf:5.2f}x  {frac:10.1%}  {diff}",
               flush=True)
-    print(f"total states compared: {total}, certificate cells now {certs.computed} "
-          f"({(certs.states == 1).sum()} proven free)")
+    print(f"total states compared: {total}")
 
     print("\n# 2. per motion (si.checkMotion at planning.resolution on motions between planner states k and k+5; "
           "OMPL's validator calling each checker per state, and the per-motion validator; CPU µs per motion)")
@@ -220,15 +224,26 @@ def main(argv=None):
                     for k, v in verdict.items() if k != "exact"))
 
     if not args.no_sweep:
-        print("\n# 4. python -m sweep sweep=tiny, wall s (a fresh output root each; ACM and numba caches warm; "
-              "the machine is shared, so wall times carry its load)")
-        for checker in ("exact", "filtered"):
-            with tempfile.TemporaryDirectory() as out:
+        sweeps(args.sweeps.split(","))
+
+
+def sweeps(names):
+    print("\n# 4. sweep wall times, s (a fresh output root each, one after the other; `fresh caches`: empty "
+          "BINPICK_CACHE and NUMBA_CACHE_DIR, as on a new machine; the machine is shared, so wall times carry "
+          "its load)")
+    exact = ["planning.checker=exact", "planning.per_motion=false"]  # (the old defaults)
+    variants = (("exact", exact, False), ("default, tables warm", [], False), ("exact, fresh caches", exact, True),
+                ("default, fresh caches", [], True))
+    for sweep in names:
+        for label, extra, fresh in variants:
+            with tempfile.TemporaryDirectory() as out, tempfile.TemporaryDirectory() as cache:
+                env = dict(os.environ, PYTHONPATH=str(ROOT))
+                if fresh:
+                    env.update(BINPICK_CACHE=cache, NUMBA_CACHE_DIR=cache)
                 t = time.time()
-                subprocess.run([sys.executable, "-m", "sweep", "sweep=tiny", f"planning.checker={checker}",
-                                f"output_root={out}", "report=false"], cwd=ROOT, check=True,
-                               capture_output=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
-                print(f"{checker:9s} {time.time() - t:6.1f} s", flush=True)
+                subprocess.run([sys.executable, "-m", "sweep", f"sweep={sweep}", *extra, f"output_root={out}",
+                                "report=false"], cwd=ROOT, check=True, capture_output=True, env=env)
+                print(f"sweep={sweep:8s} {label:22s} {time.time() - t:6.1f} s", flush=True)
 
 
 if __name__ == "__main__":

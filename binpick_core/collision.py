@@ -424,9 +424,9 @@ class CollisionChecker:
         Q = np.asarray(Q, dtype=float).reshape(-1, self.model.nq)
         if not self._env or not len(Q):
             return float("inf")
-        bound, order = self._clearance_bounds(Q)
+        bound, first = self._clearance_bounds(Q)
         best, placed, env, ne = np.inf, -1, self._env, len(self._env)
-        for f in order.tolist():
+        for f in self._increasing(bound, first):
             b = float(bound[f])
             if b >= best and b > 0.0:  # (penetration depths are not bounded: go on while ≤ 0)
                 break
@@ -446,8 +446,9 @@ class CollisionChecker:
         return float(best)
 
     def _clearance_bounds(self, Q):
-        """Lower bounds of the (state, pair) distances of :meth:`clearance_along` (state-major, flat) and their
-        increasing order (the filtered checker computes the same bounds compiled)."""
+        """Lower bounds of the (state, pair) distances of :meth:`clearance_along` (state-major, flat) and the
+        increasing order of the smallest of them (here all; the filtered checker computes the same bounds
+        compiled and orders only the smallest: every bound left out is larger than those it orders)."""
         R, t = self._fk(Q)  # n × joints × 3 × 3, n × joints × 3
         centres = (np.einsum("nsij,sj->nsi", R[:, self._sphere_joint], self._sphere_centre)
                    + t[:, self._sphere_joint])
@@ -455,6 +456,14 @@ class CollisionChecker:
         gap = np.maximum(np.maximum(self._env_lo - c, c - self._env_hi), 0.0)
         bound = (np.sqrt(np.einsum("npi,npi->np", gap, gap)) - self._env_radius).ravel() - self.FK_SLACK
         return bound, np.argsort(bound)
+
+    @staticmethod
+    def _increasing(bound, first):
+        """Indices of ``bound`` in increasing order: ``first`` (its smallest, ordered), then the others (rare:
+        the search stops long before)."""
+        yield from first.tolist()
+        if len(first) < len(bound):
+            yield from np.argsort(bound)[len(first):].tolist()
 
     def _clearance_all(self, q, exact: bool = False) -> float:
         """Reference for tests and benchmarks: the same minimum from every robot–obstacle pair, no pruning."""

@@ -23,6 +23,7 @@ I_PARENTS, I_IQ, I_GJOINT, I_SPH_START, I_SPH_END, I_BOX_OF, I_PA, I_PB, I_PTAB,
     I_GRP_START, I_GRP_END, I_GEO_G0, I_GEO_G1 = range(18)
 S_R, S_T, S_SPH_W, S_BOX_WR, S_BOX_WT, S_GRP_W, S_BW, S_TMP = range(8)
 SI_DONE, SI_FLAGGED, SI_UPAIR, SI_UCELL = range(4)
+FIRST_BOUNDS = 64  # clearance_bounds orders this many of the smallest bounds
 
 
 @njit(cache=True, inline="always")
@@ -265,7 +266,8 @@ def motion_scan(Q, start, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
 @njit(cache=True)
 def clearance_bounds(Q, F, LF, I, LI, S, LS, sph_joint, sph_centre, env_sphere, env_radius, env_lo, env_hi, slack):
     """CollisionChecker._clearance_bounds compiled: for every state of Q and robot–obstacle pair, |bounding
-    sphere centre − obstacle AABB| − radius − slack (state-major), and the bounds' increasing order."""
+    sphere centre − obstacle AABB| − radius − slack (state-major), and the increasing order of the smallest
+    (at least FIRST_BOUNDS of them, or all; the rest are all larger): a full sort was most of the time."""
     n, ns, ne = Q.shape[0], sph_joint.shape[0], env_sphere.shape[0]
     oR, ot = LS[S_R], LS[S_T]
     c = np.empty((ns, 3))
@@ -281,4 +283,8 @@ def clearance_bounds(Q, F, LF, I, LI, S, LS, sph_joint, sph_centre, env_sphere, 
                 e = max(max(env_lo[p, a] - x, x - env_hi[p, a]), 0.0)
                 g2 += e * e
             bound[i * ne + p] = np.sqrt(g2) - env_radius[p] - slack
-    return bound, np.argsort(bound)
+    if bound.shape[0] <= FIRST_BOUNDS:
+        return bound, np.argsort(bound)
+    t = np.partition(bound, FIRST_BOUNDS)[FIRST_BOUNDS]  # the minimum search rarely needs more (~25 distances)
+    first = np.flatnonzero(bound <= t)  # all of them: every other bound is larger (the loop goes on with those)
+    return bound, first[np.argsort(bound[first])]
