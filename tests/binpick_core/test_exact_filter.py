@@ -10,7 +10,9 @@ import pytest
 
 from binpick_core import BinpickError
 from binpick_core.collision import CollisionChecker
-from binpick_core.exact_filter import FilteredChecker, _mesh_arrays, pair_joints, prepare
+from binpick_core.certificates import pair_joints
+from binpick_core.exact_filter import FilteredChecker, prepare
+from binpick_core.filter_covers import _mesh_arrays
 from binpick_core.grasps import make_grasp_set
 from binpick_core.planning import PathPlanner, PlanSettings
 from test_collision import _configs
