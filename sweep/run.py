@@ -361,12 +361,15 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
     """Plan what is missing, reduce, report. ``snapshot``: files for ``<root>/.hydra/`` (the CLI passes Hydra's
     composed config and the overrides, as a Hydra app keeps them next to its outputs)."""
     from binpick_core.cell import build_cell, check_reach
+    from binpick_core.exact_filter import prepare
     from results.reduce import reduce_sweep, warn_extra
 
     t0 = time.time()
     resume = spec.sweep.resume
     cell = build_cell(spec.cell_spec())  # fail on a bad cell before any work; the collision matrix is computed here
-    # (driver-side preparation of the cell's other caches goes here: the shipment collects them after it)
+    # the exact filter's certificate tables, where the sweep is long enough to pay for them (cached by cell hash)
+    prepare(cell, sum(map(len, spec.chunks())), spec.plan_settings().checker,
+            note=lambda text: print(text, file=sys.stderr))
     shipment = Shipment.collect(cell)  # the cell's files and caches, the workers' only source of the cell
     for name in spec.sweep.regions:  # a region beyond the arm's reach is refused, partly beyond it warned of
         warning = check_reach(cell, spec.grasp_set(name).points.xyz, f"regions.{name}")

@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[2]
     (["planning.resolution=0"], "planning.resolution"),
     (["planning.min_waypoints=1"], "planning.min_waypoints"),
     (["planning.checker=fast"], "planning.checker"),
-    (["planning.per_motion=true"], "planning.per_motion"),  # needs the filtered checker: a cross-field rule
+    (["planning.checker=exact"], "planning.per_motion"),  # per_motion (default on) needs the filter: cross-field
     (["planning.certify=yes"], "planning.certify"),
     (["+planning.time_limit=3"], "planning.time_limit"),  # set by sweep.time_limit, one place only
     (["regions.bin.height=-0.01"], "regions.bin.height"),
@@ -86,7 +86,7 @@ def test_cfg_job_prints_the_schema_defaults():
     job = yaml.safe_load(r.stdout)
     # the thesis's values, written here independently of the dataclasses (docs/configuration.md, seed §7.3/§7.5.1)
     assert job["planning"]["resolution"] == 0.03 and job["planning"]["min_waypoints"] == 10
-    assert job["planning"]["checker"] == "exact" and job["planning"]["per_motion"] is False
+    assert job["planning"]["checker"] == "filtered" and job["planning"]["per_motion"] is True  # perf's defaults
     assert job["regions"]["bin"]["counts"] == [14, 20] and job["regions"]["bin"]["height"] == 0.035
     assert job["regions"]["voxel_left"]["boxes"][0]["index_offset"] == [0, 5, 0]
 
