@@ -23,11 +23,4 @@ def checked_number(value, field: str, *, integer: bool = False, minimum=None, ab
     return int(value) if integer else float(value)
 
 
-def check_keys(d: dict, known, field: str) -> None:
-    """Refuse keys a section does not have (a typo would otherwise silently keep the default)."""
-    unknown = sorted(set(d) - set(known), key=str)
-    if unknown:
-        raise BinpickError(f"{field}.{unknown[0]}: unknown field; known fields are {sorted(known)}")
-
-
-__all__ = ["BinpickError", "checked_number", "check_keys"]
+__all__ = ["BinpickError", "checked_number"]

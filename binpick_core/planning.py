@@ -29,7 +29,7 @@ from .ik import IKSolver
 from .metrics import (execution_time, first_collision, joint_sweep_radii, min_clearance, moveit_waypoint_count,
                       path_length)
 from .objectives import OBJECTIVES, make_objective
-from .typed import check, fail, option
+from .typed import check, option
 
 OUTCOMES = ("success", "no_ik", "goal_in_collision", "not_found", "path_invalid", "error")
 
@@ -130,14 +130,10 @@ class PlanSettings:
                                       "first use", choices=tuple(CHECKERS))
     per_motion: bool = option(True, "with checker=filtered: one validator call per motion (OMPL's states, same "
                                     "verdicts) except for planners that use lastValid (KPIECE family: OMPL's "
-                                    "validator)")
+                                    "validator); no effect with checker=exact")
 
     def __post_init__(self):
         check(self, "planning")  # the config's one rule, for settings built in Python too
-
-    def validate(self, path: str) -> None:
-        if self.per_motion and self.checker != "filtered":
-            fail(f"{path}.per_motion", f"needs {path}.checker=filtered")
 
 
 @dataclass

@@ -31,7 +31,6 @@ ROOT = Path(__file__).resolve().parents[2]
     (["planning.resolution=0"], "planning.resolution"),
     (["planning.min_waypoints=1"], "planning.min_waypoints"),
     (["planning.checker=fast"], "planning.checker"),
-    (["planning.checker=exact"], "planning.per_motion"),  # per_motion (default on) needs the filter: cross-field
     (["planning.certify=yes"], "planning.certify"),
     (["+planning.time_limit=3"], "planning.time_limit"),  # set by sweep.time_limit, one place only
     (["regions.bin.height=-0.01"], "regions.bin.height"),
