@@ -35,20 +35,29 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM (what cluster schedulers send): the same path as Ctrl-C, exit 143."""
 
 
-_SIGTERM = {"installed": False}
+_SIGNALS = {"installed": False, "received": None}
 
 
 def install_sigterm() -> None:
-    """Make SIGTERM raise :class:`Terminated` in the main thread (``ray.init`` replaces the handler: call again
-    after it)."""
+    """Make SIGTERM raise :class:`Terminated` in the main thread, and remember which signal came (``ray.init``
+    replaces the handlers: call again after it)."""
     if threading.current_thread() is not threading.main_thread():
         return
 
     def handler(signum, frame):
-        raise Terminated()
+        _SIGNALS["received"] = signum
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
     signal.signal(signal.SIGTERM, handler)
-    _SIGTERM["installed"] = True
+    signal.signal(signal.SIGINT, handler)
+    _SIGNALS["installed"] = True
+
+
+def _interrupt_if_signalled() -> None:
+    """A signal can reach Ray's own code first (``ray.wait``/``ray.get`` cancelling the tasks): the error Ray then
+    raises is the interruption, not a failed chunk."""
+    if _SIGNALS["received"] is not None:
+        raise (Terminated if _SIGNALS["received"] == signal.SIGTERM else KeyboardInterrupt)() from None
 
 
 def _probe_address(address: str, timeout: float) -> None:
@@ -93,7 +102,7 @@ def _init_ray(ray_cfg: dict):
     except Exception as e:  # ConnectionError, RuntimeError, ...: no cluster there
         raise BinpickError(f"ray.address: cannot connect to {address or 'a local Ray'}: "
                            f"{(str(e).strip() or type(e).__name__).splitlines()[0]}") from None
-    if _SIGTERM["installed"]:
+    if _SIGNALS["installed"]:
         install_sigterm()
     return ray
 
@@ -300,10 +309,12 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
                 try:
                     table = ray.get(ref)
                 except ray.exceptions.RayTaskError as e:
+                    _interrupt_if_signalled()
                     cause = e.cause if getattr(e, "cause", None) is not None else e
                     raise BinpickError(f"chunk {c.relpath} failed on a worker ({type(cause).__name__}: "
                                        f"{_first_line(cause)}); {_kept(storage, reused + len(done))}") from None
                 except ray.exceptions.RayError as e:  # worker or node died, retries exhausted
+                    _interrupt_if_signalled()
                     raise BinpickError(f"chunk {c.relpath}: its worker died {retries + 1} time(s) "
                                        f"({type(e).__name__}; ray.max_retries={retries}); "
                                        f"{_kept(storage, reused + len(done))}") from None
