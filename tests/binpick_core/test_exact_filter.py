@@ -117,12 +117,12 @@ def test_planning_checker_setting(cell, tmp_path, monkeypatch):
     monkeypatch.setenv("BINPICK_CACHE", str(tmp_path))  # the planner's certificates go to the default cache
     with pytest.raises(BinpickError, match="planning.checker"):
         PlanSettings(checker="fast")
-    with pytest.raises(BinpickError, match="planning.per_motion"):
-        PlanSettings(checker="exact", per_motion=True)  # the per-motion validator is the filter's
     # without the cell's certificate tables, "filtered" is the exact checker (the filter would be slower)
     assert type(PathPlanner(cell, PlanSettings(checker="filtered")).checker) is CollisionChecker
     _with_tables(cell, tmp_path)
     assert isinstance(PathPlanner(cell, PlanSettings(checker="filtered")).checker, FilteredChecker)
+    exact = PathPlanner(cell, PlanSettings(checker="exact", per_motion=True))  # per_motion is the filter's: no effect
+    assert type(exact.checker) is CollisionChecker and exact.si_motion is exact.si  # OMPL's own validator
     gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
     runs = {}
     for kind in ("exact", "filtered"):
