@@ -49,7 +49,7 @@ class Cell:
     tcp: Any  # pin.SE3, TCP in the tip frame
     lower: np.ndarray  # planning bounds: position limits; locked joints lower == upper == their value
     upper: np.ndarray
-    acm: Any  # collision.AllowedCollisionMatrix
+    acm: Any  # acm.AllowedCollisionMatrix
     scan_configurations: dict = field(default_factory=dict)  # name -> full q
     environment: frozenset = frozenset()  # geometry indices of the scene: obstacles, scene objects, bin
     attached: frozenset = frozenset()  # names of the shapes fixed to robot links (tool parts, ...)
@@ -300,7 +300,7 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
     copies' bytes are the same, so the cell keeps its name for the caches (ACM, certificates) and the shards."""
     import pinocchio as pin
 
-    from . import collision
+    from . import acm as acm_module, collision
 
     if spec is None:
         spec = CellSpec.default()
@@ -339,7 +339,7 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
     for n in own:
         if n in robot_links:
             fail("cell", f"shape name {n!r} clashes with a URDF link; rename it")
-    hull_model = collision.hull_model(mesh_model)
+    hull_model = acm_module.hull_model(mesh_model)
 
     planned, locked_q, srdf_root = _planning_group(spec, model)
     lower, upper, vel, acc = _limits(spec, model, planned, locked_q)
@@ -358,9 +358,9 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
                  tcp=pin.SE3(spec.tool.tcp.matrix), lower=lower, upper=upper, acm=None, environment=frozenset(env),
                  attached=frozenset(a[0] for a in attached), planned=planned, locked_q=locked_q,
                  velocity_limits=vel, acceleration_limits=acc, projection=projection)
-    acm = collision.load_or_compute_acm(draft, cache_dir)
+    acm = acm_module.load_or_compute_acm(draft, cache_dir)
     cell = dataclasses.replace(draft, acm=acm)
-    collision.activate_pairs(cell)
+    acm_module.activate_pairs(cell)
     checker = collision.CollisionChecker(cell)
     scans = _scan_configurations(spec, cell, srdf_root)
     for name, qa in scans.items():

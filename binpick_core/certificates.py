@@ -9,7 +9,7 @@ import io
 
 import numpy as np
 
-from .collision import cache_root
+from .acm import cache_root
 from .files import write_atomic
 
 MARGIN = 1e-5  # m: a pair is cleared only when apart by more (FK round-off, coal's tolerances are ≪ this)

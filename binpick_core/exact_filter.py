@@ -27,7 +27,8 @@ import weakref
 import numpy as np
 
 from .certificates import MARGIN, Certificates, _save_certificates
-from .collision import CollisionChecker, cache_root
+from .collision import CollisionChecker
+from .acm import cache_root
 from .filter_covers import _cluster, sphere_cover
 
 TABLE_SAMPLES = 400  # uniform states to decide which tables pay

@@ -128,6 +128,7 @@ def chain_fk(q, F, LF, I, LI, S, LS):
 def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
     """The pairs (indices into the active pairs, in SI's flagged part) no cheap test proves apart at q, and the
     certificate cells consulted but not yet computed (SI's upair/ucell parts). Returns (n flagged, n unknown).
+    (One long function on purpose: numba compiles it into one loop nest with no call per pair or sphere.)
 
     A geometry is a box (box_of[g] ≥ 0, its box in its joint's frame) or a cover of spheres in groups (each
     group's sphere holds its spheres). Tests, cheapest first, each a proof of separation by more than the margin:

@@ -7,7 +7,8 @@ import numpy as np
 
 from . import BinpickError
 from .cell import CellSpec, build_cell
-from .collision import CollisionChecker, _robot_geoms
+from .collision import CollisionChecker
+from .acm import _robot_geoms
 from .ik import IKSolver, _wrap_into_limits
 from .map import ReachabilityMap
 

@@ -239,7 +239,9 @@ def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=2
     """Draw the cell at ``q`` (default: the first scan configuration; with a ``path`` and no q, its start) and
     write ``out`` (PNG). With ``path`` (n × nq joint waypoints) the TCP trace is drawn and the robot at the path's
     end as a ghost. ``regions`` (name -> region config, as ``regions:`` in the sweep config): the test points
-    drawn; default the thesis's 14 × 20 bin grid when the cell has a bin. Returns ``out``."""
+    drawn; default the thesis's 14 × 20 bin grid when the cell has a bin. Returns ``out``.
+    (Long on purpose: it reads top to bottom as the layers of one picture — geometry, frames and trace, labels,
+    view, legend — which share the axes and the face lists; the geometry itself is built by the helpers above.)"""
     from matplotlib.backends.backend_agg import FigureCanvasAgg  # Agg canvas, no pyplot: no global backend state
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch

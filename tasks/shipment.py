@@ -29,7 +29,7 @@ from pathlib import Path
 
 from binpick_core import BinpickError
 from binpick_core.cell_schema import CellSpec
-from binpick_core.collision import cache_root
+from binpick_core.acm import cache_root
 from binpick_core.files import TMP_PREFIX, write_atomic
 from binpick_core.geometry_io import urdf_mesh_refs, urdf_with_meshes
 

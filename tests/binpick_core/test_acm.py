@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.collision import AllowedCollisionMatrix, acm_path, candidate_pairs, load_or_compute_acm
+from binpick_core.acm import AllowedCollisionMatrix, acm_path, candidate_pairs, load_or_compute_acm
 
 
 def _obstacles(cell):
@@ -129,16 +129,16 @@ def test_a_matrix_other_code_computed_for_this_cell_is_not_reused(cell, tmp_path
     it changes min_clearance and nothing else — the two-node map's unexplained difference of issue 13."""
     import dataclasses
 
-    from binpick_core import collision
+    from binpick_core import acm as acm_module
     from binpick_core.grasps import make_grasp_set
     from binpick_core.planning import PathPlanner, PlanSettings
     (pair, constant), = cell.acm.constant.items()  # shoulder_link–pedestal: the shoulder turns about it
     other = AllowedCollisionMatrix(dict(cell.acm.disabled))
     (tmp_path / f"acm_{cell.hash}.srdf").write_text(other.to_srdf())  # the cache's name before the fix
     with monkeypatch.context() as m:
-        m.setattr(collision, "acm_version", lambda: "0the2c0d")
+        m.setattr(acm_module, "acm_version", lambda: "0the2c0d")
         acm_path(cell, tmp_path).write_text(other.to_srdf())  # the name under other code
-    monkeypatch.setattr(collision, "compute_acm", lambda c: cell.acm)  # (no sampling: it is computed, not read)
+    monkeypatch.setattr(acm_module, "compute_acm", lambda c: cell.acm)  # (no sampling: it is computed, not read)
     assert load_or_compute_acm(cell, tmp_path) is cell.acm
 
     # what reading it would have done: the same paths, min_clearance capped at the constant pair's distance

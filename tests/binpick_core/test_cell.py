@@ -11,7 +11,7 @@ import pytest
 
 from binpick_core import BinpickError
 from binpick_core.cell import CellSpec, build_cell
-from binpick_core.collision import acm_path
+from binpick_core.acm import acm_path
 
 THESIS = CellSpec.default().to_dict()  # conf/cell/sintef_ur5.yaml
 

@@ -250,7 +250,7 @@ def _environment_pairs(cell):
 def test_constant_distance_pairs_found_by_the_acm_sampling(cell, fcl_scene):
     """shoulder_link–pedestal keeps one distance in every configuration (python-fcl, 200 fresh random ones);
     it is the only constant pair of the default cell, listed in the collision report."""
-    from binpick_core.collision import collision_report
+    from binpick_core.acm import collision_report
     assert set(cell.acm.constant) == {frozenset(("shoulder_link", "pedestal"))}
     d0 = cell.acm.constant[frozenset(("shoulder_link", "pedestal"))]
     assert abs(d0 - 0.02406) < 1e-4

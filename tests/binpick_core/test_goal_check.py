@@ -5,7 +5,8 @@ around the bin that take every shortcut of the batched check."""
 import numpy as np
 import pytest
 
-from binpick_core.collision import CollisionChecker, _robot_geoms
+from binpick_core.collision import CollisionChecker
+from binpick_core.acm import _robot_geoms
 from binpick_core.detector import detect, make_scene
 from binpick_core.goal_check import GoalCheck
 from binpick_core.grasps import DOWN, rot_x, rot_y, rot_z

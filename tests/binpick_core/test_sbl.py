@@ -15,7 +15,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from binpick_core.collision import acm_path
+from binpick_core.acm import acm_path
 from binpick_core.grasps import make_grasp_set
 from binpick_core.metrics import dense_states, joint_sweep_radii
 from binpick_core.planning import PathPlanner, PlanSettings, _ompl_seed

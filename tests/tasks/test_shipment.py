@@ -10,7 +10,8 @@ import pytest
 
 from binpick_core import BinpickError
 from binpick_core.cell import CellSpec, build_cell
-from binpick_core.collision import CollisionChecker, acm_path
+from binpick_core.collision import CollisionChecker
+from binpick_core.acm import acm_path
 from binpick_core.geometry_io import box_mesh, file_sha256, write_stl
 from cell_files import copy_ur5
 from tasks.shipment import Shipment
@@ -56,7 +57,7 @@ def shipped(tmp_path):
 
 
 def test_a_node_builds_the_drivers_cell_from_the_shipment_alone(shipped, tmp_path, monkeypatch):
-    from binpick_core import collision
+    from binpick_core import acm as acm_module
     cell, shipment = shipped
     assert set(shipment.roles) >= {"robot.urdf", "robot.srdf", "obstacles[1].file", "scene.file"}
     assert len(shipment.urdf_meshes) == 14  # the UR5's 7 links × (visual, collision)
@@ -64,7 +65,7 @@ def test_a_node_builds_the_drivers_cell_from_the_shipment_alone(shipped, tmp_pat
 
     def no_sampling(*a, **k):
         raise AssertionError("a node sampled a collision matrix of its own")
-    monkeypatch.setattr(collision, "compute_acm", no_sampling)
+    monkeypatch.setattr(acm_module, "compute_acm", no_sampling)
     node_cache = tmp_path / "node_cache"
     node = shipment.build_cell(node_cache)
     assert node.hash == cell.hash and node.geom_links == cell.geom_links
