@@ -95,12 +95,16 @@ def build_side(src: str, out: str, only, cpus: int, grasps: str) -> dict:
         made[name] = os.path.join(root, json.load(open(done))["sweep_id"])
     if "rerank" in only:
         for name in ("tiny", "default"):
-            ranked = os.path.join(out, f"ranked_{name}.csv")
-            if not os.path.isfile(ranked):
-                run(["-m", "results.rank", "--map", os.path.join(made[name], "map.parquet"), "--grasps", grasps,
-                     "--out", ranked], src, log)
-            made[f"rerank_{name}"] = ranked
+            made[f"rerank_{name}"] = rerank(made[name], grasps, os.path.join(out, f"ranked_{name}.csv"), src, log)
     return made
+
+
+def rerank(sweep: str, grasps: str, ranked: str, src: str, log: str) -> str:
+    """``results.rank`` of the fixed grasps against a sweep's map, with ``src``'s code (once)."""
+    if not os.path.isfile(ranked):
+        run(["-m", "results.rank", "--map", os.path.join(sweep, "map.parquet"), "--grasps", grasps, "--out", ranked],
+            src, log)
+    return ranked
 
 
 def cross_side(src: str, out: str, before: dict, only, grasps: str) -> dict:
@@ -117,11 +121,8 @@ def cross_side(src: str, out: str, before: dict, only, grasps: str) -> dict:
             run(["-m", "results.reduce", copy, "--no-figures"], src, log)
         made[f"rereduced_{name}"] = copy
         if "rerank" in only:
-            ranked = os.path.join(out, f"ranked_{name}_before_map.csv")
-            if not os.path.isfile(ranked):
-                run(["-m", "results.rank", "--map", os.path.join(before[name], "map.parquet"), "--grasps", grasps,
-                     "--out", ranked], src, log)
-            made[f"rerank_{name}"] = ranked
+            made[f"rerank_{name}"] = rerank(before[name], grasps, os.path.join(out, f"ranked_{name}_before_map.csv"),
+                                            src, log)
     return made
 
 

@@ -81,19 +81,17 @@ def test_proven_cells_are_free_on_the_meshes(cell, filtered, rng):
     """Random states inside cells proven free: the pair's exact mesh distance is positive there (coal distance
     on the meshes, not the hull distance at the centre the proof used)."""
     c = filtered.certs
+    if (c.states == 1).sum() < 1000:  # run alone (not after test_same_verdicts_as_coal): prove cells lazily first
+        for q in _configs(cell, filtered, 3000, 1000, 0, seed=12):
+            filtered.in_collision(q)
     gd = pin.GeometryData(cell.mesh_model)
     data = cell.model.createData()
     checked = 0
     for ti, (k, idx, lo, n, _) in enumerate(c.rows):
         proven = np.flatnonzero(c.states[c.off[ti]:c.off[ti] + int(np.prod(n))] == 1)
-        for cell_index in rng.choice(proven, min(80, len(proven)), replace=False) if len(proven) else []:
-            i = np.unravel_index(cell_index, n) if len(n) > 1 else (cell_index,)
-            q = rng.uniform(cell.lower, cell.upper)
-            q[idx] = lo + (np.array(i) + rng.uniform(0, 1, len(idx))) * 0.01
-            pin.updateGeometryPlacements(cell.model, data, cell.mesh_model, gd, q)
-            pin.computeDistance(cell.mesh_model, gd, int(k))
-            assert gd.distanceResults[int(k)].min_distance > 0.0, (c.names[ti], q.tolist())
-            checked += 1
+        picked = rng.choice(proven, min(80, len(proven)), replace=False) if len(proven) else []
+        _assert_mesh_apart(cell, data, gd, rng, int(k), idx, lo, n, picked, c.names[ti])
+        checked += len(picked)
     assert checked > 200
 
 
@@ -111,6 +109,18 @@ def _with_tables(cell, cache):
     c = FilteredChecker(cell, cache_dir=cache).certs
     c._unsaved = 1
     c.save()
+
+
+def _assert_mesh_apart(cell, data, gd, rng, k, idx, lo, n, cells, name):
+    """A random configuration inside each proven certificate cell: coal's *mesh* distance of the pair is positive
+    (independent of the proof, which bounds hull distances)."""
+    for cell_index in cells:
+        i = np.unravel_index(cell_index, n) if len(n) > 1 else (cell_index,)
+        q = rng.uniform(cell.lower, cell.upper)
+        q[idx] = lo + (np.array(i) + rng.uniform(0, 1, len(idx))) * 0.01
+        pin.updateGeometryPlacements(cell.model, data, cell.mesh_model, gd, q)
+        pin.computeDistance(cell.mesh_model, gd, k)
+        assert gd.distanceResults[k].min_distance > 0.0, (name, q.tolist())
 
 
 def test_planning_checker_setting(cell, tmp_path, monkeypatch):
@@ -193,13 +203,8 @@ def test_prepare_fills_sound_tables(cell, tmp_path, rng):
     for ti, (k, idx, lo, n, _) in used:
         st = c.states[c.off[ti]:c.off[ti] + int(np.prod(n))]
         assert not (st == 0).any() and (st == 1).mean() > 0.5
-        for cell_index in rng.choice(np.flatnonzero(st == 1), 500, replace=False):
-            i = np.unravel_index(cell_index, n) if len(n) > 1 else (cell_index,)
-            q = rng.uniform(cell.lower, cell.upper)
-            q[idx] = lo + (np.array(i) + rng.uniform(0, 1, len(idx))) * 0.01
-            pin.updateGeometryPlacements(cell.model, data, cell.mesh_model, gd, q)
-            pin.computeDistance(cell.mesh_model, gd, int(k))
-            assert gd.distanceResults[int(k)].min_distance > 0.0, (c.names[ti], q.tolist())
+        _assert_mesh_apart(cell, data, gd, rng, int(k), idx, lo, n, rng.choice(np.flatnonzero(st == 1), 500,
+                                                                             replace=False), c.names[ti])
 
 
 def test_compiled_clearance_is_the_pythons(cell, checker, filtered, rng):
