@@ -133,6 +133,11 @@ class CollisionChecker:
             return False
         return bool(pin.computeCollisions(self.model, self.data, self._mesh_bp, q, True))
 
+    def motion_in_collision(self, a, b, n) -> bool:
+        """OMPL's discrete check of the motion a → b with ``n`` segments (its states, its order): some state is in
+        collision. :class:`~binpick_core.exact_filter.FilteredChecker` does the same in one compiled call."""
+        return any(self.in_collision(q) for q in motion_states(np.asarray(a, float), np.asarray(b, float), int(n)))
+
     def _mesh_hits(self, first_only: bool) -> list[int]:
         """After a hull call at q: all hull pairs, then meshes where hulls touch."""
         pin = self._pin
@@ -230,3 +235,33 @@ class CollisionChecker:
         gd = self.mesh_data if exact else self.hull_data
         pin.computeDistances(self.model, self.data, model, gd, q)
         return float(min((gd.distanceResults[k].min_distance for k in self._env), default=np.inf))
+
+
+_ORDERS: dict = {}
+
+
+def ompl_order(n: int) -> np.ndarray:
+    """Fractions k/n of the interior states OMPL's DiscreteMotionValidator checks, in its order: a FIFO queue of
+    index ranges, starting with [1, n − 1], each range's midpoint first, then its two halves."""
+    if n not in _ORDERS:
+        out, queue, head = [], [(1, n - 1)] if n >= 2 else [], 0
+        while head < len(queue):
+            lo, hi = queue[head]
+            head += 1
+            mid = (lo + hi) // 2
+            out.append(mid / n)  # (double) mid / (double) nd, as OMPL
+            if lo < mid:
+                queue.append((lo, mid - 1))
+            if hi > mid:
+                queue.append((mid + 1, hi))
+        _ORDERS[n] = np.array(out, float)
+    return _ORDERS[n]
+
+
+def motion_states(a, b, n):
+    """The states OMPL's DiscreteMotionValidator checks on a → b with ``n`` segments, in its order."""
+    t = ompl_order(n)
+    Q = np.empty((len(t) + 1, len(a)))
+    Q[0] = b  # OMPL checks the end state first
+    Q[1:] = a + (b - a) * t[:, None]  # RealVectorStateSpace::interpolate: from + (to − from)·t
+    return Q

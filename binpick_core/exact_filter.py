@@ -27,7 +27,7 @@ import weakref
 import numpy as np
 
 from .certificates import MARGIN, Certificates, _save_certificates
-from .collision import CollisionChecker
+from .collision import CollisionChecker, motion_states
 from .acm import cache_root
 from .filter_covers import _cluster, sphere_cover
 
@@ -224,7 +224,7 @@ class FilteredChecker(CollisionChecker):
     def motion_in_collision(self, a, b, n) -> bool:
         """OMPL's DiscreteMotionValidator in one call: ``b``, then the interior states ``a + (b − a)·k/n`` in its
         order, up to the first in collision; the kernel runs through the states that need no Python."""
-        Q = _motion_states(np.asarray(a, float), np.asarray(b, float), int(n))
+        Q = motion_states(np.asarray(a, float), np.asarray(b, float), int(n))
         kern, i = self._kern, 0
         while True:
             i, nf, nu = kern.motion_scan(Q, i, self._F, self._LF, self._I, self._LI, self._S, self._LS, self._SI,
@@ -238,35 +238,6 @@ class FilteredChecker(CollisionChecker):
                 self.checks += i + 1
                 return True
             i += 1
-
-
-_ORDERS: dict = {}
-
-
-def ompl_order(n: int) -> np.ndarray:
-    """Fractions k/n of the interior states OMPL's DiscreteMotionValidator checks, in its order: a FIFO queue of
-    index ranges, starting with [1, n − 1], each range's midpoint first, then its two halves."""
-    if n not in _ORDERS:
-        out, queue, head = [], [(1, n - 1)] if n >= 2 else [], 0
-        while head < len(queue):
-            lo, hi = queue[head]
-            head += 1
-            mid = (lo + hi) // 2
-            out.append(mid / n)  # (double) mid / (double) nd, as OMPL
-            if lo < mid:
-                queue.append((lo, mid - 1))
-            if hi > mid:
-                queue.append((mid + 1, hi))
-        _ORDERS[n] = np.array(out, float)
-    return _ORDERS[n]
-
-
-def _motion_states(a, b, n):
-    t = ompl_order(n)
-    Q = np.empty((len(t) + 1, len(a)))
-    Q[0] = b  # OMPL checks the end state first
-    Q[1:] = a + (b - a) * t[:, None]  # RealVectorStateSpace::interpolate: from + (to − from)·t
-    return Q
 
 
 # Planners that call checkMotion(s1, s2, lastValid): the ompl 2.0.1 bindings forward that call to a Python

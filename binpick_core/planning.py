@@ -257,9 +257,14 @@ class PathPlanner:
         certifier = self.certifier
 
         class CertifiedMotionValidator(ob.MotionValidator):
-            """A motion is valid iff its certificate holds: the repaired path then passes the path check."""
+            """A motion is valid iff its certificate holds: the repaired path then passes the path check. OMPL's
+            discrete check at ``resolution`` runs first: a state it finds in collision refutes the motion at a
+            fraction of a certificate's cost (most motions the repair tries collide; measured in
+            docs/performance.md)."""
 
             def checkMotion(self, s1, s2, *_):
+                if checker.motion_in_collision(s1[0:nq], s2[0:nq], space.validSegmentCount(s1, s2)):
+                    return False
                 return certifier.certify(np.array([s1[0:nq], s2[0:nq]]), clearance=False).free
 
         validity = Validity(si)

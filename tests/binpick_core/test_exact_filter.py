@@ -146,7 +146,7 @@ def test_planning_checker_setting(cell, tmp_path, monkeypatch):
 
 def test_ompl_order_is_the_discrete_motion_validators():
     """OMPL 2.0.1's DiscreteMotionValidator: FIFO of ranges [1, n-1], midpoint (lo + hi) / 2 first."""
-    from binpick_core.exact_filter import ompl_order
+    from binpick_core.collision import ompl_order
     assert (ompl_order(8) * 8).round().astype(int).tolist() == [4, 2, 6, 1, 3, 5, 7]
     assert sorted((ompl_order(37) * 37).round().astype(int).tolist()) == list(range(1, 37))
     assert len(ompl_order(1)) == 0
