@@ -188,6 +188,27 @@ def test_repair_turns_clipped_paths_into_valid_ones(cell, checker, grasps):
     assert sum(on.plan(grasps.pose(g), "RRTConnect", "length", seed=s).outcome == "success" for g, s in clipped) >= 2
 
 
+def test_repair_motions_keep_the_certificates_verdict(cell):
+    """The repair's motion validator first runs OMPL's discrete check (motion_in_collision) and computes the
+    certificate only when that finds no colliding state. Its verdict must stay the certificate's, and the
+    discrete check must be OMPL's own DiscreteMotionValidator's (same states): on random motions, many of them
+    colliding, both hold, and the pre-check decides a good share of them."""
+    p = PathPlanner(cell, PlanSettings(checker="exact"))
+    space = p.si.getStateSpace()
+    rng = np.random.default_rng(11)
+    s1, s2 = p.si.allocState(), p.si.allocState()
+    refuted = 0
+    for _ in range(150):
+        a = np.clip(cell.scan() + rng.normal(0, 0.6, cell.nq), cell.lower, cell.upper)
+        b = np.clip(a + rng.normal(0, 0.4, cell.nq), cell.lower, cell.upper)
+        s1[0:cell.nq], s2[0:cell.nq] = a.tolist(), b.tolist()
+        hit = p.checker.motion_in_collision(a, b, space.validSegmentCount(s1, s2))
+        assert hit == (not p.si.checkMotion(s1, s2))  # OMPL's validator with the same exact isValid
+        assert p.si_repair.checkMotion(s1, s2) == p.certifier.certify(np.array([a, b]), clearance=False).free
+        refuted += hit
+    assert 20 < refuted < 140
+
+
 def test_clearance_objective_motion_cost_is_the_minimum_over_the_interpolated_states(cell, planner):
     """The batched motion cost the clearance objective hands to OMPL equals OMPL's own discretization evaluated
     state by state (space.interpolate at j/nd, our checker's clearance at each state)."""
