@@ -98,8 +98,10 @@ class FilteredChecker(CollisionChecker):
         self.box_R = np.array([b[0] for b in boxes], float).reshape(-1, 3, 3)
         self.box_t = np.array([b[1] for b in boxes], float).reshape(-1, 3)
         self.box_h = np.array([b[2] for b in boxes], float).reshape(-1, 3)
-        self.pa = np.array([a for a, _ in self.pairs], np.int64)
-        self.pb = np.array([b for _, b in self.pairs], np.int64)
+        # each pair with a box, if any, on its second side (the kernel's tests are written that way round)
+        side = [(b, a) if self.box_of[a] >= 0 and self.box_of[b] < 0 else (a, b) for a, b in self.pairs]
+        self.pa = np.array([a for a, _ in side], np.int64)
+        self.pb = np.array([b for _, b in side], np.int64)
         self.certs = Certificates(cell, self, self.pairs, reach, cache_dir, lazy)
         atexit.register(_save_certificates, weakref.ref(self.certs))
         self._pack()
@@ -151,7 +153,7 @@ class FilteredChecker(CollisionChecker):
                 self.geo_g1]
         nb, ns = len(self.box_h), len(self.sph_r)
         scratch = [nj * 9, nj * 3, ns * 3, nb * 9, nb * 3, len(self.grp_r) * 3, ng * 3, 24]
-        iscratch = [ng, np_, np_, np_]
+        iscratch = [ng, np_, np_, np_, len(self.grp_r)]
 
         def flat(parts, dtype):
             parts = [np.asarray(x, dtype).ravel() for x in parts]
@@ -171,7 +173,7 @@ class FilteredChecker(CollisionChecker):
             if self.box_of[g] >= 0:
                 box_wR[self.box_of[g]], box_wt[self.box_of[g]] = self.box_R[self.box_of[g]], self.box_t[self.box_of[g]]
         self._flagged = self._SI[ng:ng + np_]
-        self._upair, self._ucell = self._SI[ng + np_:ng + 2 * np_], self._SI[ng + 2 * np_:]
+        self._upair, self._ucell = self._SI[ng + np_:ng + 2 * np_], self._SI[ng + 2 * np_:ng + 3 * np_]
 
     def flag(self, q):
         """(number of flagged pairs, number of unknown certificate cells) at q; the pairs are in ``_flagged``,

@@ -22,7 +22,7 @@ F_PR, F_PT, F_AXIS, F_BS_C, F_BS_R, F_SPH_C, F_SPH_R, F_BOX_R, F_BOX_T, F_BOX_H,
 I_PARENTS, I_IQ, I_GJOINT, I_SPH_START, I_SPH_END, I_BOX_OF, I_PA, I_PB, I_PTAB, I_J1, I_J2, I_N1, I_N2, I_OFF, \
     I_GRP_START, I_GRP_END, I_GEO_G0, I_GEO_G1 = range(18)
 S_R, S_T, S_SPH_W, S_BOX_WR, S_BOX_WT, S_GRP_W, S_BW, S_TMP = range(8)
-SI_DONE, SI_FLAGGED, SI_UPAIR, SI_UCELL = range(4)
+SI_DONE, SI_FLAGGED, SI_UPAIR, SI_UCELL, SI_GDONE = range(5)
 FIRST_BOUNDS = 64  # clearance_bounds orders this many of the smallest bounds
 
 
@@ -124,6 +124,16 @@ def chain_fk(q, F, LF, I, LI, S, LS):
                                      + S[rp + 3 * a + 2] * loc[6 + b])
 
 
+@njit(cache=True, inline="always")
+def _place_group(F, LF, I, LI, S, LS, SI, LSI, g, h):
+    """World centres of the spheres of group h of geometry g's cover, once per state (a state refines few)."""
+    if SI[LSI[SI_GDONE] + h] == 0:
+        j, oR, ot = I[LI[I_GJOINT] + g], LS[S_R], LS[S_T]
+        for s in range(I[LI[I_GRP_START] + h], I[LI[I_GRP_END] + h]):
+            _to_world(S, oR, ot, j, F, LF[F_SPH_C] + 3 * s, S, LS[S_SPH_W] + 3 * s)
+        SI[LSI[SI_GDONE] + h] = 1
+
+
 @njit(cache=True)
 def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
     """The pairs (indices into the active pairs, in SI's flagged part) no cheap test proves apart at q, and the
@@ -143,7 +153,7 @@ def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
     oBW, oTMP = LS[S_BW], LS[S_TMP]
     gj, box_of = LI[I_GJOINT], LI[I_BOX_OF]
     oXR, oXt, oXh = LS[S_BOX_WR], LS[S_BOX_WT], LF[F_BOX_H]
-    done = LSI[SI_DONE]
+    done, gdone = LSI[SI_DONE], LSI[SI_GDONE]
     # world bounding spheres and boxes of the moving geometry (fixed geometry was placed once by _pack)
     for g in range(ng):
         SI[done + g] = 0
@@ -162,13 +172,11 @@ def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
     nf = 0
     nu = 0
     oBR = LF[F_BS_R]
-    oSw, oSr, oSc = LS[S_SPH_W], LF[F_SPH_R], LF[F_SPH_C]
+    oSw, oSr = LS[S_SPH_W], LF[F_SPH_R]
     oGw, oGr, oGc = LS[S_GRP_W], LF[F_GRP_R], LF[F_GRP_C]
     oPA, oPB, oPT = LI[I_PA], LI[I_PB], LI[I_PTAB]  # (hoisted: the compiler cannot prove I and SI apart)
     for k in range(npairs):
-        a, b = I[oPA + k], I[oPB + k]
-        if I[box_of + a] >= 0 and I[box_of + b] < 0:  # keep a box on b's side
-            a, b = b, a
+        a, b = I[oPA + k], I[oPB + k]  # (a box, if any, is on b's side: FilteredChecker.__init__)
         ba, bb = I[box_of + a], I[box_of + b]
         # 1. bounding spheres (a's against b's box when b is one)
         if bb >= 0:
@@ -205,13 +213,12 @@ def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
             SI[LSI[SI_FLAGGED] + nf] = k
             nf += 1
             continue
-        for g in (a, b):  # world centres of the covers' groups and spheres, once per state
+        for g in (a, b):  # world centres of the covers' groups, once per state (their spheres: when refined)
             if SI[done + g] == 0 and I[box_of + g] < 0:
                 j = I[gj + g]
                 for h in range(I[LI[I_GEO_G0] + g], I[LI[I_GEO_G1] + g]):
                     _to_world(S, oR, ot, j, F, oGc + 3 * h, S, oGw + 3 * h)
-                for s in range(I[LI[I_SPH_START] + g], I[LI[I_SPH_END] + g]):
-                    _to_world(S, oR, ot, j, F, oSc + 3 * s, S, oSw + 3 * s)
+                    SI[gdone + h] = 0
                 SI[done + g] = 1
         apart = True
         if bb >= 0:
@@ -219,6 +226,7 @@ def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
                 r = F[oGr + h] + margin
                 if _point_box_dist2(S, oGw + 3 * h, S, oXR + 9 * bb, oXt + 3 * bb, F, oXh + 3 * bb) > r * r:
                     continue
+                _place_group(F, LF, I, LI, S, LS, SI, LSI, a, h)
                 for s in range(I[LI[I_GRP_START] + h], I[LI[I_GRP_END] + h]):
                     r = F[oSr + s] + margin
                     if _point_box_dist2(S, oSw + 3 * s, S, oXR + 9 * bb, oXt + 3 * bb, F, oXh + 3 * bb) <= r * r:
@@ -233,6 +241,8 @@ def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
                 for e in range(I[LI[I_GEO_G0] + b], I[LI[I_GEO_G1] + b]):
                     if _spheres_apart(S, oGw + 3 * h, F[oGr + h], S, oGw + 3 * e, F[oGr + e], margin):
                         continue
+                    _place_group(F, LF, I, LI, S, LS, SI, LSI, a, h)
+                    _place_group(F, LF, I, LI, S, LS, SI, LSI, b, e)
                     for s in range(I[LI[I_GRP_START] + h], I[LI[I_GRP_END] + h]):
                         if _spheres_apart(S, oSw + 3 * s, F[oSr + s], S, oGw + 3 * e, F[oGr + e], margin):
                             continue

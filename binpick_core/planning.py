@@ -207,6 +207,7 @@ class PathPlanner:
         st = self.settings
         self._counting = Attempt("error", 0)  # the attempt whose n_checks the validity checkers count
         self.certifier = PathCertifier(self.checker)
+        self.refute_motions = True  # the repair's discrete check before a certificate (off: benchmarks/bench_repair.py)
         self._certificate = None  # of the last path checked
         self.si = self._space_information(st.resolution, st.motion_check_mm)
         self.si_motion = (self._space_information(st.resolution, 0.0, per_motion=True)  # planning.per_motion
@@ -263,7 +264,8 @@ class PathPlanner:
             docs/performance.md)."""
 
             def checkMotion(self, s1, s2, *_):
-                if checker.motion_in_collision(s1[0:nq], s2[0:nq], space.validSegmentCount(s1, s2)):
+                if pp.refute_motions and checker.motion_in_collision(s1[0:nq], s2[0:nq],
+                                                                     space.validSegmentCount(s1, s2)):
                     return False
                 return certifier.certify(np.array([s1[0:nq], s2[0:nq]]), clearance=False).free
 
