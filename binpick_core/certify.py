@@ -104,6 +104,7 @@ class PathCertifier:
         self._rad_moving = np.array([radius[g] for g in moving])
         links = cell.geom_links
         self._names = [(links[i], links[j]) for i, j in checker.pairs]
+        self._hull_level = np.where(self.is_mesh, 1, 2).astype(np.int8)  # a pair's level once its hull is known
         self.clearance_mask = np.zeros(len(pairs), bool)
         self.clearance_mask[list(checker.clearance_pairs)] = True
 
@@ -156,12 +157,12 @@ class PathCertifier:
             self.states += 1
 
     def _distances(self, model, data, ks) -> np.ndarray:
-        out = np.empty(len(ks))
-        for n, k in enumerate(ks):
-            self._pin.computeDistance(model, data, int(k))
-            out[n] = data.distanceResults[int(k)].min_distance
-        self.distances += len(ks)
-        return out
+        compute, results, out = self._pin.computeDistance, data.distanceResults, []
+        for k in ks.tolist():
+            compute(model, data, k)
+            out.append(results[k].min_distance)
+        self.distances += len(out)
+        return np.array(out)
 
     def _hull(self, q, ks) -> np.ndarray:
         self._place(q)
@@ -180,11 +181,11 @@ class PathCertifier:
         (in place): spheres → hull; hull → mesh for clearance pairs (``clear``: their value is the mesh's) and
         where the hull is closer than ``HULL_BISECT``. Elsewhere a hull distance certifies by bisection alone: a
         hull query costs ~1/10 of a mesh–mesh one. A primitive pair's hull distance is already exact."""
-        sel = np.flatnonzero((D <= need) & (level == 0))
+        sel = ((D <= need) & (level == 0)).nonzero()[0]
         if len(sel):
             D[sel] = self._hull(q, ks[sel])
             level[sel] = np.where(self.is_mesh[ks[sel]], 1, 2)
-        sel = np.flatnonzero((level == 1) & (D <= np.where(clear, need, np.minimum(need, HULL_BISECT))))
+        sel = ((level == 1) & (D <= np.where(clear, need, np.minimum(need, HULL_BISECT)))).nonzero()[0]
         if len(sel):
             D[sel] = self._mesh(q, ks[sel])
             level[sel] = 2
@@ -203,10 +204,11 @@ class PathCertifier:
         allk = np.arange(P)
         for i in range(len(Q)):  # a waypoint in contact fails as such (start/goal/waypoint)
             self._raise(wq[i], allk, D[i], level[i], 0.0, False)
-            bad = np.flatnonzero((D[i] <= 0) & (level[i] == 2))
+            bad = ((D[i] <= 0) & (level[i] == 2)).nonzero()[0]
             if len(bad):
                 return self._fail(wq[i], bad[0])
         split = 0
+        clear_all = self.clearance_mask & want_clear
         for s in range(len(Q) - 1):
             Lseg = self._rates[s] @ np.abs(Q[s + 1] - Q[s])
             mids = 0
@@ -215,7 +217,7 @@ class PathCertifier:
             while stack:
                 ta, tb, qa, qb, ks, Da, Db, la, lb_, ends = stack.pop()
                 L = Lseg[ks] * (tb - ta)
-                clear = self.clearance_mask[ks] & want_clear
+                clear = clear_all[ks]
                 target = np.where(clear, max(-tol, best - ctol), -tol)
                 open_ = (Da + Db - L) / 2 < target
                 if not open_.any():
@@ -225,7 +227,7 @@ class PathCertifier:
                     self._raise(qa, ks, Da, la, np.where(open_, L + 2 * target - Db, -np.inf), clear)
                     self._raise(qb, ks, Db, lb_, np.where(open_, L + 2 * target - Da, -np.inf), clear)
                 else:
-                    sub = np.flatnonzero(open_)
+                    sub = open_.nonzero()[0]
                     for q_, Dx, lx, Do in ((qa, Da, la, Db), (qb, Db, lb_, Da)):
                         d, lv = Dx[sub].copy(), lx[sub].copy()
                         self._raise(q_, ks[sub], d, lv, L[sub] + 2 * target[sub] - Do[sub], clear[sub])
@@ -233,7 +235,7 @@ class PathCertifier:
                 open_ = (Da + Db - L) / 2 < target
                 if not open_.any():
                     continue
-                sel = np.flatnonzero(open_)
+                sel = open_.nonzero()[0]
                 ks, L = ks[sel], L[sel]
                 Da, Db, la, lb_ = Da[sel].copy(), Db[sel].copy(), la[sel].copy(), lb_[sel].copy()
                 clear = clear[sel]
@@ -246,12 +248,12 @@ class PathCertifier:
                 qm = Q[s] + tm * (Q[s + 1] - Q[s])
                 mids += 1
                 Dm = self._hull(qm, ks)
-                lm = np.where(self.is_mesh[ks], 1, 2).astype(np.int8)
+                lm = self._hull_level[ks]
                 target = target[sel]
                 # the mesh where the hull cannot close a half or shows contact
                 self._raise(qm, ks, Dm, lm, np.maximum(L / 2 + 2 * target - np.minimum(Da, Db), 0.0), clear)
                 exact = lm == 2
-                bad = np.flatnonzero(exact & (Dm <= 0))
+                bad = (exact & (Dm <= 0)).nonzero()[0]
                 if len(bad):
                     return self._fail(qm, ks[bad[0]])
                 if want_clear:
