@@ -43,18 +43,22 @@ def log_minmax(v: np.ndarray) -> np.ndarray:
 
 
 def saturate(attempts: pa.Table) -> pa.Table:
-    """Alg. 4 + averaging: one row per (planner, objective, region, grasp_id)."""
+    """Alg. 4 + averaging: one row per (planner, objective, region, grasp_id). The rows are put in a fixed order
+    and aggregated on one thread, so the means add the repetitions in the same order whatever order the shards
+    were read in (a threaded aggregation made two runs with identical shards differ in the last bit)."""
+    order = [c for c in KEYS + ["grasp_id", "rep", "seed"] if c in attempts.column_names]
+    attempts = attempts.sort_by([(c, "ascending") for c in order])
     t = attempts.append_column("ok", pc.equal(attempts["outcome"], "success"))
     t = t.append_column("ik", pc.greater(t["n_branches"], 0))
     t = t.append_column("ik_free", pc.greater(t["n_valid_branches"], 0))
     g = KEYS + ["grasp_id"]
-    base = t.group_by(g).aggregate([("ok", "sum"), ("ok", "count"), ("ik", "max"), ("ik_free", "max")] +
+    base = t.group_by(g, use_threads=False).aggregate([("ok", "sum"), ("ok", "count"), ("ik", "max"), ("ik_free", "max")] +
                                    [(c, "min") for c in GRASP_COLS])
     base = base.rename_columns([{"ok_sum": "success_count", "ok_count": "repetitions", "ik_max": "ik_exists",
                                  "ik_free_max": "ik_collision_free"}.get(n, n.removesuffix("_min"))
                                 for n in base.column_names])
     ok = t.filter(t["ok"])
-    means = ok.group_by(g).aggregate([(m, "mean") for m in _metrics(t)])
+    means = ok.group_by(g, use_threads=False).aggregate([(m, "mean") for m in _metrics(t)])
     means = means.rename_columns([n.removesuffix("_mean") for n in means.column_names])
     return base.join(means, g, join_type="left outer")
 

@@ -35,6 +35,19 @@ def test_or_over_repetitions_and_means_over_successes_only(tmp_path):
     assert m[2]["ik_exists"] is False and m[0]["ik_exists"] is True
 
 
+def test_map_does_not_depend_on_the_order_the_attempts_come_in(tmp_path):
+    """The same attempts in any row order (shards read in another order, by another node) give the same map, bit
+    for bit: 0.1 + 0.2 + 0.3 and 0.3 + 0.2 + 0.1 differ in the last bit, so the means must add in a fixed order."""
+    write_shards(tmp_path, {rep: [row(g, "success", length=v, ptime=v / 7, etime=3 * v) for g in range(4)]
+                            for rep, v in enumerate((0.1, 0.2, 0.3, 0.7, 1.1))})
+    attempts = load_attempts(str(tmp_path))
+    want = build_map(attempts, W)
+    assert (0.1 + 0.2) + 0.3 != 0.1 + (0.2 + 0.3)  # the premise: order matters in floating point
+    for seed in range(6):
+        shuffled = attempts.take(np.random.default_rng(seed).permutation(attempts.num_rows))
+        assert build_map(shuffled, W).equals(want)
+
+
 def test_log_minmax_normalization_hand_computed():
     v = np.array([1.0, 10.0, 100.0])
     np.testing.assert_allclose(log_minmax(v), [0.0, 0.5, 1.0])
