@@ -31,10 +31,10 @@ def cpu(fn):
 
 
 def per_attempt(n_grasps: int, seed: int):
-    from binpick_core.cell import build_cell
-    from binpick_core.grasps import make_grasp_set
-    from binpick_core.metrics import first_collision, min_clearance
-    from binpick_core.planning import PathPlanner, PlanSettings
+    from binpick_core.cell.build import build_cell
+    from binpick_core.reachability.grasps import make_grasp_set
+    from binpick_core.collision.sweep_bounds import first_collision, min_clearance
+    from binpick_core.planning.planner import PathPlanner, PlanSettings
     cell = build_cell()
     pp = PathPlanner(cell, PlanSettings(time_limit=2.0, keep_path=True, certify=False))
     gs = make_grasp_set({"type": "bin", "counts": [7, 10], "height": 0.035}, cell.spec)

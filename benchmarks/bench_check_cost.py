@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from binpick_core.planning import PathPlanner, PlanSettings, _bisection_order  # noqa: E402
+from binpick_core.planning.planner import PathPlanner, PlanSettings, _bisection_order  # noqa: E402
 from bench_thesis_bin import sample_grasps  # noqa: E402
 
 

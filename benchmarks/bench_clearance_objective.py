@@ -26,9 +26,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--planner", default="RRTConnect")
     a = ap.parse_args(argv)
-    from binpick_core.cell import build_cell
-    from binpick_core.grasps import make_grasp_set
-    from binpick_core.planning import PathPlanner, PlanSettings
+    from binpick_core.cell.build import build_cell
+    from binpick_core.reachability.grasps import make_grasp_set
+    from binpick_core.planning.planner import PathPlanner, PlanSettings
     cell = build_cell()
     pp = PathPlanner(cell, PlanSettings(time_limit=2.0))
     gs = make_grasp_set({"type": "bin", "counts": [7, 10], "height": 0.035}, cell.spec)

@@ -18,7 +18,7 @@ Sections
                DiscreteMotionValidator at longest-valid-segment fraction 0.01; no dense re-check of the result
                (only its waypoints are checked, as MoveIt's isPathValid does) and no clearance computation.
   4. re-check  every successful path of both runs, independently re-checked with the pure mesh check at 2 mm
-               swept-distance spacing (metrics.dense_states with the joint sweep radii).
+               swept-distance spacing (sweep_bounds.dense_states with the joint sweep radii).
   5. ik        IKSolver.solve with collision filtering on all 7560 bin poses × all analytic branches.
 
 Times are wall time with this process's CPU time next to them (the same on an otherwise idle core); PASS/MISS is
@@ -43,13 +43,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import binpick_core.planning as planning  # noqa: E402
-from binpick_core.cell import build_cell  # noqa: E402
-from binpick_core.collision import CollisionChecker  # noqa: E402
-from binpick_core.grasps import make_grasp_set  # noqa: E402
-from binpick_core.ik import IKSolver  # noqa: E402
-from binpick_core.metrics import dense_states, joint_sweep_radii  # noqa: E402
-from binpick_core.planning import PathPlanner, PlanSettings  # noqa: E402
+import binpick_core.planning.planner as planning  # noqa: E402
+from binpick_core.cell.build import build_cell  # noqa: E402
+from binpick_core.collision.checker import CollisionChecker  # noqa: E402
+from binpick_core.reachability.grasps import make_grasp_set  # noqa: E402
+from binpick_core.planning.ik import IKSolver  # noqa: E402
+from binpick_core.collision.sweep_bounds import dense_states, joint_sweep_radii  # noqa: E402
+from binpick_core.planning.planner import PathPlanner, PlanSettings  # noqa: E402
 
 TARGET_CHECK_US = 30.0
 TARGET_PLAN_MS = 3.0

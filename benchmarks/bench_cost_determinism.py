@@ -13,7 +13,7 @@ from scipy.stats import kendalltau
 from tasks.config import load_spec
 from sweep.run import run_sweep
 from results.reduce import read_attempts
-from binpick_core.reduce import build_map
+from binpick_core.reachability.reduce import build_map
 maps = []
 tmp = tempfile.mkdtemp(prefix="bench_det_")
 lines = []

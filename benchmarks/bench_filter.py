@@ -36,8 +36,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from binpick_core.exact_filter import FilteredChecker, prepare  # noqa: E402
-from binpick_core.planning import PathPlanner, PlanSettings  # noqa: E402
+from binpick_core.collision.exact_filter import FilteredChecker, prepare  # noqa: E402
+from binpick_core.planning.planner import PathPlanner, PlanSettings  # noqa: E402
 from bench_thesis_bin import sample_grasps  # noqa: E402
 
 PAIRS = ",".join(f"{p}:{o}" for p in ("LBKPIECE1", "RRTConnect", "SBL") for o in ("length", "clearance", "work",
@@ -47,11 +47,11 @@ FULL_EXACT_H = 5.4  # its measured wall time with the exact checker (docs/benchm
 
 FIRST_RUN = """
 import sys, time; t0 = time.process_time(); w0 = time.time()
-from binpick_core.cell import build_cell
-from binpick_core.collision import CollisionChecker
+from binpick_core.cell.build import build_cell
+from binpick_core.collision.checker import CollisionChecker
 cell = build_cell(); t1 = time.process_time()
 CollisionChecker(cell).in_collision(cell.scan()); t2 = time.process_time()
-from binpick_core.exact_filter import FilteredChecker, prepare
+from binpick_core.collision.exact_filter import FilteredChecker, prepare
 f = FilteredChecker(cell); t3 = time.process_time()
 f.in_collision(cell.scan()); t4 = time.process_time()
 f.clearance_along(cell.scan()[None]); t5 = time.process_time()

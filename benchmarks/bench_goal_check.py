@@ -6,7 +6,7 @@ issue 14's speed-up, side by side on the same grasps, beside the map-only rankin
 The map is bench_rank's synthetic 7560-grasp bin map (the thesis grid, random reachability); the grasps are the
 synthetic detector's 4 × 100 for scene ``--seed``; the goal check runs on the default cell. *old*: ``GoalCheck``
 as of commit ``--old`` (read from git: the exact checker per branch, ``colliding_pairs`` to spot a tool–scene
-hit); *exact* / *filtered*: ``binpick_core.goal_check.GoalCheck(cell, checker)`` (the tool–environment pairs
+hit); *exact* / *filtered*: ``binpick_core.ranking.goal_check.GoalCheck(cell, checker)`` (the tool–environment pairs
 alone when the first branch collides; the exact checker or the exact filter). Steady state: median wall and CPU
 of ``Ranker(map).rank(grasps)`` and of the goal check alone, all variants interleaved in one loop (target ≤ 20 ms
 CPU for the rank with it; PASS/MISS). First call: building the goal check on a built cell, then its first call,
@@ -36,8 +36,8 @@ FIRST_CALL = """
 import sys, time
 sys.path.insert(0, {root!r}); sys.path.insert(0, {bench!r})
 from bench_goal_check import goal_check_class
-from binpick_core.cell import build_cell
-from binpick_core.detector import detect, make_scene
+from binpick_core.cell.build import build_cell
+from binpick_core.ranking.detector import detect, make_scene
 cell = build_cell()
 T = detect(make_scene({seed})).poses()
 cls = goal_check_class({which!r}, {old!r})
@@ -53,14 +53,14 @@ def goal_check_class(which: str, old: str):
     """``GoalCheck`` as of commit ``old`` (``which="old"``: its ranking.py from git, as a binpick_core module) or
     today's with checker ``which``."""
     if which != "old":
-        from binpick_core.goal_check import GoalCheck
+        from binpick_core.ranking.goal_check import GoalCheck
         return functools.partial(GoalCheck, checker=which)
-    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{old}:binpick_core/ranking.py"], capture_output=True,
+    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{old}:binpick_core/ranking/ranker.py"], capture_output=True,
                          text=True, check=True).stdout
     mod = types.ModuleType(f"binpick_core._ranking_{old}")
     mod.__package__ = "binpick_core"
     sys.modules[mod.__name__] = mod  # (its dataclasses look their module up)
-    exec(compile(src, f"{old}:binpick_core/ranking.py", "exec"), mod.__dict__)
+    exec(compile(src, f"{old}:binpick_core/ranking/ranker.py", "exec"), mod.__dict__)
     return mod.GoalCheck
 
 
@@ -79,10 +79,10 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     from bench_rank import synthetic_map
 
-    from binpick_core.cell import build_cell
-    from binpick_core.detector import detect, make_scene
-    from binpick_core.map import ReachabilityMap
-    from binpick_core.ranking import Ranker
+    from binpick_core.cell.build import build_cell
+    from binpick_core.ranking.detector import detect, make_scene
+    from binpick_core.reachability.map import ReachabilityMap
+    from binpick_core.ranking.ranker import Ranker
 
     rmap = ReachabilityMap.from_table(synthetic_map(a.seed))
     g = detect(make_scene(a.seed))

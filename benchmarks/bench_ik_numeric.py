@@ -20,8 +20,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from binpick_core.cell import build_cell  # noqa: E402
-from binpick_core.ik import IKSolver, _wrap_into_limits  # noqa: E402
+from binpick_core.cell.build import build_cell  # noqa: E402
+from binpick_core.planning.ik import IKSolver, _wrap_into_limits  # noqa: E402
 
 
 def main() -> int:

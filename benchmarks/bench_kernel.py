@@ -29,12 +29,12 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from bench_filter import PAIRS  # noqa: E402
 from bench_thesis_bin import sample_grasps  # noqa: E402
 from binpick_core import filter_kernels  # noqa: E402
-from binpick_core.exact_filter import FilteredChecker, prepare  # noqa: E402
-from binpick_core.planning import PathPlanner  # noqa: E402
+from binpick_core.collision.exact_filter import FilteredChecker, prepare  # noqa: E402
+from binpick_core.planning.planner import PathPlanner  # noqa: E402
 
 
 def load_kernel(commit: str, folder: str):
-    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:binpick_core/filter_kernels.py"],
+    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:binpick_core/collision/kernels.py"],
                          capture_output=True, text=True, check=True).stdout
     path = Path(folder) / f"kernel_{commit}.py"
     path.write_text(src.replace("cache=True", "cache=False"))

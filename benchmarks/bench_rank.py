@@ -36,8 +36,8 @@ TARGET_MS = 5.0
 def synthetic_map(seed: int = 0):
     import pyarrow as pa
 
-    from binpick_core.grasps import make_grasp_set
-    from binpick_core.map import matrix_to_quat
+    from binpick_core.reachability.grasps import make_grasp_set
+    from binpick_core.reachability.map import matrix_to_quat
     gs = make_grasp_set({"type": "bin", "counts": [14, 20], "height": 0.035})
     n = len(gs)
     rng = np.random.default_rng(seed)
@@ -75,10 +75,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
 
-    from binpick_core.cell import BinSpec
-    from binpick_core.detector import detect, make_scene
-    from binpick_core.map import ReachabilityMap, match_scan
-    from binpick_core.ranking import Grasps, Ranker
+    from binpick_core.cell.build import BinSpec
+    from binpick_core.ranking.detector import detect, make_scene
+    from binpick_core.reachability.map import ReachabilityMap, match_scan
+    from binpick_core.ranking.ranker import Grasps, Ranker
 
     table = synthetic_map(a.seed)
     b_ms, _ = timeit(lambda: ReachabilityMap.from_table(table), 5)

@@ -31,10 +31,10 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from bench_filter import PAIRS  # noqa: E402
 from bench_thesis_bin import BIN  # noqa: E402
 from binpick_core import certify  # noqa: E402
-from binpick_core.cell import build_cell  # noqa: E402
-from binpick_core.exact_filter import FilteredChecker, prepare  # noqa: E402
-from binpick_core.grasps import make_grasp_set  # noqa: E402
-from binpick_core.planning import PathPlanner, PlanSettings  # noqa: E402
+from binpick_core.cell.build import build_cell  # noqa: E402
+from binpick_core.collision.exact_filter import FilteredChecker, prepare  # noqa: E402
+from binpick_core.reachability.grasps import make_grasp_set  # noqa: E402
+from binpick_core.planning.planner import PathPlanner, PlanSettings  # noqa: E402
 from tasks.provenance import attempt_seed  # noqa: E402
 
 

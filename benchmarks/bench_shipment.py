@@ -15,7 +15,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from binpick_core.cell import build_cell  # noqa: E402
+from binpick_core.cell.build import build_cell  # noqa: E402
 from tasks.shipment import Shipment  # noqa: E402
 
 

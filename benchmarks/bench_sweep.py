@@ -69,7 +69,7 @@ class PeakMemory:
 def timed_run(overrides, cpus: int):
     import ray
 
-    from binpick_core.cell import build_cell
+    from binpick_core.cell.build import build_cell
     from tasks.config import load_spec
     from sweep.run import execute, pending_chunks
     spec = load_spec([*overrides, f"output_root={tempfile.mkdtemp(prefix='bench_')}"])

@@ -34,10 +34,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from binpick_core.cell import build_cell  # noqa: E402
-from binpick_core.grasps import make_grasp_set  # noqa: E402
-import binpick_core.planning as planning  # noqa: E402
-from binpick_core.planning import OUTCOMES, PathPlanner, PlanSettings  # noqa: E402
+from binpick_core.cell.build import build_cell  # noqa: E402
+from binpick_core.reachability.grasps import make_grasp_set  # noqa: E402
+import binpick_core.planning.planner as planning  # noqa: E402
+from binpick_core.planning.planner import OUTCOMES, PathPlanner, PlanSettings  # noqa: E402
 
 PLANNERS = ("LBKPIECE1", "RRTConnect", "SBL")
 OBJECTIVES = ("length", "clearance", "work", "statecost")

@@ -25,9 +25,9 @@ import pyarrow.parquet as pq
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from binpick_core.cell import CellSpec  # noqa: E402
-from binpick_core.grasps import make_grasp_set  # noqa: E402
-from binpick_core.map import matrix_to_quat  # noqa: E402
+from binpick_core.cell.build import CellSpec  # noqa: E402
+from binpick_core.reachability.grasps import make_grasp_set  # noqa: E402
+from binpick_core.reachability.map import matrix_to_quat  # noqa: E402
 from tasks.config import compose  # noqa: E402
 
 PROBE = """<script>(function(){var t0=performance.now();function wait(){if(document.body.dataset.sceneLoaded!=='yes')

@@ -59,8 +59,8 @@ def in_fresh_process(mode: str, env=None) -> dict:
 
 def without_constant_pairs() -> dict:
     """The same sweep with a cache holding the cell's matrix minus its constant-distance pairs."""
-    from binpick_core.cell import build_cell
-    from binpick_core.acm import AllowedCollisionMatrix, acm_path
+    from binpick_core.cell.build import build_cell
+    from binpick_core.collision.acm import AllowedCollisionMatrix, acm_path
     from sweep_helpers import SMALL, tiny_spec
     cell = build_cell(tiny_spec(tempfile.mkdtemp(), SMALL).cell_spec())
     cache = tempfile.mkdtemp()

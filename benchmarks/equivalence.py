@@ -6,7 +6,7 @@
 Each side is a ``git worktree`` of its commit (``--after`` absent: this checkout as it is) run on this machine
 with the same seeds: ``python -m sweep sweep=tiny`` and ``python -m sweep sweep=default`` (the embedded default
 map, 3780 plans), then ``python -m results.rank`` re-ranks one fixed detector file (synthetic scene 0, made
-once by ``binpick_core.detector``) with each side's tiny and default map. Compared: every shard attempt, every
+once by ``binpick_core.ranking.detector``) with each side's tiny and default map. Compared: every shard attempt, every
 map row and every ranked row, all columns but the timing ones (OMPL's and our wall clocks, the worker's node),
 which vary run to run. The sweep id is expected to differ (it hashes the source code); the map's recorded config
 is compared without it.
@@ -127,12 +127,12 @@ def cross_side(src: str, out: str, before: dict, only, grasps: str) -> dict:
 
 
 def fixed_grasps(path: str) -> str:
-    """One detector file for both sides: synthetic scene 0 (``binpick_core.detector``, 400 grasps in the
+    """One detector file for both sides: synthetic scene 0 (``binpick_core.ranking.detector``, 400 grasps in the
     thesis bin, with their quadrant and detector rank)."""
     if os.path.isfile(path):
         return path
     sys.path.insert(0, ROOT)
-    from binpick_core.detector import detect, make_scene
+    from binpick_core.ranking.detector import detect, make_scene
     rows = []
     g = detect(make_scene(0))
     for i in range(len(g.d)):

@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     import ray
     from test_certify import FclContinuousCheck
 
-    from binpick_core.cell import build_cell
+    from binpick_core.cell.build import build_cell
     from sweep.config import load_spec
     from sweep.run import run_sweep
     spec = load_spec([f"output_root={tempfile.mkdtemp(prefix='verify_default_')}", "report=false",

@@ -2,8 +2,8 @@
 # Override anything on the command line: `python -m sweep planner=RRTConnect objective=clearance sweep=tiny`.
 defaults:
   - cell: sintef_ur5
-  - planning: default  # binpick_core.planning.PlanSettings's defaults (registered by tasks/config.py)
-  - regions: thesis    # binpick_core.grasps.THESIS_REGIONS: bin, voxel_right, voxel_left, workspace
+  - planning: default  # binpick_core.planning.planner.PlanSettings's defaults (registered by tasks/config.py)
+  - regions: thesis    # binpick_core.reachability.grasps.THESIS_REGIONS: bin, voxel_right, voxel_left, workspace
   - sweep: default
   - ray: local
   - region: null      # region=bin|voxel_right|voxel_left|workspace selects one region

@@ -213,7 +213,7 @@ def _padded(faces):
 
 
 def _tcp_trace(cell, path, step=0.005):
-    from binpick_core.metrics import dense_states, joint_sweep_radii
+    from binpick_core.collision.sweep_bounds import dense_states, joint_sweep_radii
     data = cell.model.createData()
     B = cell.base_pose.homogeneous
     pts = [(B @ cell.tcp_pose(q, data))[:3, 3] for q in dense_states(np.asarray(path, float), joint_sweep_radii(cell),
@@ -223,7 +223,7 @@ def _tcp_trace(cell, path, step=0.005):
 
 def _region_points(cell, regions):
     """[(name, points (n × 3) in the base frame, grid text)] of the regions' test points."""
-    from binpick_core.grasps import make_grasp_set
+    from binpick_core.reachability.grasps import make_grasp_set
     out = []
     for name, r in regions.items():
         gs = make_grasp_set(r, cell.spec)
@@ -377,7 +377,7 @@ Draw a cell and the regions a sweep tests, from the same config `python -m sweep
 
 
 def _figure(args) -> str:
-    from binpick_core.cell import build_cell
+    from binpick_core.cell.build import build_cell
     from tasks.config import compose
     from tasks.spec import SweepSpec
     out, config_dir, sweep_dir, overrides = "docs/cell.png", None, None, []

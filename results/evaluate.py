@@ -10,7 +10,7 @@ The re-ranking of every stage is the **map alone** (the thesis's Algorithm 7; ``
 ``results.rank`` does by default). When the map carries its cell, the other setting is reported beside it as a
 labelled extra row (Fig 8.10's tables, the validation), not in the figures.
 
-1. **Fig 8.10** (seed §8.2.3): synthetic scenes (``binpick_core.detector``, seeds 0..scenes−1); per quadrant, the
+1. **Fig 8.10** (seed §8.2.3): synthetic scenes (``binpick_core.ranking.detector``, seeds 0..scenes−1); per quadrant, the
    mean cost and its φ3/φ4/φ5 parts of the detector's first 10 grasps and of the re-ranked first 10, with the count
    of unreachable (∞) ones; for scene 0 (one picture, as the thesis) and pooled over all scenes.
 2. **Ground truth** (beyond the thesis): for each (scene, quadrant) of the first ``gt-scenes`` scenes, plan with
@@ -43,12 +43,12 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from binpick_core import BinpickError
-from binpick_core.cell import build_cell
-from binpick_core.detector import detect, make_scene
+from binpick_core.cell.build import build_cell
+from binpick_core.ranking.detector import detect, make_scene
 from binpick_core.files import write_text_atomic
-from binpick_core.grasps import DOWN
-from binpick_core.map import load_map
-from binpick_core.ranking import QUADRANTS, Ranker, RankSettings
+from binpick_core.reachability.grasps import DOWN
+from binpick_core.reachability.map import load_map
+from binpick_core.ranking.ranker import QUADRANTS, Ranker, RankSettings
 from results.cli import run_checked
 from results.evaluation_planning import PlanPool, cached_json, log
 from results.evaluation_report import plot_fig810, plot_gt, plot_scene, plot_validation, summary_md, write_html

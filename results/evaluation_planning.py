@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 
-from binpick_core.cell import build_cell
+from binpick_core.cell.build import build_cell
 from binpick_core.files import write_text_atomic
-from binpick_core.planning import PathPlanner
+from binpick_core.planning.planner import PathPlanner
 from tasks.spec import SweepSpec
 
 

@@ -221,7 +221,7 @@ def write_html(path, res: dict, figures: dict):
              f"<p class='note'>Map <code>{html.escape(p['map'])}</code> ({html.escape(p['map_label'])}; planner "
              f"{html.escape(p['planner'])}, objective {html.escape(p['objective'])}, region {html.escape(p['region'])}, "
              f"time limit {p['time_limit']} s). Ranking settings: <code>{html.escape(json.dumps(p['settings']))}</code>. "
-             f"Grasps from the <b>synthetic</b> detector (<code>binpick_core.detector</code>; the thesis's network is not "
+             f"Grasps from the <b>synthetic</b> detector (<code>binpick_core.ranking.detector</code>; the thesis's network is not "
              f"available): {p['scenes']} scenes (seeds {p['scene_seeds']}), {p['scene_kw']}. Generated "
              f"{html.escape(p['date'])} in {p['wall_time_s']:.0f} s (git {html.escape(p['git_head'])}, planning code "
              f"{html.escape(p['planning_code'])}).</p>"]

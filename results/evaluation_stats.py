@@ -8,7 +8,7 @@ import math
 import numpy as np
 from scipy import stats
 
-from binpick_core.ranking import QUADRANTS
+from binpick_core.ranking.ranker import QUADRANTS
 from results.evaluation_report import N_FIRST
 from tasks.provenance import derived_seed
 

@@ -32,7 +32,7 @@ import pyarrow.parquet as pq
 from binpick_core import BinpickError
 from binpick_core.columns import with_field_metadata
 from binpick_core.files import write_text_atomic
-from binpick_core.planning import IK_ONLY, OUTCOMES
+from binpick_core.planning.planner import IK_ONLY, OUTCOMES
 from results.cli import run_checked
 from results.reduce import load_attempts
 

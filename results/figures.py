@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from binpick_core.map import group_mask, table_columns
+from binpick_core.reachability.map import group_mask, table_columns
 
 
 def _plt():

@@ -34,7 +34,7 @@ METHODS = {"scan": "scan config. as seed", "first": "first solution as seed",
 
 
 def _numeric(ik, T_tip, seed, lower, upper):
-    from binpick_core.ik import _wrap_into_limits
+    from binpick_core.planning.ik import _wrap_into_limits
     q = ik.numeric(T_tip, seed)
     if q is None:
         return None
@@ -44,9 +44,9 @@ def _numeric(ik, T_tip, seed, lower, upper):
 
 def ik_seed_study(cell, grasp_set, scan=None, grasp_ids=None, methods=tuple(METHODS), planner=None,
                   objective: str = "length", time_limit: float = 1.0, seed: int = 0) -> Artifact:
-    """Run the study on ``grasp_set`` (a ``binpick_core.grasps.GraspSet``; ``grasp_ids`` a subset, in order).
+    """Run the study on ``grasp_set`` (a ``binpick_core.reachability.grasps.GraspSet``; ``grasp_ids`` a subset, in order).
     Returns an Artifact with one row per method, the markdown of Table 7.1 and per-grasp results in ``data``."""
-    from binpick_core.planning import PathPlanner, PlanSettings
+    from binpick_core.planning.planner import PathPlanner, PlanSettings
     pp = PathPlanner(cell, PlanSettings(time_limit=float(time_limit)))
     ik, checker = pp.ik, pp.checker
     q_scan = cell.scan(scan)
@@ -113,8 +113,8 @@ def ik_seed_study_for_sweep(root_or_config, region: str | None = None, max_grasp
                             **kw) -> Artifact:
     """The study on a sweep's region (``root_or_config``: a sweep folder with config.json, or the config dict);
     ``max_grasps`` takes every k-th test grasp so that at most that many are used."""
-    from binpick_core.cell import CellSpec, build_cell
-    from binpick_core.grasps import make_grasp_set
+    from binpick_core.cell.build import CellSpec, build_cell
+    from binpick_core.reachability.grasps import make_grasp_set
     cfg = root_or_config
     if not isinstance(cfg, dict):
         with open(os.path.join(os.fspath(cfg), "config.json")) as f:

@@ -3,12 +3,12 @@
     python -m results.place <workspace sweep root> [--inner W,L] [--height H] [--planner P --objective O
                             --region R] [--out DIR] [--name NAME] [--counts NX,NY]
 
-1. The best bin pose on the best level of the map (``binpick_core.placement.place_from_map``: the thesis's
+1. The best bin pose on the best level of the map (``binpick_core.reachability.placement.place_from_map``: the thesis's
    level rule, the score and keep-away rule of that module). Without ``--planner/--objective`` the report's
    best planner and objective of the region are used.
 2. The bin at that pose is checked against every obstacle of the sweep's cell (the table included: a bin
    resting on the table touches it, one that sinks into it collides) and against the robot and tool at the
-   scan configuration (``binpick_core.placement.check_bin``). A collision is an error naming both objects.
+   scan configuration (``binpick_core.reachability.placement.check_bin``). A collision is an error naming both objects.
 3. Written to ``--out`` (default ``<root>/placement``): ``cell/<name>.yaml`` (the sweep's cell with the placed
    bin, a complete cell description), ``overrides.txt`` (the equivalent command-line overrides on the sweep's
    own cell), ``placement.json`` (pose, score, rule, checks). Printed: the checks and the command that sweeps
@@ -30,9 +30,9 @@ import pyarrow.parquet as pq
 import yaml  # PyYAML comes with hydra-core
 
 from binpick_core import BinpickError, checked_number
-from binpick_core.cell import CellSpec, build_cell
+from binpick_core.cell.build import CellSpec, build_cell
 from binpick_core.files import write_text_atomic
-from binpick_core.placement import DEFAULT_INNER, check_bin, place_from_map
+from binpick_core.reachability.placement import DEFAULT_INNER, check_bin, place_from_map
 from results import thesis as th
 from results.cli import run_checked
 from results.export import sweep_config

@@ -91,8 +91,8 @@ def parser() -> argparse.ArgumentParser:
 def run(args) -> dict:
     import dataclasses
 
-    from binpick_core.map import load_map
-    from binpick_core.ranking import Ranker, RankSettings, read_grasps, write_ranking
+    from binpick_core.reachability.map import load_map
+    from binpick_core.ranking.ranker import Ranker, RankSettings, read_grasps, write_ranking
 
     out_ext = args.out.lower().rsplit(".", 1)[-1] if "." in args.out else ""
     if out_ext not in ("csv", "parquet", "pq"):

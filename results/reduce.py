@@ -1,4 +1,4 @@
-"""Reduce a sweep: read the shards its chunk list names, build the map (``binpick_core.reduce``), write
+"""Reduce a sweep: read the shards its chunk list names, build the map (``binpick_core.reachability.reduce``), write
 ``map.parquet`` and the level figures.
 
 Complete or labelled: a sweep with missing or invalid shards is refused with one line (what is missing and the
@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 
 from binpick_core import BinpickError
 from binpick_core.files import TMP_PREFIX, Storage
-from binpick_core.reduce import build_map
+from binpick_core.reachability.reduce import build_map
 from binpick_core.typed import to_dict
 from tasks.shards import SHARD_DIR, SHARD_SCHEMA, read_table, scan_shards
 from tasks.provenance import package_versions

@@ -26,8 +26,8 @@ import numpy as np
 
 from binpick_core import BinpickError, checked_number
 from binpick_core.files import write_text_atomic
-from binpick_core.map import table_metadata
-from binpick_core.planning import check_planner
+from binpick_core.reachability.map import table_metadata
+from binpick_core.planning.planner import check_planner
 from results import thesis as th
 from results import thesis_ch7 as ch7
 from results import thesis_ch8 as ch8
@@ -324,8 +324,8 @@ class IKSeedStudy(Section):
     title = "IK seed study (Table 7.1)"
 
     def render(self, s, R):
-        from binpick_core.cell import CellSpec
-        from binpick_core.grasps import make_grasp_set
+        from binpick_core.cell.build import CellSpec
+        from binpick_core.reachability.grasps import make_grasp_set
         mode, max_grasps = s.options["ik_seed_study"], s.options["ik_max_grasps"]
         names = s.sw.get("regions") or th.regions(s.m)
         if not s.cfg or not names:
@@ -360,7 +360,7 @@ class CellPicture(Section):
             return
 
         def cell_fig():
-            from binpick_core.cell import CellSpec, build_cell
+            from binpick_core.cell.build import CellSpec, build_cell
             from results.cell_figure import render_cell
             cell = build_cell(CellSpec.from_dict(s.cfg.get("cell") or {}))
             names = s.sw.get("regions") or th.regions(s.m)

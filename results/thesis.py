@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from binpick_core.map import group_mask, table_columns
+from binpick_core.reachability.map import group_mask, table_columns
 from results.figures import _plt
 
 IK = "IK"

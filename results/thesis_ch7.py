@@ -8,7 +8,7 @@
 ``ik_vs_path``          Fig 7.21: the path-reachability map next to the IK map of the same level
 ``combined_levels``     Fig 7.20: per-level heatmaps of the merged map (``results.figures.level_heatmaps``)
 ``orientation_table``   Table 7.3 / B.1: % reachable per orientation (per voxel and total) on the best level
-``placement_study``     §7.4: automated bin placement on the best level (``binpick_core.placement``) + its figure
+``placement_study``     §7.4: automated bin placement on the best level (``binpick_core.reachability.placement``) + its figure
 =====================  ==========================================================================================
 """
 
@@ -20,7 +20,7 @@ import os
 import numpy as np
 
 from binpick_core.geometry import bin_transform
-from binpick_core.map import group_mask, table_columns, table_config
+from binpick_core.reachability.map import group_mask, table_columns, table_config
 from results.figures import _plt, draw_heatmap, level_grid
 from results.place import hydra_overrides
 from results.thesis import IK, Artifact, _boxplot, _default_group, _save, groups
@@ -89,8 +89,8 @@ def saturation(attempts, out: str, planner=None, objective=None, region=None, fi
     path reachability of each (overlapping boxes merged by the reducer)."""
     import pyarrow.compute as pc
 
-    from binpick_core.placement import best_level
-    from binpick_core.reduce import build_map
+    from binpick_core.reachability.placement import best_level
+    from binpick_core.reachability.reduce import build_map
     plt = _plt()
     if planner is None or objective is None or region is None:
         p, o, r = _default_group(m, region) if m is not None else groups(attempts, region)[0]
@@ -131,7 +131,7 @@ def level_table(m, attempts, planner=None, objective=None, region=None) -> Artif
     and of the total merged map (shared grasps once — so the total is not the mean of left and right)."""
     import pyarrow.compute as pc
 
-    from binpick_core.reduce import saturate
+    from binpick_core.reachability.reduce import saturate
     if planner is None or objective is None or region is None:
         p, o, r = _default_group(m, region)
         planner, objective, region = planner or p, objective or o, region or r
@@ -169,7 +169,7 @@ def ik_vs_path(m, out: str, planner=None, objective=None, region=None, iz=None) 
     """Fig 7.21: the path-reachability map (a) next to the IK map (b) of one level (default: the best level). The
     IK map of the thesis ignores collisions: ``ik_exists`` (a branch inside the joint limits). When the sweep ran
     the ``IK`` pseudo-planner, its collision-free IK map is drawn as a third panel."""
-    from binpick_core.placement import best_level
+    from binpick_core.reachability.placement import best_level
     plt = _plt()
     if planner is None or objective is None or region is None:
         p, o, r = _default_group(m, region)
@@ -227,8 +227,8 @@ def orientation_table(m, attempts=None, planner=None, objective=None, region=Non
     """Table 7.3 / B.1 on the best level: per orientation, % path reachable per voxel (box) and in total."""
     import pyarrow.compute as pc
 
-    from binpick_core import placement
-    from binpick_core.reduce import saturate
+    from binpick_core.reachability import placement
+    from binpick_core.reachability.reduce import saturate
     if planner is None or objective is None or region is None:
         p, o, r = _default_group(m, region)
         planner, objective, region = planner or p, objective or o, region or r
@@ -250,13 +250,13 @@ def orientation_table(m, attempts=None, planner=None, objective=None, region=Non
 # ---- §7.4 placement --------------------------------------------------------------------------------------
 def placement_study(m, out: str, planner=None, objective=None, region=None, current_bin=None, **kw) -> Artifact:
     """§7.4: the best level (highest average, Table 7.2 total), the automated bin placement on it
-    (``binpick_core.placement.place_bin``; rule in its doc) and the Eq 8.1–8.3 transform from the current bin
+    (``binpick_core.reachability.placement.place_bin``; rule in its doc) and the Eq 8.1–8.3 transform from the current bin
     (``current_bin``: a BinSpec/dict; default the map config's cell bin). Figure: the level map in base
     coordinates with the current and the new bin, the base and the keep-away circle."""
     from matplotlib.patches import Circle, Polygon
 
-    from binpick_core import placement
-    from binpick_core.cell import BinSpec
+    from binpick_core.reachability import placement
+    from binpick_core.cell.build import BinSpec
     plt = _plt()
     if planner is None or objective is None or region is None:
         p, o, r = _default_group(m, region)

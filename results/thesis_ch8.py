@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from binpick_core.map import group_mask, table_columns, table_config
+from binpick_core.reachability.map import group_mask, table_columns, table_config
 from results.figures import _plt
 from results.thesis import (METRICS, Artifact, _boxplot, _default_group, _obj_key, _save, best_planner, groups,
                             planner_stats)
@@ -126,7 +126,7 @@ def lower_hull(x, y) -> np.ndarray:
 
 def min_execution_time(L, nq: int = 6, vmax=math.pi, amax=math.pi) -> np.ndarray:
     """The fastest possible execution of a path of joint-space length L under our parameterization
-    (``binpick_core.metrics``), with per-joint limits ``vmax``/``amax`` (arrays over the planned joints, or one
+    (``binpick_core.planning.metrics``), with per-joint limits ``vmax``/``amax`` (arrays over the planned joints, or one
     value for ``nq`` joints). A straight segment in direction u (unit) runs at path speed ≤ min_j vmax_j/|u_j|
     ≤ ‖vmax‖ and path acceleration ≤ ‖amax‖, so it takes at least the rest-to-rest trapezoid time f(L) with
     V = ‖vmax‖, A = ‖amax‖; f is concave with f(0) = 0, so splitting a path into segments only adds time.

@@ -61,8 +61,8 @@ def parser() -> argparse.ArgumentParser:
 
 def run(args) -> dict:
     from binpick_core import checked_number
-    from binpick_core.map import load_map
-    from binpick_core.ranking import Ranker
+    from binpick_core.reachability.map import load_map
+    from binpick_core.ranking.ranker import Ranker
     from results.evaluate import PlanPool, binary_metrics, derived_seed
 
     checked_number(args.n, "--n", integer=True, minimum=1)

@@ -28,9 +28,9 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from binpick_core import BinpickError, checked_number
-from binpick_core.cell import CellSpec, build_cell
+from binpick_core.cell.build import CellSpec, build_cell
 from binpick_core.files import write_text_atomic
-from binpick_core.map import matrix_to_quat, quat_to_matrix
+from binpick_core.reachability.map import matrix_to_quat, quat_to_matrix
 from results.cli import run_checked
 from results.export import sweep_config
 
@@ -174,7 +174,7 @@ def grasp_markers(vis, path: str, size: float) -> dict:
     dark = best (``new_rank`` when the file has it, else the detector's ``rank``)."""
     import meshcat.geometry as mg
 
-    from binpick_core.ranking import read_grasps
+    from binpick_core.ranking.ranker import read_grasps
     g = read_grasps(path)
     poses = g.poses()
     rank = np.asarray(g.extra.get("new_rank", g.rank), float)

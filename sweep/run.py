@@ -290,7 +290,7 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
     max_in_flight = int(ray_cfg.get("max_in_flight") or 2 * cpus)
     spec_ref = ray.put(spec)  # the typed spec, once per sweep
     if shipment is None:
-        from binpick_core.cell import build_cell
+        from binpick_core.cell.build import build_cell
         shipment = Shipment.collect(build_cell(spec.cell_spec()))
     ship_ref = ray.put(shipment)  # once: a node fetches it once, a worker installs it once per sweep
     queue, pending, chunk_of, done = list(todo), [], {}, []
@@ -371,8 +371,8 @@ def _point_latest(spec: SweepSpec) -> None:
 def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = None) -> dict:
     """Plan what is missing, reduce, report. ``snapshot``: files for ``<root>/.hydra/`` (the CLI passes Hydra's
     composed config and the overrides, as a Hydra app keeps them next to its outputs)."""
-    from binpick_core.cell import build_cell, check_reach
-    from binpick_core.exact_filter import prepare
+    from binpick_core.cell.build import build_cell, check_reach
+    from binpick_core.collision.exact_filter import prepare
     from results.reduce import reduce_sweep, warn_extra
 
     t0 = time.time()

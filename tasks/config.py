@@ -4,8 +4,8 @@ The run model's one door to Hydra: the CLI (``sweep``), the presentation command
 compose the same config the same way; below this, everything takes plain data.
 
 Importing this module registers the domain's defaults in Hydra's ConfigStore: ``planning/default`` (the
-defaults of ``binpick_core.planning.PlanSettings`` but the two fields other keys set) and ``regions/thesis``
-(``binpick_core.grasps.THESIS_REGIONS``), which ``conf/config.yaml``'s defaults list composes. So the defaults
+defaults of ``binpick_core.planning.planner.PlanSettings`` but the two fields other keys set) and ``regions/thesis``
+(``binpick_core.reachability.grasps.THESIS_REGIONS``), which ``conf/config.yaml``'s defaults list composes. So the defaults
 have one home (the dataclasses the Python API uses directly), ``--cfg job`` still prints every one of them and
 ``planning.resolution=0.05`` overrides without ``++``.
 """
@@ -17,8 +17,8 @@ import os
 
 from hydra.core.config_store import ConfigStore
 
-from binpick_core.grasps import THESIS_REGIONS
-from binpick_core.planning import PlanSettings
+from binpick_core.reachability.grasps import THESIS_REGIONS
+from binpick_core.planning.planner import PlanSettings
 from binpick_core.typed import to_dict
 from tasks.spec import SweepSpec
 

@@ -24,8 +24,8 @@ PLANNING_PACKAGES = ("ompl", "pin", "coal", "numpy", "ur-analytic-ik")
 RECORDED_PACKAGES = ("ompl", "pin", "coal", "numpy", "pyarrow", "ray", "hydra-core", "ur-analytic-ik", "python-fcl")
 # binpick_core modules that rank with a map but never plan: not part of the evaluation's planned-attempt key
 # (ranking.py's former content now also lives in grasp_io.py and goal_check.py)
-RANKING_MODULES = ("binpick_core/map.py", "binpick_core/ranking.py", "binpick_core/grasp_io.py",
-                   "binpick_core/goal_check.py", "binpick_core/detector.py")
+RANKING_MODULES = ("binpick_core/reachability/map.py", "binpick_core/ranking/ranker.py", "binpick_core/ranking/grasp_io.py",
+                   "binpick_core/ranking/goal_check.py", "binpick_core/ranking/detector.py")
 
 
 def source_hash(packages=(binpick_core, tasks), skip=(), digits: int = 16) -> str:

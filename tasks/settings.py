@@ -5,10 +5,10 @@ The values of these sections live once, in ``conf/`` (``config.yaml`` and the gr
 prints), so no field has a default here; these classes hold the type, the meaning and the checks of every field,
 so validation has one rule and the configuration reference (``docs/configuration.md``) is generated from here
 together with the composed default values (``python -m tasks.config``).
-The planner's section (``binpick_core.planning.PlanSettings``) and the regions (``binpick_core.grasps``) are the
+The planner's section (``binpick_core.planning.planner.PlanSettings``) and the regions (``binpick_core.reachability.grasps``) are the
 domain's own, with their defaults in Python (the library uses them without a config); ``tasks/config.py`` gives
 Hydra those defaults as its ``planning`` and ``regions`` nodes. The cell's sections are
-``binpick_core.cell_schema`` (their reference: docs/bring-your-own-cell.md).
+``binpick_core.cell.schema`` (their reference: docs/bring-your-own-cell.md).
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from binpick_core import BinpickError
-from binpick_core.grasps import Region
-from binpick_core.planning import PlanSettings, check_objective, check_planner
-from binpick_core.reduce import PHI4_MODES
+from binpick_core.reachability.grasps import Region
+from binpick_core.planning.planner import PlanSettings, check_objective, check_planner
+from binpick_core.reachability.reduce import PHI4_MODES
 from binpick_core.typed import fail, option
 
 
@@ -88,7 +88,7 @@ class ReduceSection:
 
 @dataclass(frozen=True, kw_only=True)
 class RunSettings:
-    """The top level of the config. ``cell`` is checked by its own schema (``binpick_core.cell_schema``)."""
+    """The top level of the config. ``cell`` is checked by its own schema (``binpick_core.cell.schema``)."""
     seed: int = option(doc="every attempt's OMPL seed is derived from this and the attempt's keys", minimum=0)
     output_root: str = option(doc="the sweep lands in <output_root>/<sweep id>/: a folder (made absolute on "
                                          "the driver) or a pyarrow.fs URI (s3://bucket/prefix, gs://...)")
@@ -99,8 +99,8 @@ class RunSettings:
     ray: RaySection = option(doc="where the tasks run")
     weights: WeightsSection = option(doc="the reducer's cost weights")
     reduce: ReduceSection = option(doc="the reducer's completeness rule")
-    cell: Any = option(doc="the cell (``binpick_core.cell_schema``, docs/bring-your-own-cell.md)")
+    cell: Any = option(doc="the cell (``binpick_core.cell.schema``, docs/bring-your-own-cell.md)")
     planning: PlanSettings = option(doc="the planner's settings")
     regions: dict[str, Region] = option(doc="named test-grasp regions, ``sweep.regions`` picks among them; the "
                                             "thesis's ``bin``, ``voxel_right``, ``voxel_left``, ``workspace`` "
-                                            "(``binpick_core.grasps.THESIS_REGIONS``) or your own")
+                                            "(``binpick_core.reachability.grasps.THESIS_REGIONS``) or your own")

@@ -20,7 +20,7 @@ import pyarrow as pa
 
 from binpick_core.columns import with_field_metadata
 from binpick_core.files import TMP_PREFIX, Storage
-from binpick_core.map import matrix_to_quat
+from binpick_core.reachability.map import matrix_to_quat
 from tasks.provenance import attempt_seed, package_versions
 from tasks.spec import Chunk, SweepSpec
 
@@ -52,8 +52,8 @@ def _worker_state(spec: SweepSpec, shipment=None):
     (the ACM included), else from the spec's own paths (a serial run in the driver's process)."""
     key = spec.sweep_id
     if key not in _WORKER:
-        from binpick_core.cell import build_cell
-        from binpick_core.planning import PathPlanner
+        from binpick_core.cell.build import build_cell
+        from binpick_core.planning.planner import PathPlanner
         _WORKER.clear()
         cell = shipment.build_cell() if shipment is not None else build_cell(spec.cell_spec())
         planner = PathPlanner(cell, spec.plan_settings())

@@ -28,10 +28,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from binpick_core import BinpickError
-from binpick_core.cell_schema import CellSpec
-from binpick_core.acm import cache_root
+from binpick_core.cell.schema import CellSpec
+from binpick_core.collision.acm import cache_root
 from binpick_core.files import TMP_PREFIX, write_atomic
-from binpick_core.geometry_io import urdf_mesh_refs, urdf_with_meshes
+from binpick_core.cell.geometry_io import urdf_mesh_refs, urdf_with_meshes
 
 URDF_ROLE = "robot.urdf"
 _MESH_ROLE = re.compile(r"^robot\.urdf\.meshes\[\d+\]$")  # reached through the URDF, not a field of the spec
@@ -119,5 +119,5 @@ class Shipment:
 
     def build_cell(self, cache_dir=None):
         """Install, then the driver's cell from this node's copies."""
-        from binpick_core.cell import build_cell
+        from binpick_core.cell.build import build_cell
         return build_cell(self.install(cache_dir), cache_dir, content_hash=self.cell_hash)

@@ -3,7 +3,7 @@
 :class:`SweepSpec` is what the driver builds once from the composed config and what every worker receives: the
 typed sections (run settings, cell, planner settings, the sweep's regions) and the provenance fields (sweep id,
 command). ``raw`` is the resolved plain config as it is *recorded* (``config.json``, the map's ``config``
-metadata, which ``binpick_core.map`` and the ranking read back); nothing reads settings from it.
+metadata, which ``binpick_core.reachability.map`` and the ranking read back); nothing reads settings from it.
 
 The sweep id is the provenance of every shard: it covers the resolved config (minus where and how it runs),
 the cell's content (URDF/SRDF bytes included), every source file of ``binpick_core`` and ``tasks`` and the
@@ -21,10 +21,10 @@ import json
 from dataclasses import dataclass, replace
 
 from binpick_core import BinpickError
-from binpick_core.cell import CellSpec, joint_table
+from binpick_core.cell.build import CellSpec, joint_table
 from binpick_core.files import join_root, normalize_root
-from binpick_core.grasps import GraspSet, Region, make_grasp_set, region_from_dict
-from binpick_core.planning import PlanSettings
+from binpick_core.reachability.grasps import GraspSet, Region, make_grasp_set, region_from_dict
+from binpick_core.planning.planner import PlanSettings
 from binpick_core.typed import fail, from_dict
 from tasks.provenance import code_hash, planning_versions
 from tasks.settings import RunSettings
@@ -68,7 +68,7 @@ def _resolve_regions(cfg: dict, sw: dict) -> dict:
                  f"{sorted(regions)}")
         r = {**copy.deepcopy(regions[name]), **copy.deepcopy(overrides.get(name) or {})}
         # null means "not given" (a bin region's center/yaw/inner: the cell's bin); the record leaves such keys out,
-        # as readers of a map's config (binpick_core.map.bin_spec) take a present key as a value
+        # as readers of a map's config (binpick_core.reachability.map.bin_spec) take a present key as a value
         resolved[name] = {k: v for k, v in r.items() if v is not None}
     return resolved
 
@@ -78,7 +78,7 @@ class SweepSpec:
     settings: RunSettings  # the run-level sections (sweep, ray, weights, reduce, seed, scan, ...)
     cell: CellSpec
     planning: PlanSettings  # with time_limit and keep_path from sweep.time_limit and store_waypoints
-    regions: dict  # name -> Region (binpick_core.grasps): the sweep's regions, overrides applied
+    regions: dict  # name -> Region (binpick_core.reachability.grasps): the sweep's regions, overrides applied
     output_root: str  # absolute on the driver, or a URI
     sweep_id: str  # stamped by the driver: every worker writes under the same id
     command: str | None  # the command line that made the sweep (the reducer's hint to rerun it)

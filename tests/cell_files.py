@@ -8,8 +8,8 @@ import os
 import shutil
 from pathlib import Path
 
-from binpick_core.cell_schema import CellSpec
-from binpick_core.geometry_io import urdf_mesh_refs, urdf_with_meshes
+from binpick_core.cell.schema import CellSpec
+from binpick_core.cell.geometry_io import urdf_mesh_refs, urdf_with_meshes
 
 
 def copy_ur5(folder) -> str:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from binpick_core.cell import build_cell
-from binpick_core.collision import CollisionChecker
+from binpick_core.cell.build import build_cell
+from binpick_core.collision.checker import CollisionChecker
 
 
 @pytest.fixture(scope="session")

@@ -1,5 +1,5 @@
 # The thesis cell (seed = the 2019 NTNU thesis, ch. 7): our estimate of the SINTEF bin-picking cell, complete.
-# Every field is documented in binpick_core/cell_schema.py and docs/bring-your-own-cell.md. Other cells start
+# Every field is documented in binpick_core/cell/schema.py and docs/bring-your-own-cell.md. Other cells start
 # from this one with `defaults: [sintef_ur5, _self_]` (Hydra composition; a list you give replaces the whole list).
 # Poses: obstacles and bin in the robot's base frame (base_link, z up); tool parts and TCP in tool0.
 name: sintef_ur5

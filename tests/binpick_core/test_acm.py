@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.acm import AllowedCollisionMatrix, acm_path, candidate_pairs, load_or_compute_acm
+from binpick_core.collision.acm import AllowedCollisionMatrix, acm_path, candidate_pairs, load_or_compute_acm
 
 
 def _obstacles(cell):
@@ -129,9 +129,9 @@ def test_a_matrix_other_code_computed_for_this_cell_is_not_reused(cell, tmp_path
     it changes min_clearance and nothing else — the two-node map's unexplained difference of issue 13."""
     import dataclasses
 
-    from binpick_core import acm as acm_module
-    from binpick_core.grasps import make_grasp_set
-    from binpick_core.planning import PathPlanner, PlanSettings
+    from binpick_core.collision import acm as acm_module
+    from binpick_core.reachability.grasps import make_grasp_set
+    from binpick_core.planning.planner import PathPlanner, PlanSettings
     (pair, constant), = cell.acm.constant.items()  # shoulder_link–pedestal: the shoulder turns about it
     other = AllowedCollisionMatrix(dict(cell.acm.disabled))
     (tmp_path / f"acm_{cell.hash}.srdf").write_text(other.to_srdf())  # the cache's name before the fix

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.cell import CellSpec, build_cell
-from binpick_core.acm import acm_path
+from binpick_core.cell.build import CellSpec, build_cell
+from binpick_core.collision.acm import acm_path
 
 THESIS = CellSpec.default().to_dict()  # conf/cell/sintef_ur5.yaml
 
@@ -315,7 +315,7 @@ def test_schema_defaults_inherit_nothing():
 
 # ---- geometry: meshes and MoveIt scenes ---------------------------------------------------------------------------
 def _unit_box_stl(path):
-    from binpick_core.geometry_io import box_mesh, write_stl
+    from binpick_core.cell.geometry_io import box_mesh, write_stl
     write_stl(str(path), *box_mesh([1.0, 1.0, 1.0]))
     return str(path)
 
@@ -330,7 +330,7 @@ def _probe_configurations(cell, n_uniform=600, n_near=600, seed=5):
 def test_mesh_box_obstacle_and_tool_part_equal_the_primitive_boxes(cell, checker, tmp_path):
     """The table (obstacle) and the camera housing (tool part) as a scaled unit-box STL mesh give the same
     collision answers as the primitive boxes on 1200 configurations."""
-    from binpick_core.collision import CollisionChecker
+    from binpick_core.collision.checker import CollisionChecker
     unit = _unit_box_stl(tmp_path / "unit_box.stl")
     d = copy.deepcopy(THESIS)
     for part in d["tool"]["parts"] + d["obstacles"]:
@@ -388,7 +388,7 @@ mesh
 
 
 def _scene_text(centre, size=0.1):
-    from binpick_core.geometry_io import box_mesh
+    from binpick_core.cell.geometry_io import box_mesh
     V, T = box_mesh([size] * 3)
     return SCENE.format(fx=centre[0], fy=centre[1], fz=centre[2],
                         vertices="\n".join(" ".join(f"{x:.9g}" for x in v) for v in V),
@@ -398,8 +398,8 @@ def _scene_text(centre, size=0.1):
 def test_moveit_scene_with_a_box_and_a_mesh(cell, checker, tmp_path):
     """A .scene (new format) with the table as a box and a mesh cube: the table from the scene collides like the
     YAML's table, and the cube collides with the tool where the TCP of a chosen configuration is."""
-    from binpick_core.collision import CollisionChecker
-    from binpick_core.geometry_io import parse_scene
+    from binpick_core.collision.checker import CollisionChecker
+    from binpick_core.cell.geometry_io import parse_scene
     rng = np.random.default_rng(11)
     q_probe = next(q for q in (np.clip(cell.scan() + rng.normal(0, 0.3, 6), cell.lower, cell.upper) for _ in range(500))
                    if not checker.in_collision(q) and np.linalg.norm(cell.tcp_pose(q)[:3, 3] - cell.tcp_pose(cell.scan())[:3, 3]) > 0.25)
@@ -424,7 +424,7 @@ def test_moveit_scene_with_a_box_and_a_mesh(cell, checker, tmp_path):
 
 
 def test_scene_old_format_plane_and_errors(tmp_path):
-    from binpick_core.geometry_io import parse_scene
+    from binpick_core.cell.geometry_io import parse_scene
     old = "old\n* ball\n1\nsphere\n0.2\n1 2 3\n0 0 0 1\n0 0 0 0\n* floor\n1\nplane\n0 0 1 0.5\n0 0 0\n0 0 0 1\n0 0 0 0\n.\n"
     s = parse_scene(old, "t")
     assert s[0]["type"] == "sphere" and s[0]["dims"] == (0.2,)
@@ -456,11 +456,11 @@ def test_shape_fixed_to_a_robot_link_moves_with_it(tmp_path):
 
 
 def test_docs_reference_is_generated_from_the_schema():
-    from binpick_core.cell_schema import CellSpec as Schema
+    from binpick_core.cell.schema import CellSpec as Schema
     from binpick_core.typed import reference
     text = open(os.path.join(os.path.dirname(__file__), "..", "..", "docs", "bring-your-own-cell.md")).read()
     section = text.split("<!-- BEGIN GENERATED -->\n")[1].split("\n<!-- END GENERATED -->")[0]
-    assert section == reference(Schema, "cell"), "regenerate: python -m binpick_core.cell_schema"
+    assert section == reference(Schema, "cell"), "regenerate: python -m binpick_core.cell.schema"
 
 
 @pytest.mark.parametrize("name", ["sintef_ur5", "no_bin", "ur10", "panda"])

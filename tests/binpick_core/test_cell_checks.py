@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.cell import CellSpec, build_cell, check_reach, reach_envelope
-from binpick_core.grasps import make_grasp_set
+from binpick_core.cell.build import CellSpec, build_cell, check_reach, reach_envelope
+from binpick_core.reachability.grasps import make_grasp_set
 
 # UR5 (data sheet / DH): shoulder offset, upper arm (0.425 with the 0.1197 step), forearm, wrist 1 → 2, 2 → 3,
 # flange; and this cell's TCP (0, 0.06, 0.325) in tool0

@@ -11,8 +11,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from binpick_core.cell import CellSpec, build_cell
-from binpick_core.metrics import execution_time, path_length
+from binpick_core.cell.build import CellSpec, build_cell
+from binpick_core.planning.metrics import execution_time, path_length
 from sweep_helpers import compose, tiny_spec
 
 pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
@@ -55,7 +55,7 @@ def test_composition_inherits_only_when_asked():
 
 
 def test_ur10_execution_time_by_hand_from_its_urdf(ur10):
-    from binpick_core.planning import PathPlanner
+    from binpick_core.planning.planner import PathPlanner
     v = _urdf_velocities(ur10.spec.resolved_urdf(), ur10.joint_names)
     np.testing.assert_array_equal(v, [2.16, 2.16, 3.15, 3.2, 3.2, 3.2])
     planner = PathPlanner(ur10)
@@ -136,7 +136,7 @@ def test_panda_plans_only_its_arm(tiny_sweeps, panda):
 
 
 def test_panda_numeric_ik_moves_only_the_group(panda):
-    from binpick_core.ik import IKSolver
+    from binpick_core.planning.ik import IKSolver
     ik = IKSolver(panda)
     assert ik.method == "numeric"
     rng = np.random.default_rng(3)
@@ -152,7 +152,7 @@ def test_panda_numeric_ik_moves_only_the_group(panda):
 def test_numeric_ik_recovers_the_analytic_branches_on_the_ur5(cell):
     """Completeness check of the numeric IK: on 20 random reachable UR5 poses, the share of the analytic
     solutions (up to 8) that 32 seeded restarts find (docs/bring-your-own-cell.md gives the measurement)."""
-    from binpick_core.ik import IKSolver
+    from binpick_core.planning.ik import IKSolver
     analytic, numeric = IKSolver(cell), IKSolver(cell, method="numeric")
     assert analytic.method == "analytic" and numeric.method == "numeric"
     rng = np.random.default_rng(7)
@@ -188,7 +188,7 @@ def test_user_cell_from_an_outside_config_dir(tmp_path):
     """A cell written as the docs say, in its own --config-dir: a UR10 that starts from the thesis cell, with a
     mesh obstacle and a mesh tool part; it sweeps (a 1 x 2 bin grid) and its config.json records the meshes."""
     import json
-    from binpick_core.geometry_io import box_mesh, write_stl
+    from binpick_core.cell.geometry_io import box_mesh, write_stl
     (tmp_path / "cell").mkdir()
     write_stl(str(tmp_path / "crate.stl"), *box_mesh([0.3, 0.3, 0.3]))
     write_stl(str(tmp_path / "light.stl"), *box_mesh([0.04, 0.04, 0.04]))

@@ -9,8 +9,8 @@ import pinocchio as pin
 import pytest
 from test_collision import _fcl_geometry
 
-from binpick_core.certify import TOL, PathCertifier
-from binpick_core.planning import PathPlanner, PlanSettings
+from binpick_core.collision.path_certificate import TOL, PathCertifier
+from binpick_core.planning.planner import PathPlanner, PlanSettings
 from sweep_helpers import tiny_spec
 from tasks.provenance import attempt_seed
 
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "n
 
 
 class FclContinuousCheck:
-    """Conservative advancement on python-fcl mesh distances, written apart from binpick_core.certify: per pair,
+    """Conservative advancement on python-fcl mesh distances, written apart from binpick_core.collision.path_certificate: per pair,
     a segment is free when d_a + d_b exceeds the most the motion can close, L = Σ_j R_j·|Δq_j| with R_j the
     largest distance of any vertex of either geometry from joint j's origin over the chain (link offsets +
     vertex norm), counted for the joints that move one geometry and not the other; otherwise it is bisected,
@@ -177,8 +177,8 @@ def test_certificate_clearance_is_the_continuous_minimum(cell, checker, tiny_suc
     pairs = [k for k in checker.clearance_pairs]
     assert all(frozenset((links[ref.pairs[k][0]], links[ref.pairs[k][1]])) != frozenset(("shoulder_link", "pedestal"))
                for k in pairs)
-    from binpick_core.certify import CLEARANCE_TOL
-    from binpick_core.metrics import dense_states
+    from binpick_core.collision.path_certificate import CLEARANCE_TOL
+    from binpick_core.collision.sweep_bounds import dense_states
     radii = ref.R.max(axis=0)  # the reference's own motion bound sets the sampling step
     n_between = 0
     for a in tiny_success_paths["RRTConnect"][:6]:

@@ -108,7 +108,7 @@ def test_hull_model_contains_the_meshes(cell):
 
 def test_answers_do_not_depend_on_query_history(cell, checker):
     """Same q, same answer: in any order, and from a fresh checker (seeded replays rely on this)."""
-    from binpick_core.collision import CollisionChecker
+    from binpick_core.collision.checker import CollisionChecker
     Q = _configs(cell, checker, 0, 0, 3000, seed=4)  # all within ~1e-4 rad of a contact
     fwd = np.array([checker.in_collision(q) for q in Q])
     perm = np.random.default_rng(0).permutation(len(Q))
@@ -250,7 +250,7 @@ def _environment_pairs(cell):
 def test_constant_distance_pairs_found_by_the_acm_sampling(cell, fcl_scene):
     """shoulder_link–pedestal keeps one distance in every configuration (python-fcl, 200 fresh random ones);
     it is the only constant pair of the default cell, listed in the collision report."""
-    from binpick_core.acm import collision_report
+    from binpick_core.collision.acm import collision_report
     assert set(cell.acm.constant) == {frozenset(("shoulder_link", "pedestal"))}
     d0 = cell.acm.constant[frozenset(("shoulder_link", "pedestal"))]
     assert abs(d0 - 0.02406) < 1e-4

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.cell import BinSpec
-from binpick_core.detector import DIAMETER, SyntheticDetector, detect, make_scene
-from binpick_core.grasp_io import QUADRANTS, quadrant_of
+from binpick_core.cell.build import BinSpec
+from binpick_core.ranking.detector import DIAMETER, SyntheticDetector, detect, make_scene
+from binpick_core.ranking.grasp_io import QUADRANTS, quadrant_of
 
 
 @pytest.fixture(scope="module")

@@ -9,12 +9,12 @@ import pinocchio as pin
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.collision import CollisionChecker
-from binpick_core.certificates import pair_joints
-from binpick_core.exact_filter import FilteredChecker, prepare
-from binpick_core.filter_covers import _mesh_arrays
-from binpick_core.grasps import make_grasp_set
-from binpick_core.planning import PathPlanner, PlanSettings
+from binpick_core.collision.checker import CollisionChecker
+from binpick_core.collision.grid_tables import pair_joints
+from binpick_core.collision.exact_filter import FilteredChecker, prepare
+from binpick_core.collision.sphere_covers import _mesh_arrays
+from binpick_core.reachability.grasps import make_grasp_set
+from binpick_core.planning.planner import PathPlanner, PlanSettings
 from test_collision import _configs
 
 
@@ -146,7 +146,7 @@ def test_planning_checker_setting(cell, tmp_path, monkeypatch):
 
 def test_ompl_order_is_the_discrete_motion_validators():
     """OMPL 2.0.1's DiscreteMotionValidator: FIFO of ranges [1, n-1], midpoint (lo + hi) / 2 first."""
-    from binpick_core.collision import ompl_order
+    from binpick_core.collision.checker import ompl_order
     assert (ompl_order(8) * 8).round().astype(int).tolist() == [4, 2, 6, 1, 3, 5, 7]
     assert sorted((ompl_order(37) * 37).round().astype(int).tolist()) == list(range(1, 37))
     assert len(ompl_order(1)) == 0

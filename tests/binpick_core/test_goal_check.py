@@ -5,13 +5,13 @@ around the bin that take every shortcut of the batched check."""
 import numpy as np
 import pytest
 
-from binpick_core.collision import CollisionChecker
-from binpick_core.acm import _robot_geoms
-from binpick_core.detector import detect, make_scene
-from binpick_core.goal_check import GoalCheck
-from binpick_core.grasps import DOWN, rot_x, rot_y, rot_z
-from binpick_core.ik import IKSolver
-from binpick_core.planning import IK_ONLY, PathPlanner
+from binpick_core.collision.checker import CollisionChecker
+from binpick_core.collision.acm import _robot_geoms
+from binpick_core.ranking.detector import detect, make_scene
+from binpick_core.ranking.goal_check import GoalCheck
+from binpick_core.reachability.grasps import DOWN, rot_x, rot_y, rot_z
+from binpick_core.planning.ik import IKSolver
+from binpick_core.planning.planner import IK_ONLY, PathPlanner
 
 
 def pose(p, R):
@@ -85,8 +85,8 @@ def test_goal_check_refuses_an_unknown_checker(cell):
 def test_the_checker_setting_reaches_the_goal_check(cell, monkeypatch):
     """RankSettings.checker picks the goal check's collision checker (the CLI's --checker); unknown names fail."""
     from binpick_core import BinpickError
-    from binpick_core.exact_filter import FilteredChecker
-    from binpick_core.ranking import Ranker, RankSettings
+    from binpick_core.collision.exact_filter import FilteredChecker
+    from binpick_core.ranking.ranker import Ranker, RankSettings
     from test_ranking import _grid_map
     assert type(GoalCheck(cell, "exact").checker) is CollisionChecker
     assert isinstance(GoalCheck(cell).checker, FilteredChecker)

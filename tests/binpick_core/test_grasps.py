@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.grasps import DOWN, make_grasp_set, orientation_set
+from binpick_core.reachability.grasps import DOWN, make_grasp_set, orientation_set
 
 REGION = {"type": "bin", "counts": [14, 20]}
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.ik import IKSolver
+from binpick_core.planning.ik import IKSolver
 
 from conftest import angdiff
 

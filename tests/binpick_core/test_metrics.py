@@ -10,8 +10,9 @@ import pinocchio as pin
 import pytest
 import coal
 
-from binpick_core.metrics import (dense_states, execution_time, joint_sweep_radii, moveit_waypoint_count,
-                                  path_length, segment_time, straight_segments)
+from binpick_core.collision.sweep_bounds import dense_states, joint_sweep_radii
+from binpick_core.planning.metrics import (execution_time, moveit_waypoint_count, path_length, segment_time,
+                                           straight_segments)
 
 
 def test_path_length():

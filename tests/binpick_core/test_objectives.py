@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.objectives import MECHANICAL_WORK_PATH_LENGTH_WEIGHT, make_objective
+from binpick_core.planning.objectives import MECHANICAL_WORK_PATH_LENGTH_WEIGHT, make_objective
 
 ob = pytest.importorskip("ompl.base")
 

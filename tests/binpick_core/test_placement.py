@@ -8,11 +8,11 @@ import pyarrow as pa
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.cell import BinSpec
-from binpick_core.grasps import make_grasp_set
+from binpick_core.cell.build import BinSpec
+from binpick_core.reachability.grasps import make_grasp_set
 from binpick_core.geometry import bin_transform, transform_grasp
-from binpick_core.orientation_tables import describe_orientations
-from binpick_core.placement import (LevelMap, Placement, best_level, level_averages, orientation_table, place_bin,
+from binpick_core.reachability.orientation_tables import describe_orientations
+from binpick_core.reachability.placement import (LevelMap, Placement, best_level, level_averages, orientation_table, place_bin,
                                     place_from_map, rect_distance_to_origin)
 
 

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.grasps import DOWN, make_grasp_set
-from binpick_core.metrics import dense_states, execution_time, joint_sweep_radii, path_length
-from binpick_core.planning import OUTCOMES, PathPlanner, PlanSettings
+from binpick_core.reachability.grasps import DOWN, make_grasp_set
+from binpick_core.collision.sweep_bounds import dense_states, joint_sweep_radii
+from binpick_core.planning.metrics import execution_time, path_length
+from binpick_core.planning.planner import OUTCOMES, PathPlanner, PlanSettings
 
 
 @pytest.fixture(scope="module")
@@ -212,7 +213,7 @@ def test_repair_motions_keep_the_certificates_verdict(cell):
 def test_clearance_objective_motion_cost_is_the_minimum_over_the_interpolated_states(cell, planner):
     """The batched motion cost the clearance objective hands to OMPL equals OMPL's own discretization evaluated
     state by state (space.interpolate at j/nd, our checker's clearance at each state)."""
-    from binpick_core.objectives import make_objective
+    from binpick_core.planning.objectives import make_objective
     si, space = planner.si, planner.si.getStateSpace()
     obj = make_objective("clearance", si)
     seg = 0.01 * space.getMaximumExtent()

@@ -11,12 +11,12 @@ import pyarrow.parquet as pq
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.cell import BinSpec, CellSpec
-from binpick_core.grasps import DOWN, orientation_set, rot_x, rot_y, rot_z
-from binpick_core.map import (ReachabilityMap, geodesic_distance, load_map, match_scan, matrix_to_quat,
+from binpick_core.cell.build import BinSpec, CellSpec
+from binpick_core.reachability.grasps import DOWN, orientation_set, rot_x, rot_y, rot_z
+from binpick_core.reachability.map import (ReachabilityMap, geodesic_distance, load_map, match_scan, matrix_to_quat,
                               quat_angle, quat_to_matrix)
-from binpick_core.grasp_io import complete_frames, quadrant_of
-from binpick_core.ranking import (Grasps, Ranker, RankSettings, bin_transform, rank, read_grasps,
+from binpick_core.ranking.grasp_io import complete_frames, quadrant_of
+from binpick_core.ranking.ranker import (Grasps, Ranker, RankSettings, bin_transform, rank, read_grasps,
                                   transform_grasps)
 from results.rank import main as rank_main
 
@@ -171,7 +171,7 @@ def test_costs_ties_keep_detector_order_and_unreachable_last():
 
 def test_thesis_costs_are_the_maps_costs_and_the_order_is_algorithm_7(rng):
     """χ = ψ = 0: J equals the map's cost of the matched test grasp, and the order is a stable sort on it."""
-    from binpick_core.grasps import make_grasp_set
+    from binpick_core.reachability.grasps import make_grasp_set
     gs = make_grasp_set({"type": "bin", "counts": [4, 5], "height": 0.035})
     n = len(gs)
     phi = rng.uniform(0, 1, (n, 3))
@@ -204,7 +204,7 @@ def test_thesis_costs_are_the_maps_costs_and_the_order_is_algorithm_7(rng):
 
 def test_index_equals_scan_on_grid_points_and_random_poses(rng):
     """Exact grid positions and orientations (many exact ties in φ1) and random poses: same match."""
-    from binpick_core.grasps import make_grasp_set
+    from binpick_core.reachability.grasps import make_grasp_set
     gs = make_grasp_set({"type": "boxes", "boxes": [{"lo": [0, -0.2, -0.2], "hi": [0.4, 0.2, 0.2],
                                                      "counts": [3, 3, 3]}]})
     n = len(gs)
@@ -254,7 +254,7 @@ def test_flags_outside_region_and_beyond_tolerance():
 
 
 def test_region_of_a_bin_map_is_the_inner_bottom():
-    from binpick_core.grasps import make_grasp_set
+    from binpick_core.reachability.grasps import make_grasp_set
     b = BinSpec(center=(0.5, 0.1, -0.03), yaw=0.4)
     gs = make_grasp_set({"type": "bin", "counts": [3, 4], "orientations": {"tilts": 1, "spins_deg": [0]}},
                         type("C", (), {"bin": b})())
@@ -525,7 +525,7 @@ def test_one_call_rank_and_load_map(tmp_path):
 def test_joint_match_equals_a_brute_force_search(rng, chi, psi):
     """Among the test points within φ1_max (and always the nearest), the lexicographic minimum of
     (χ·φ1/φ1_max + ψ·φ2/π, φ1, φ2, grasp id), searched over every test grasp."""
-    from binpick_core.grasps import make_grasp_set
+    from binpick_core.reachability.grasps import make_grasp_set
     gs = make_grasp_set({"type": "bin", "counts": [3, 4], "height": 0.035})
     n = len(gs)
     pid, oid = gs.split(np.arange(n))
@@ -580,7 +580,7 @@ def test_evaluation_cache_is_reused_recomputed_when_damaged_and_never_half_writt
 def _grid_map(cell_cfg=None):
     """The default cell's bin on a 3 × 3 grid × the thesis orientation set, every test grasp reachable."""
     import json
-    from binpick_core.grasps import make_grasp_set
+    from binpick_core.reachability.grasps import make_grasp_set
     gs = make_grasp_set({"type": "bin", "counts": [3, 3], "height": 0.035})
     pid, oid = gs.split(np.arange(len(gs)))
     xyz, idx = gs.points.xyz[pid], gs.points.index[pid]
@@ -596,7 +596,7 @@ def _grid_map(cell_cfg=None):
 
 
 def test_goal_check_makes_a_colliding_grasp_unreachable_whatever_its_neighbour_says(cell):
-    from binpick_core.ranking import GoalCheck
+    from binpick_core.ranking.ranker import GoalCheck
     m, gs = _grid_map(cell_cfg={})
     c = np.asarray(cell.spec.bin.center)
     g = Grasps.from_arrays([c + [0.0, 0.0, 0.035], c + [0.127, 0.0, 0.035]], [[0, 0, 1.0]] * 2, rank=[1, 2])
@@ -613,7 +613,7 @@ def test_goal_check_makes_a_colliding_grasp_unreachable_whatever_its_neighbour_s
 def test_angle_tolerance_defaults_to_the_orientation_spacing_and_outside_grasps_go_last():
     """A flipped normal (the gripper pointing up) is not vouched for by default; a grasp 47 cm outside the bin
     ranks after every in-bin grasp, even an untrusted one."""
-    from binpick_core.ranking import orientation_spacing
+    from binpick_core.ranking.ranker import orientation_spacing
     m, gs = _grid_map()
     spacing = orientation_spacing(m)
     R = gs.rotations

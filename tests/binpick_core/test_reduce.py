@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from binpick_core.reduce import build_map, log_minmax
+from binpick_core.reachability.reduce import build_map, log_minmax
 from results.reduce import load_attempts
 from sweep_helpers import row, write_shards
 

@@ -1,4 +1,4 @@
-"""SBL (binpick_core/sbl.py, a Python port of OMPL's lazy bi-directional planner): it solves the bin problems
+"""SBL (binpick_core/planning/sbl.py, a Python port of OMPL's lazy bi-directional planner): it solves the bin problems
 RRTConnect solves, its lazily validated paths are valid at the planner's resolution, seeds replay, a 2-D toy
 with a narrow gap, the PDF port, time limits, clear(), and a clean interpreter exit."""
 
@@ -15,11 +15,11 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from binpick_core.acm import acm_path
-from binpick_core.grasps import make_grasp_set
-from binpick_core.metrics import dense_states, joint_sweep_radii
-from binpick_core.planning import PathPlanner, PlanSettings, _ompl_seed
-from binpick_core.sbl import PDF, SBL
+from binpick_core.collision.acm import acm_path
+from binpick_core.reachability.grasps import make_grasp_set
+from binpick_core.collision.sweep_bounds import dense_states, joint_sweep_radii
+from binpick_core.planning.planner import PathPlanner, PlanSettings, _ompl_seed
+from binpick_core.planning.sbl import PDF, SBL
 
 N_GRASPS = 20
 
@@ -332,10 +332,10 @@ def test_interpreter_exits_cleanly_after_sbl(cell, tmp_path):
     acm_path(cell, tmp_path).write_text(cell.acm.to_srdf(cell.spec.name))  # reuse this session's ACM
     script = textwrap.dedent(f"""
         import numpy as np
-        from binpick_core.cell import build_cell
-        from binpick_core.grasps import make_grasp_set
-        from binpick_core.planning import PathPlanner, PlanSettings
-        from binpick_core.sbl import SBL
+        from binpick_core.cell.build import build_cell
+        from binpick_core.reachability.grasps import make_grasp_set
+        from binpick_core.planning.planner import PathPlanner, PlanSettings
+        from binpick_core.planning.sbl import SBL
         from ompl import base as ob, geometric as og, util as ou
         cell = build_cell(cache_dir={str(tmp_path)!r})
         pp = PathPlanner(cell, PlanSettings(time_limit=2.0))

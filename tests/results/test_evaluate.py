@@ -45,8 +45,8 @@ def test_ground_truth_episodes_stop_at_the_first_success(evaluation):
 
 
 def test_validation_truth_equals_planning_each_pose_directly(evaluation):
-    from binpick_core.cell import build_cell
-    from binpick_core.planning import PathPlanner
+    from binpick_core.cell.build import build_cell
+    from binpick_core.planning.planner import PathPlanner
     from results.evaluate import derived_seed, random_bin_poses
     spec, out, res = evaluation
     (cache,) = out.glob("cache/validation_*.json")
@@ -54,7 +54,7 @@ def test_validation_truth_equals_planning_each_pose_directly(evaluation):
     assert len(recs) == res["validation"]["n"] == 16
     cell = build_cell(spec.cell_spec())
     planner = PathPlanner(cell, spec.plan_settings())
-    from binpick_core.map import load_map
+    from binpick_core.reachability.map import load_map
     b = load_map(spec.root).bin_spec()
     T = random_bin_poses(b, 16, derived_seed(0, "validation"))
     for i in range(0, 16, 3):

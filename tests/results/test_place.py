@@ -16,7 +16,7 @@ import pyarrow.parquet as pq
 import pytest
 
 import interop_sweeps
-from binpick_core.cell import CellSpec
+from binpick_core.cell.build import CellSpec
 
 pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
 
@@ -99,8 +99,8 @@ def test_bad_input_is_one_line(ws_sweep, tmp_path):
 
 
 def test_check_bin_finds_a_bin_sunk_into_the_table(cell, tmp_path):
-    from binpick_core.cell import build_cell
-    from binpick_core.placement import check_bin
+    from binpick_core.cell.build import build_cell
+    from binpick_core.reachability.placement import check_bin
     ok = check_bin(cell, cell.scan())  # the default cell's bin rests on its table
     assert ok["collisions"] == [] and ok["support"]["obstacle"] == "table" and abs(ok["support"]["gap"]) < 1e-9
     assert ok["obstacles"]["table"]["distance"] == pytest.approx(0.0, abs=1e-6)

@@ -6,7 +6,7 @@ import math
 import pytest
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
-from binpick_core.placement import Placement
+from binpick_core.reachability.placement import Placement
 from results.place import hydra_overrides
 
 

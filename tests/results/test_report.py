@@ -203,9 +203,9 @@ def test_table_7_3_orientations(boxes_sweep):
 
 
 def test_placement_study_on_the_boxes(boxes_sweep, tmp_path):
-    from binpick_core.cell import BinSpec
-    from binpick_core.grasps import make_grasp_set
-    from binpick_core.placement import level_averages
+    from binpick_core.cell.build import BinSpec
+    from binpick_core.reachability.grasps import make_grasp_set
+    from binpick_core.reachability.placement import level_averages
     m = boxes_sweep["map"]
     a = ch7.placement_study(m, str(tmp_path / "placement.png"), "RRTConnect", "length", "mini", step=0.02,
                            yaw_step_deg=10)
@@ -300,7 +300,7 @@ def test_report_of_the_boxes_sweep_via_the_cli(boxes_sweep, tmp_path):
 def test_report_skips_what_the_data_cannot_support(tmp_path):
     """A hand-built one-repetition sweep without config.json (no Ray): the report is still written, and says
     which sections it skipped and why."""
-    from binpick_core.reduce import build_map
+    from binpick_core.reachability.reduce import build_map
     from results.reduce import load_attempts, write_parquet_atomic
     from results.report import build_report
     from sweep_helpers import row, write_shards

@@ -9,8 +9,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from binpick_core.grasps import make_grasp_set
-from binpick_core.map import ReachabilityMap, matrix_to_quat
+from binpick_core.reachability.grasps import make_grasp_set
+from binpick_core.reachability.map import ReachabilityMap, matrix_to_quat
 from results.validate import held_out_poses, main
 
 pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop

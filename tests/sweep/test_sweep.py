@@ -28,8 +28,8 @@ def tiny_run(local_ray, tmp_path_factory):
 
 
 def test_tiny_sweep_matches_serial_core_computation(tiny_run):
-    from binpick_core.cell import build_cell
-    from binpick_core.planning import PathPlanner
+    from binpick_core.cell.build import build_cell
+    from binpick_core.planning.planner import PathPlanner
     from results.reduce import load_attempts
     from tasks.provenance import attempt_seed
 

@@ -379,8 +379,8 @@ def test_workers_plan_with_the_collision_matrix_the_driver_ships(tmp_path, monke
     """A node computes no matrix of its own: the one in the driver's shipment is what its cell uses."""
     import dataclasses
 
-    from binpick_core.cell import build_cell
-    from binpick_core.acm import acm_path
+    from binpick_core.cell.build import build_cell
+    from binpick_core.collision.acm import acm_path
     from tasks import shards
     from tasks.shipment import Shipment
     spec = tiny_spec(tmp_path, SMALL)

@@ -91,7 +91,7 @@ def test_cfg_job_prints_the_schema_defaults():
 
 
 def test_the_thesis_regions_have_the_thesis_sizes():
-    from binpick_core.grasps import THESIS_REGIONS, make_grasp_set
+    from binpick_core.reachability.grasps import THESIS_REGIONS, make_grasp_set
     n = {k: len(make_grasp_set(r)) for k, r in THESIS_REGIONS.items()}
     # 14 × 20 points × 27 orientations; a 6 × 6 × 11 voxel × 27; both voxels (seed §7.3, §7.5.1)
     assert n == {"bin": 7560, "voxel_right": 10692, "voxel_left": 10692, "workspace": 21384}
@@ -101,7 +101,7 @@ def test_workers_receive_the_typed_spec_and_a_record_keeps_its_id(monkeypatch):
     import pickle
 
     import tasks.spec as spec_mod
-    from binpick_core.grasps import BinRegion
+    from binpick_core.reachability.grasps import BinRegion
     spec = SweepSpec.from_dict(compose(["sweep=tiny"]))
     shipped = pickle.loads(pickle.dumps(spec))  # what Ray hands a worker
     assert shipped == spec and isinstance(shipped.regions["bin"], BinRegion)
@@ -119,14 +119,15 @@ def test_the_provenance_hashes_cover_what_they_say(tmp_path):
     from tasks.provenance import RANKING_MODULES, source_hash
     pkg = tmp_path / "binpick_core"
     (pkg / "sub").mkdir(parents=True)
-    for name in ("__init__.py", "planning.py", "ranking.py", "sub/deep.py", "notes.txt"):
+    (pkg / "ranking").mkdir()
+    for name in ("__init__.py", "planning.py", "ranking/ranker.py", "sub/deep.py", "notes.txt"):
         (pkg / name).write_text("x = 1\n")
     mod = SimpleNamespace(__file__=str(pkg / "__init__.py"))
 
     def hashes():
         return source_hash((mod,)), source_hash((mod,), skip=RANKING_MODULES)
     before = hashes()
-    (pkg / "ranking.py").write_text("x = 2\n")
+    (pkg / "ranking" / "ranker.py").write_text("x = 2\n")
     after_ranking = hashes()
     assert after_ranking[0] != before[0] and after_ranking[1] == before[1]
     (pkg / "sub" / "deep.py").write_text("x = 3\n")

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.cell import CellSpec, build_cell
-from binpick_core.collision import CollisionChecker
-from binpick_core.acm import acm_path
-from binpick_core.geometry_io import box_mesh, file_sha256, write_stl
+from binpick_core.cell.build import CellSpec, build_cell
+from binpick_core.collision.checker import CollisionChecker
+from binpick_core.collision.acm import acm_path
+from binpick_core.cell.geometry_io import box_mesh, file_sha256, write_stl
 from cell_files import copy_ur5
 from tasks.shipment import Shipment
 
@@ -57,7 +57,7 @@ def shipped(tmp_path):
 
 
 def test_a_node_builds_the_drivers_cell_from_the_shipment_alone(shipped, tmp_path, monkeypatch):
-    from binpick_core import acm as acm_module
+    from binpick_core.collision import acm as acm_module
     cell, shipment = shipped
     assert set(shipment.roles) >= {"robot.urdf", "robot.srdf", "obstacles[1].file", "scene.file"}
     assert len(shipment.urdf_meshes) == 14  # the UR5's 7 links × (visual, collision)

@@ -16,8 +16,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from . import BinpickError
-from .columns import with_field_metadata
+from .. import BinpickError
+from ..columns import with_field_metadata
 
 KEYS = ["planner", "objective", "region"]
 GRASP_COLS = ["point_id", "orientation_id", "ix", "iy", "iz", "box", "x", "y", "z", "qx", "qy", "qz", "qw"]

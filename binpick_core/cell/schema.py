@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .geometry import pose_matrix
-from .typed import fail, option
+from ..geometry import pose_matrix
+from ..typed import fail, option
 
-THESIS_CELL = Path(__file__).resolve().parents[1] / "conf" / "cell" / "sintef_ur5.yaml"
+THESIS_CELL = Path(__file__).resolve().parents[2] / "conf" / "cell" / "sintef_ur5.yaml"
 SHAPE_TYPES = ("box", "cylinder", "sphere", "plane", "mesh")
 _SHAPE_FIELDS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",), "plane": (),
                  "mesh": ("file",)}
@@ -161,11 +161,11 @@ class BinSpec:
 
     @staticmethod
     def from_dict(d: dict | None, where: str = "bin") -> "BinSpec":
-        from .typed import from_dict
+        from ..typed import from_dict
         return from_dict(BinSpec, d, where)
 
     def to_dict(self) -> dict:
-        from .typed import to_dict
+        from ..typed import to_dict
         return to_dict(self)
 
     @property
@@ -243,7 +243,7 @@ class CellSpec:
     # ---- reading -------------------------------------------------------------------------------------------
     @staticmethod
     def from_dict(d) -> "CellSpec":
-        from .typed import from_dict
+        from ..typed import from_dict
         return from_dict(CellSpec, d, "cell")
 
     @staticmethod
@@ -265,7 +265,7 @@ class CellSpec:
         return CellSpec.from_yaml(THESIS_CELL)
 
     def to_dict(self) -> dict:
-        from .typed import to_dict
+        from ..typed import to_dict
         return to_dict(self)
 
     # ---- files ---------------------------------------------------------------------------------------------
@@ -336,6 +336,6 @@ def _without_locations(d):
     return d
 
 
-if __name__ == "__main__":  # python -m binpick_core.cell_schema: the reference in docs/bring-your-own-cell.md
-    from .typed import reference
+if __name__ == "__main__":  # python -m binpick_core.cell.schema: the reference in docs/bring-your-own-cell.md
+    from ..typed import reference
     print(reference(CellSpec, "cell"))

@@ -1,4 +1,4 @@
-"""Certificate tables of the exact filter (binpick_core/exact_filter.py): per pair whose relative pose depends
+"""Certificate tables of the exact filter (binpick_core/collision/exact_filter.py): per pair whose relative pose depends
 on at most two revolute joints, cells of those joints proven free of collision by one coal distance and a
 bound on how far the pair can move inside a cell; cached on disk by cell hash."""
 
@@ -10,7 +10,7 @@ import io
 import numpy as np
 
 from .acm import cache_root
-from .files import write_atomic
+from ..files import write_atomic
 
 MARGIN = 1e-5  # m: a pair is cleared only when apart by more (FK round-off, coal's tolerances are ≪ this)
 CERT_EPS = 1e-5  # m: extra slack on a certificate (GJK's distance tolerance is 1e-9 relative)

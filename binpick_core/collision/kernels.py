@@ -1,4 +1,4 @@
-"""Compiled kernel of the exact collision filter (binpick_core/exact_filter.py): chain FK and the per-pair tests.
+"""Compiled kernel of the exact collision filter (binpick_core/collision/exact_filter.py): chain FK and the per-pair tests.
 
 numba, cached on disk (``cache=True``): compiled once per machine (seconds), then loaded in a fraction of a second
 by every worker. The kernel only ever *clears* a pair when a conservative test proves it apart; every other pair

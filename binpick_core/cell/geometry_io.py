@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .typed import fail
+from ..typed import fail
 
-PROJECT_ROOT = str(Path(__file__).resolve().parents[1])
+PROJECT_ROOT = str(Path(__file__).resolve().parents[2])
 
 
 def robot_data_share() -> str | None:
@@ -265,7 +265,7 @@ def scene_geometry(d: dict):
 
 
 def shape_geometry(shape, package_dirs, where: str):
-    """The coal geometry of a :class:`~binpick_core.cell_schema.ShapeSpec`."""
+    """The coal geometry of a :class:`~binpick_core.cell.schema.ShapeSpec`."""
     import coal
     if shape.type == "box":
         return coal.Box(*shape.size)

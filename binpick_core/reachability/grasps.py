@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import rot_x, rot_y, rot_z
-from .typed import check, convert, fail, option
+from ..geometry import rot_x, rot_y, rot_z
+from ..typed import check, convert, fail, option
 
 DOWN = np.diag([1.0, -1.0, -1.0])
 
@@ -190,7 +190,7 @@ def make_grasp_set(region, cell_spec=None) -> GraspSet:
         region = region_from_dict(region)
     rots = region.orientations.rotations()
     if isinstance(region, BinRegion):
-        from .cell import BinSpec
+        from ..cell.build import BinSpec
         b = cell_spec.bin if cell_spec is not None else BinSpec()
         given = {k: getattr(region, k) for k in ("center", "yaw", "inner") if getattr(region, k) is not None}
         b = BinSpec.from_dict({**b.to_dict(), **given}, "region") if given else b

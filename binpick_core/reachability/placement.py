@@ -7,7 +7,7 @@ made by explicit rules:
 
 **Level.** The level (grid index ``iz``) whose map rows have the highest mean reachability — the thesis's
 "highest average" (Table 7.2, the *Total* column of the merged map). Ties go to the higher level
-(binpick_core/levels.py, with the level map the score interpolates).
+(binpick_core/reachability/levels.py, with the level map the score interpolates).
 
 **Score of a placement.** A placement is the pose (centre x, y and yaw about base z) of the bin's inner
 rectangle (``inner`` = short × long side, default 0.26 × 0.36 m, Fig 7.25) on that level. Its score is the
@@ -36,7 +36,7 @@ above the inner bottom, so the bin's inner-bottom centre goes to z = level z −
 The result converts to a ``regions.<name>`` config (``type: bin`` with ``center``/``yaw``/``inner``) and to a
 ``cell.bin`` override (as command-line overrides: ``results.place``); :func:`bin_transform`
 (binpick_core/geometry.py) gives the transform from the current placement to the new one (Eq 8.1–8.3) that
-carries the detector's grasps along. Table 7.3 / B.1 (per-orientation reachability): binpick_core/orientation_tables.py. Moving the bin does
+carries the detector's grasps along. Table 7.3 / B.1 (per-orientation reachability): binpick_core/reachability/orientation_tables.py. Moving the bin does
 not move the table under it: override ``cell.obstacles`` too when the bin leaves the table.
 
 No Ray/Hydra here; tables are pyarrow tables or plain column dicts.
@@ -49,8 +49,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import BinpickError
-from .geometry import bin_transform, rot_z  # noqa: F401  (bin_transform: placement.bin_transform in docs)
+from .. import BinpickError
+from ..geometry import bin_transform, rot_z  # noqa: F401  (bin_transform: placement.bin_transform in docs)
 from .levels import LevelMap, best_level, highest_level, level_averages  # noqa: F401  (best_level: docs)
 from .orientation_tables import DEFAULT_ORIENTATIONS, orientation_table  # noqa: F401  (orientation_table: docs)
 

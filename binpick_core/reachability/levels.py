@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import BinpickError
+from .. import BinpickError
 from .map import group_mask, table_columns
 
 ROUND = 6  # decimals for grouping grid coordinates [m]

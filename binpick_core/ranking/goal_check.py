@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import BinpickError
-from .cell import CellSpec, build_cell
-from .collision import CollisionChecker
-from .acm import _robot_geoms
-from .ik import IKSolver, _wrap_into_limits
-from .map import ReachabilityMap
+from .. import BinpickError
+from ..cell.build import CellSpec, build_cell
+from ..collision.checker import CollisionChecker
+from ..collision.acm import _robot_geoms
+from ..planning.ik import IKSolver, _wrap_into_limits
+from ..reachability.map import ReachabilityMap
 
 GOAL_OK, GOAL_UNCHECKED = "ok", "unchecked"
 
@@ -19,7 +19,7 @@ class GoalCheck:
     """The planner's goal test of a TCP pose, batched for ranking: every IK branch inside the joint limits,
     collision-checked until one is free (``ok``), else ``goal_in_collision``; no branch: ``no_ik``. The same IK
     and wrapping as the sweep (``PathPlanner.plan`` → ``IKSolver.solve``); the collision verdicts come from the
-    exact filter (:class:`~binpick_core.exact_filter.FilteredChecker`: the exact checker's verdict at every
+    exact filter (:class:`~binpick_core.collision.exact_filter.FilteredChecker`: the exact checker's verdict at every
     state), so a goal verdict equals the sweep's.
 
     Speed (benchmarks/bench_goal_check.py): branches nearest the scan configuration first (the one most often
@@ -29,13 +29,13 @@ class GoalCheck:
     (tests/binpick_core/test_goal_check.py: the planner's verdicts on 1000 poses, every path taken).
 
     ``checker``: ``filtered`` (default: ~2 ms less per 400 grasps) or ``exact`` (the sweep's default
-    :class:`~binpick_core.collision.CollisionChecker`: no ~1 s build of the filter's covers on the first use in a
+    :class:`~binpick_core.collision.checker.CollisionChecker`: no ~1 s build of the filter's covers on the first use in a
     process, for one-shot ranking); the same verdicts."""
 
     def __init__(self, cell, checker: str = "filtered"):
         import pinocchio as pin
         if checker == "filtered":
-            from .exact_filter import FilteredChecker as make  # (numba: 0.25 s to import, only when used)
+            from ..collision.exact_filter import FilteredChecker as make  # (numba: 0.25 s to import, only when used)
         elif checker == "exact":
             make = CollisionChecker
         else:

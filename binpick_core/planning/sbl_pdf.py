@@ -1,4 +1,4 @@
-"""OMPL's ``ompl::PDF`` (``ompl/datastructures/PDF.h``), ported for the SBL planner (``binpick_core.sbl``): a
+"""OMPL's ``ompl::PDF`` (``ompl/datastructures/PDF.h``), ported for the SBL planner (``binpick_core.planning.sbl``): a
 weighted sampling structure of its own, kept apart from the planner that draws from it."""
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ exist, all collide), ``not_found`` (no exact solution within the time limit), ``
 path fails its check, even after the repair) and ``error`` (with the message).
 
 The check of a returned path (``certify``, default): every segment is certified continuously by conservative
-advancement (:mod:`binpick_core.certify`: no configuration on the path penetrates any checked pair by more than
+advancement (:mod:`binpick_core.collision.path_certificate`: no configuration on the path penetrates any checked pair by more than
 0.01 mm, and every configuration it evaluated is exactly free), which also gives the path's continuous minimum
 clearance. ``certify=false``: the older dense re-check (states ``dense_check_mm`` apart) and the clearance at the
 waypoints.
@@ -21,15 +21,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import BinpickError
-from .certify import PathCertifier
-from .exact_filter import (CHECKERS, USES_LAST_VALID, FilteredChecker, make_checker,  # planning.checker
+from .. import BinpickError
+from ..collision.path_certificate import PathCertifier
+from ..collision.exact_filter import (CHECKERS, USES_LAST_VALID, FilteredChecker, make_checker,  # planning.checker
                            motion_validator)
 from .ik import IKSolver
-from .metrics import (execution_time, first_collision, joint_sweep_radii, min_clearance, moveit_waypoint_count,
-                      path_length)
+from ..collision.sweep_bounds import first_collision, joint_sweep_radii, min_clearance
+from .metrics import execution_time, moveit_waypoint_count, path_length
 from .objectives import OBJECTIVES, make_objective
-from .typed import check, option
+from ..typed import check, option
 
 OUTCOMES = ("success", "no_ik", "goal_in_collision", "not_found", "path_invalid", "error")
 
@@ -63,7 +63,7 @@ PLANNERS = {
     "KPIECE1": lambda si: _projected(_og().KPIECE1)(si),
     "BKPIECE1": lambda si: _projected(_og().BKPIECE1)(si),
     "LBKPIECE1": lambda si: _projected(_og().LBKPIECE1)(si),
-    "SBL": lambda si: __import__("binpick_core.sbl", fromlist=["SBL"]).SBL(si),  # ours: not in the bindings
+    "SBL": lambda si: __import__("binpick_core.planning.sbl", fromlist=["SBL"]).SBL(si),  # ours: not in the bindings
     "PRM": _plain("PRM"),
     "PRMstar": _plain("PRMstar"),
 }
@@ -110,7 +110,7 @@ class PlanSettings:
                                above=0)
     motion_check_mm: float = option(0.0, "> 0: swept-distance motion validation instead of ``resolution`` (no "
                                          "robot point moves more than this between checks; slower) [mm]", minimum=0)
-    certify: bool = option(True, "certify every returned path continuously (``binpick_core.certify``, "
+    certify: bool = option(True, "certify every returned path continuously (``binpick_core.collision.path_certificate``, "
                                  "docs/certification.md) instead of the dense re-check")
     dense_check_mm: float = option(5.0, "(certify=false) dense re-check of every returned path: max robot point "
                                         "motion between two checks [mm]", above=0)
@@ -126,7 +126,7 @@ class PlanSettings:
     keep_path: bool = option(False, "return the waypoints", set_by="store_waypoints")
     # ---- the collision checker (see docs/performance.md for the measured speeds) ----
     checker: str = option("filtered", "``exact`` (coal) or ``filtered``: the exact filter in front of coal "
-                                      "(``binpick_core/exact_filter.py``), same verdicts; compiled with numba on "
+                                      "(``binpick_core/collision/exact_filter.py``), same verdicts; compiled with numba on "
                                       "first use", choices=tuple(CHECKERS))
     per_motion: bool = option(True, "with checker=filtered: one validator call per motion (OMPL's states, same "
                                     "verdicts) except for planners that use lastValid (KPIECE family: OMPL's "

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import BinpickError
-from .geometry import geodesic_distance, matrix_to_quat, quat_angle, quat_to_matrix
+from .. import BinpickError
+from ..geometry import geodesic_distance, matrix_to_quat, quat_angle, quat_to_matrix
 
 EPS_DIST = 1e-9  # m: distances this close are ties
 EPS_ANG = 1e-9  # rad
@@ -203,7 +203,7 @@ class ReachabilityMap:
 
     def bin_spec(self):
         """The bin this map's region covers (from the map's config), or None for non-bin regions/no config."""
-        from .cell import BinSpec
+        from ..cell.build import BinSpec
         cfg = self.config
         reg = (cfg.get("regions") or {}).get(self.region) if self.region else None
         if not cfg or not reg or reg.get("type") != "bin":

@@ -1,6 +1,6 @@
 """The robot cell: robot (URDF/SRDF), planning group, limits, tool, obstacles, scene, bin -> one built Cell.
 
-The description is a typed :class:`~binpick_core.cell_schema.CellSpec` (every field documented there; the thesis
+The description is a typed :class:`~binpick_core.cell.schema.CellSpec` (every field documented there; the thesis
 cell is ``conf/cell/sintef_ur5.yaml``). :func:`build_cell` turns it into an immutable :class:`Cell` holding the
 pinocchio model and two collision models over the same objects: the exact meshes and their convex hulls
 (hull ⊇ mesh, used as a fast exact pre-filter by ``collision``).
@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from . import BinpickError
-from .cell_schema import BinSpec, CellSpec, ShapeSpec
+from .. import BinpickError
+from .schema import BinSpec, CellSpec, ShapeSpec
 from .geometry_io import package_roots, parse_scene, resolve, robot_data_share, scene_geometry, shape_geometry
-from .typed import fail
+from ..typed import fail
 
 __all__ = ["BinSpec", "Cell", "CellSpec", "ShapeSpec", "build_cell", "robot_data_share"]
 
@@ -300,7 +300,8 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
     copies' bytes are the same, so the cell keeps its name for the caches (ACM, certificates) and the shards."""
     import pinocchio as pin
 
-    from . import acm as acm_module, collision
+    from ..collision import acm as acm_module
+    from ..collision import checker as collision
 
     if spec is None:
         spec = CellSpec.default()

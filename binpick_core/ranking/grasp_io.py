@@ -1,4 +1,4 @@
-"""A detector's grasps as the re-ranking (binpick_core/ranking.py) takes them in: the grasp type, TCP frames,
+"""A detector's grasps as the re-ranking (binpick_core/ranking/ranker.py) takes them in: the grasp type, TCP frames,
 quadrants, the move from another bin placement, and grasp files (CSV / Parquet).
 
 Detector input (seed §8.2.1): per bin quadrant, an ordered list of pairs ``(d, v)``: a point ``d`` and a vector
@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import BinpickError, geometry
+from .. import BinpickError, geometry
 
 QUADRANTS = ("NW", "NE", "SW", "SE")
 _X_REF = (1.0, 0.0, 0.0)

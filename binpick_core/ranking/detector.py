@@ -32,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import BinpickError
-from .cell import BinSpec
+from .. import BinpickError
+from ..cell.build import BinSpec
 from .grasp_io import QUADRANTS, Grasps, quadrant_of
 
 DIAMETER = 0.032  # m, the seed's parts (§9.2: "the objects are 3.2cm in diameter")

@@ -1,4 +1,4 @@
-"""The exact, fast collision checker (the cell's ACM is :mod:`binpick_core.acm`).
+"""The exact, fast collision checker (the cell's ACM is :mod:`binpick_core.collision.acm`).
 
 Exactness: every link mesh is wrapped by its convex hull (hull ⊇ mesh), so "hulls apart ⇒ meshes apart".
 The checker tests all active pairs on hulls in one C++ call and re-tests only the pairs whose hulls touch on
@@ -135,7 +135,7 @@ class CollisionChecker:
 
     def motion_in_collision(self, a, b, n) -> bool:
         """OMPL's discrete check of the motion a → b with ``n`` segments (its states, its order): some state is in
-        collision. :class:`~binpick_core.exact_filter.FilteredChecker` does the same in one compiled call."""
+        collision. :class:`~binpick_core.collision.exact_filter.FilteredChecker` does the same in one compiled call."""
         return any(self.in_collision(q) for q in motion_states(np.asarray(a, float), np.asarray(b, float), int(n)))
 
     def _mesh_hits(self, first_only: bool) -> list[int]:

@@ -53,7 +53,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from .pdf import PDF
+from .sbl_pdf import PDF
 
 log = logging.getLogger(__name__)
 

@@ -4,7 +4,7 @@ Conservative advancement on distances. Along a straight joint segment a → b, q
 of geometry g moves at most Σ_j r[g, j]·|b_j − a_j| per unit t, so the distance of a pair (g, h) changes at most
 at the rate L = Σ_j (r[g, j] + r[h, j])·|Δq_j| (only the joints that move one of the two and not both: a joint
 moving both keeps their relative pose). r[g, j] bounds the distance of g's points from joint j's axis over the
-segment: the smaller of the static bound (:func:`metrics.geometry_sweep_radii`) and the segment's own lever — the
+segment: the smaller of the static bound (:func:`sweep_bounds.geometry_sweep_radii`) and the segment's own lever — the
 distance of g's bounding sphere from the axis at the segment's start, plus its radius, plus what the joints
 between j and g can move it over the segment (in the frame of joint j's body only those move g). With lower
 bounds D_a, D_b of the pair's distance at t_a, t_b, every distance on [t_a, t_b] is at least
@@ -32,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import BinpickError
-from .metrics import geometry_sweep_radii
+from .. import BinpickError
+from .sweep_bounds import geometry_sweep_radii
 
 TOL = 1e-5  # m, the certificate's penetration tolerance (0.01 mm)
 CLEARANCE_TOL = 1e-3  # m, how far the true continuous minimum clearance may lie below the reported one
@@ -272,7 +272,7 @@ class PathCertifier:
 
 
 def _axis(cell, j):
-    from .metrics import _joint_axis
+    from .sweep_bounds import _joint_axis
     model = cell.model
     w = _joint_axis(model, j)
     if w is None:

@@ -1,5 +1,5 @@
 """Sphere covers of a geometry, enclosing it by construction (the exact filter's first test,
-binpick_core/exact_filter.py): a mesh's triangles are cut into small pieces, grouped, and each group's sphere
+binpick_core/collision/exact_filter.py): a mesh's triangles are cut into small pieces, grouped, and each group's sphere
 holds its pieces' corners (a sphere holding a triangle's three corners holds the triangle: both are convex); a
 box, cylinder or any other shape is cut into sub-boxes, each inside the sphere through its corners."""
 

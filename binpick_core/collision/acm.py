@@ -6,7 +6,7 @@ pose, pairs always in collision, pairs never in collision in N random configurat
 computes it (:func:`acm_path`). Robot-vs-obstacle pairs are only ever disabled when they are *always* in
 collision: "never in N samples" is no proof of safety against the scene. The same samples find the robot–
 environment pairs whose distance never changes (left out of the clearance). Installing the active pairs on the
-cell's collision models is here too (:func:`activate_pairs`); the checker is :mod:`binpick_core.collision`.
+cell's collision models is here too (:func:`activate_pairs`); the checker is :mod:`binpick_core.collision.checker`.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import BinpickError
-from .files import write_text_atomic
+from .. import BinpickError
+from ..files import write_text_atomic
 
 
 CONSTANT_SAMPLES = 100  # of the ACM's samples, the first this many also measure robot–environment distances
@@ -244,7 +244,7 @@ def cache_root(cache_dir=None) -> Path:
 
 # What an ACM is a function of besides the cell: the code that builds the cell's geometry and samples the matrix,
 # and the libraries that compute the collisions and distances.
-ACM_CODE = ("acm.py", "cell.py", "cell_schema.py", "geometry_io.py")
+ACM_CODE = ("collision/acm.py", "cell/build.py", "cell/schema.py", "cell/geometry_io.py")  # in binpick_core/
 ACM_PACKAGES = ("pin", "coal")
 
 
@@ -252,7 +252,7 @@ ACM_PACKAGES = ("pin", "coal")
 def acm_version() -> str:
     """8 hex digits naming the ACM's code and library versions (part of the cache file's name)."""
     h = hashlib.sha256()
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parent.parent
     for name in ACM_CODE:
         h.update(name.encode() + b"\0" + (here / name).read_bytes())
     for pkg in ACM_PACKAGES:

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from . import BinpickError
+from .. import BinpickError
 
 MECHANICAL_WORK_PATH_LENGTH_WEIGHT = 0.00001  # OMPL's default pathLengthWeight
 

@@ -1,12 +1,12 @@
 """An exact filter in front of coal: cheap proofs that a pair is apart, coal only on the pairs left.
 
-:class:`FilteredChecker` gives the same verdict as :class:`~binpick_core.collision.CollisionChecker` (coal: hulls
+:class:`FilteredChecker` gives the same verdict as :class:`~binpick_core.collision.checker.CollisionChecker` (coal: hulls
 first, then meshes) at every state, because it only ever skips a pair with a *proof* that the pair is apart:
 
-* **Sphere covers** (:func:`~binpick_core.filter_covers.sphere_cover`), built from each geometry's own data with
+* **Sphere covers** (:func:`~binpick_core.collision.sphere_covers.sphere_cover`), built from each geometry's own data with
   enclosure by construction. A pair is apart when every sphere of one cover is farther than the sum of the radii
   (+ ``MARGIN``) from every sphere of the other; a box is tested exactly as a box.
-* **Certificate tables** (:class:`~binpick_core.certificates.Certificates`) for pairs whose relative pose depends
+* **Certificate tables** (:class:`~binpick_core.collision.grid_tables.Certificates`) for pairs whose relative pose depends
   on at most two revolute joints (read from the kinematic tree, so any robot): cells of those joints proven free
   by one coal distance and a bound on the pair's motion inside the cell. This clears pairs the spheres cannot
   separate, e.g. on the UR5 upper arm–base, forearm–wrist 2, which sit ~1.4 cm apart in most poses. The driver
@@ -14,7 +14,7 @@ first, then meshes) at every state, because it only ever skips a pair with a *pr
   filter only where they exist (:func:`make_checker`), else the exact checker.
 
 What is left (a few % of states, a few pairs each) goes to coal exactly as the exact checker does it, per pair:
-hull test, then the mesh test if the hulls touch. The tests are compiled (binpick_core/filter_kernels.py, numba).
+hull test, then the mesh test if the hulls touch. The tests are compiled (binpick_core/collision/kernels.py, numba).
 """
 
 from __future__ import annotations
@@ -26,10 +26,10 @@ import weakref
 
 import numpy as np
 
-from .certificates import MARGIN, Certificates, _save_certificates
-from .collision import CollisionChecker, motion_states
+from .grid_tables import MARGIN, Certificates, _save_certificates
+from .checker import CollisionChecker, motion_states
 from .acm import cache_root
-from .filter_covers import _cluster, sphere_cover
+from .sphere_covers import _cluster, sphere_cover
 
 TABLE_SAMPLES = 400  # uniform states to decide which tables pay
 TABLE_PAYS = 0.05  # ... a table where the spheres flag a free pair in at least this fraction of them
@@ -41,7 +41,7 @@ class FilteredChecker(CollisionChecker):
 
     def __init__(self, cell, cache_dir=None, lazy=False):
         super().__init__(cell)
-        from . import filter_kernels as fk
+        from . import kernels as fk
         self._kern = fk
         gos = cell.mesh_model.geometryObjects
         ng = len(gos)

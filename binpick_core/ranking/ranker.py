@@ -25,7 +25,7 @@ the map supplies the path cost J' of the matched test grasp (``map_reachable``);
 grasp is unreachable has no map cost and is ranked after those with one.
 
 The grasps themselves (the (d, v) convention, frame completion, quadrants, the bin transform, grasp files):
-binpick_core/grasp_io.py, importable from here as before.
+binpick_core/ranking/grasp_io.py, importable from here as before.
 """
 
 from __future__ import annotations
@@ -37,12 +37,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import BinpickError, checked_number
-from .files import write_atomic
+from .. import BinpickError, checked_number
+from ..files import write_atomic
 from .goal_check import GOAL_OK, GOAL_UNCHECKED, GoalCheck  # noqa: F401  (GoalCheck: imported from here in docs)
 from .grasp_io import (_X_REF, QUADRANTS, Grasps, bin_transform, read_grasps,  # noqa: F401  (the last three:
                        transform_grasps)                                        # imported from here in docs)
-from .map import ReachabilityMap, quat_angle
+from ..reachability.map import ReachabilityMap, quat_angle
 
 # ---- ranking ----------------------------------------------------------------------------------------------
 @dataclass(frozen=True)

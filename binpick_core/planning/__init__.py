@@ -1,0 +1,1 @@
+"""Planning one attempt: the planner table and settings, IK, objectives, path metrics, SBL."""
