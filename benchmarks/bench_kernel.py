@@ -28,14 +28,18 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_filter import PAIRS  # noqa: E402
 from bench_thesis_bin import sample_grasps  # noqa: E402
-from binpick_core import filter_kernels  # noqa: E402
+from binpick_core.collision import kernels as filter_kernels  # noqa: E402
 from binpick_core.collision.exact_filter import FilteredChecker, prepare  # noqa: E402
 from binpick_core.planning.planner import PathPlanner  # noqa: E402
 
 
 def load_kernel(commit: str, folder: str):
-    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:binpick_core/collision/kernels.py"],
-                         capture_output=True, text=True, check=True).stdout
+    for rel in ("binpick_core/collision/kernels.py", "binpick_core/filter_kernels.py"):  # (before the wings)
+        got = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:{rel}"], capture_output=True, text=True)
+        if got.returncode == 0:
+            break
+    got.check_returncode()
+    src = got.stdout
     path = Path(folder) / f"kernel_{commit}.py"
     path.write_text(src.replace("cache=True", "cache=False"))
     spec = importlib.util.spec_from_file_location(path.stem, path)

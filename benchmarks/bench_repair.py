@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_filter import PAIRS  # noqa: E402
 from bench_thesis_bin import BIN  # noqa: E402
-from binpick_core import certify  # noqa: E402
+from binpick_core.collision import path_certificate as certify  # noqa: E402
 from binpick_core.cell.build import build_cell  # noqa: E402
 from binpick_core.collision.exact_filter import FilteredChecker, prepare  # noqa: E402
 from binpick_core.reachability.grasps import make_grasp_set  # noqa: E402

@@ -51,6 +51,7 @@ COLUMNS: dict[str, tuple[str, str, str]] = {
     "message": ("-", "", "error or diagnostic message of the attempt"),
     "node": ("-", "", "Ray node id (or host name) that planned the attempt"),
     "n_checks": ("1", "", "state-validity checks OMPL made planning and simplifying (phi4 with weights.phi4=checks)"),
+    "wall_capped": ("-", "", "planning.budget=checks: the wall-clock safety net, not the check budget, ended a solve"),
     # map (binpick_core.reachability.reduce)
     "reachable": ("-", "", "path reachable: any repetition succeeded (Alg. 4)"),
     "success_count": ("1", "", "repetitions that succeeded"),

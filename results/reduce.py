@@ -166,8 +166,10 @@ def reduce_sweep(spec: SweepSpec, figures: bool = True, allow_partial: bool | No
             "chunks": str(info["chunks"])}
     m = m.replace_schema_metadata(meta)
     path = storage.write("map.parquet", lambda f: pq.write_table(m, f))
+    capped = attempts["wall_capped"] if "wall_capped" in attempts.column_names else None
     out = {"root": root, "map": path, "summary": summarize(m), "figures": [], "partial": info["partial"],
-           "missing_chunks": info["missing_chunks"]}
+           "missing_chunks": info["missing_chunks"],
+           "wall_capped": int(np.sum(capped.to_numpy(zero_copy_only=False))) if capped is not None else 0}
     if figures and storage.local:
         from results.figures import level_heatmaps
         out["figures"] = level_heatmaps(m, storage.path("figures"))

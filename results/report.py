@@ -177,6 +177,21 @@ class Section:
         raise NotImplementedError
 
 
+def _budget(cfg: dict) -> str:
+    """The budget label of a recorded config (sweeps recorded before ``planning.budget`` ran on the wall clock)."""
+    from dataclasses import replace
+
+    from binpick_core.planning.planner import PlanSettings, budget_label
+    from binpick_core.typed import from_dict
+    planning, sw = dict(cfg.get("planning") or {}), cfg.get("sweep") or {}
+    planning.setdefault("budget", "time")
+    try:
+        settings = replace(from_dict(PlanSettings, planning, "planning"), time_limit=float(sw["time_limit"]))
+        return budget_label(settings, sw.get("planners") or [])
+    except Exception as e:  # an old or hand-edited record: say what is there
+        return f"{planning.get('budget')} ({type(e).__name__})"
+
+
 class SweepFacts(Section):
     title = "Sweep"
 
@@ -185,7 +200,7 @@ class SweepFacts(Section):
         facts = [("sweep id", s.meta.get("sweep_id", os.path.basename(s.root.rstrip("/")))),
                  ("root", os.path.abspath(s.root)), ("planners", ", ".join(sw.get("planners", []))),
                  ("objectives", ", ".join(sw.get("objectives", []))), ("regions", ", ".join(sw.get("regions", []))),
-                 ("repetitions", str(len(s.reps))), ("time limit per attempt [s]", str(sw.get("time_limit", ""))),
+                 ("repetitions", str(len(s.reps))), ("planning budget", _budget(s.cfg)),
                  ("attempts", str(s.attempts.num_rows)), ("map rows", str(s.m.num_rows)),
                  ("complete", f"NO: PARTIAL map, {s.meta.get('missing_chunks')} of {s.meta.get('chunks')} chunks "
                   f"missing" if s.meta.get("partial") == "true" else "yes")]

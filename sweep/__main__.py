@@ -93,6 +93,10 @@ def _print_result(out: dict) -> None:
         print(f"warning: PARTIAL map: {out['missing_chunks']} chunks missing (reduce.allow_partial=true)",
               file=sys.stderr)
     print(out["summary"])
+    if out.get("wall_capped"):  # planning.budget=checks: outcomes the wall clock, not the budget, decided
+        print(f"warning: {out['wall_capped']} attempts were stopped by the wall-clock safety net, not the check "
+              f"budget (planning.wall_cap): their outcomes depend on this machine's speed; raise planning.wall_cap",
+              file=sys.stderr)
     print(f"\nmap:     {out['map']}")
     if out["figures"]:
         print(f"figures: {len(out['figures'])} in {out['root']}/figures/")

@@ -35,6 +35,7 @@ SHARD_SCHEMA = pa.schema([
     ("seed", pa.int64()), ("goal", pa.list_(pa.float64())), ("path", pa.list_(pa.list_(pa.float64()))),
     ("repaired", pa.bool_()), ("attempt_time", pa.float64()), ("message", pa.string()), ("node", pa.string()),
     ("n_checks", pa.int64()),  # state-validity checks the planner made: a deterministic planning effort
+    ("wall_capped", pa.bool_()),  # budget=checks: the wall-clock safety net ended a solve (never silently)
 ])
 SHARD_SCHEMA = with_field_metadata(SHARD_SCHEMA)  # unit / frame / meaning per column (binpick_core/columns.py)
 SHARD_DIR = "shards"
@@ -100,7 +101,8 @@ def plan_chunk(spec: SweepSpec, chunk: Chunk, shipment=None) -> pa.Table:
         rows["repaired"].append(a.repaired)
         rows["message"].append(a.message)
         rows["node"].append(node)
-        rows["n_checks"].append(int(getattr(a, "n_checks", 0)))
+        rows["n_checks"].append(int(a.n_checks))
+        rows["wall_capped"].append(bool(a.wall_capped))
     quat = matrix_to_quat(gs.rotations[oid])
     xyz = gs.points.xyz[pid]
     idx = gs.points.index[pid]

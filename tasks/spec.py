@@ -32,7 +32,7 @@ from tasks.settings import RunSettings
 # Never part of the sweep id: where and how it runs, and the reducer's cost weights (re-weighting re-reduces the
 # shards; it does not re-plan them).
 RUNTIME_ONLY = ("ray", "output_root", "report", "weights", "reduce")
-SCHEMA_VERSION = 4  # 4: n_checks column
+SCHEMA_VERSION = 5  # 4: n_checks column; 5: wall_capped
 
 
 @dataclass(frozen=True)

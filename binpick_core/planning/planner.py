@@ -5,8 +5,15 @@ the IK solver are built once; each attempt gets a fresh SimpleSetup + planner cr
 ``RNG.setSeed(seed)``, so an attempt is replayed exactly from its seed.
 
 Outcomes: ``success``, ``no_ik`` (no IK branch inside the joint limits), ``goal_in_collision`` (branches
-exist, all collide), ``not_found`` (no exact solution within the time limit), ``path_invalid`` (the returned
+exist, all collide), ``not_found`` (no exact solution within the budget), ``path_invalid`` (the returned
 path fails its check, even after the repair) and ``error`` (with the message).
+
+What ends a solve (``budget``): ``checks`` (default) stops OMPL after a number of state-validity checks, counted
+where the checks happen, so an attempt's outcome is a function of its seed alone, on any machine and under any
+load; the number is the work the thesis's wall-clock limit allowed on the reference machine (``CHECK_RATES`` ×
+``time_limit``, docs/determinism.md). A wall-clock safety net (``wall_cap`` × ``time_limit``) stops a solve that
+would never end; an attempt it stopped is flagged ``wall_capped`` and counted in the sweep's summary, never
+silently decisive. ``time``: OMPL's own wall-clock limit, the thesis's (outcomes vary with the machine's load).
 
 The check of a returned path (``certify``, default): every segment is certified continuously by conservative
 advancement (:mod:`binpick_core.collision.path_certificate`: no configuration on the path penetrates any checked pair by more than
@@ -17,6 +24,7 @@ waypoints.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,6 +83,33 @@ _PRM_WHY = ("hangs in solve() with a Python validity checker in the ompl 2.0.1 b
 UNSUPPORTED = {"PRM": _PRM_WHY, "PRMstar": _PRM_WHY}
 
 
+# Reference pace [state-validity checks per CPU second of solve] of each planner on the thesis cell, measured with
+# the default checker on a 2-core machine of the project's kind (benchmarks/bench_budget.py, docs/determinism.md).
+# Under ``budget: checks`` a solve may make ``time_limit`` × this many checks: the work the wall-clock limit
+# allowed there. Planners not listed get DEFAULT_CHECK_RATE.
+CHECK_RATES = {"RRTConnect": 26_000, "LBKPIECE1": 24_000, "SBL": 22_000}
+DEFAULT_CHECK_RATE = 24_000
+BUDGETS = ("checks", "time")
+
+
+def check_budget(planner: str, settings: "PlanSettings") -> int:
+    """State-validity checks one solve of ``planner`` may make under ``budget: checks``."""
+    if settings.max_checks > 0:
+        return settings.max_checks
+    return max(1, round(CHECK_RATES.get(planner, DEFAULT_CHECK_RATE) * settings.time_limit))
+
+
+def budget_label(settings: "PlanSettings", planners) -> str:
+    """What ended a solve, in one line for the report and the console."""
+    if settings.budget == "time":
+        return (f"time: OMPL's wall clock, {settings.time_limit:g} s per solve (the thesis's; outcomes vary with "
+                f"the machine's load)")
+    per = ", ".join(f"{p} {check_budget(p, settings)}" for p in planners if p != IK_ONLY)
+    return (f"checks: {per} state-validity checks per solve ("
+            + (f"planning.max_checks" if settings.max_checks else f"{settings.time_limit:g} s x reference pace")
+            + "; the same on any machine)")
+
+
 IK_ONLY = "IK"  # pseudo-planner: the thesis's IK map (Alg. 2); success iff a collision-free IK branch exists
 
 
@@ -104,8 +139,18 @@ class PlanSettings:
     config's: ``tasks/config.py`` registers them as Hydra's ``planning`` node, so ``--cfg job`` shows them and
     ``planning.<field>=...`` overrides them. ``time_limit`` and ``keep_path`` are set by ``sweep.time_limit``
     and ``store_waypoints``."""
-    time_limit: float = option(5.0, "OMPL planning time per attempt [s] (the thesis's 5 s)", above=0,
-                               set_by="sweep.time_limit")
+    time_limit: float = option(5.0, "planning budget per solve [s] (the thesis's 5 s): OMPL's wall clock under "
+                                    "budget=time, the reference machine's seconds of work under budget=checks",
+                               above=0, set_by="sweep.time_limit")
+    budget: str = option("checks", "what ends a solve: ``checks`` (a work budget of state-validity checks, "
+                                   "time_limit × the planner's reference pace: the same seed gives the same "
+                                   "outcome on any machine and under any load) or ``time`` (OMPL's wall clock, "
+                                   "the thesis's; outcomes vary with load)", choices=BUDGETS)
+    max_checks: int = option(0, "budget=checks: state-validity checks per solve and per simplification; 0: "
+                                "time_limit × the planner's reference pace (``CHECK_RATES``)", minimum=0)
+    wall_cap: float = option(10.0, "budget=checks: a wall-clock safety net at this many × time_limit per solve "
+                                   "(simplify_time_cap per simplification); an attempt it stops is flagged "
+                                   "``wall_capped`` and counted in the sweep's summary", above=1)
     resolution: float = option(0.03, "longest joint-space segment of OMPL's discrete motion validation [rad]",
                                above=0)
     motion_check_mm: float = option(0.0, "> 0: swept-distance motion validation instead of ``resolution`` (no "
@@ -154,6 +199,7 @@ class Attempt:
     #                         finer motion checks gave one that passes
     message: str = ""
     n_checks: int = 0  # state-validity checks OMPL asked for (planning + simplification): a deterministic effort
+    wall_capped: bool = False  # budget=checks: the wall-clock safety net, not the budget, ended a solve
     collision_at: np.ndarray | None = field(default=None, repr=False)
 
 
@@ -264,8 +310,9 @@ class PathPlanner:
             docs/performance.md)."""
 
             def checkMotion(self, s1, s2, *_):
-                if pp.refute_motions and checker.motion_in_collision(s1[0:nq], s2[0:nq],
-                                                                     space.validSegmentCount(s1, s2)):
+                n = space.validSegmentCount(s1, s2)
+                pp._counting.n_checks += n  # the work a discrete check of the motion is (the budget's unit)
+                if pp.refute_motions and checker.motion_in_collision(s1[0:nq], s2[0:nq], n):
                     return False
                 return certifier.certify(np.array([s1[0:nq], s2[0:nq]]), clearance=False).free
 
@@ -340,7 +387,10 @@ class PathPlanner:
             p.setProjectionEvaluator(ob.RealVectorOrthogonalProjectionEvaluator(si.getStateSpace(),
                                                                                 list(self.cell.projection)))
         ss.setPlanner(p)
-        ss.solve(float(st.time_limit))
+        if st.budget == "time":
+            ss.solve(float(st.time_limit))
+        else:
+            ss.solve(self._termination(att, check_budget(planner, st), st.wall_cap * st.time_limit))
         att.planning_time = np.nansum([att.planning_time, ss.getLastPlanComputationTime()])
         if not ss.haveExactSolutionPath():
             return None
@@ -349,19 +399,42 @@ class PathPlanner:
             # MoveIt simplifies within the time left of the planning budget, which makes the result depend on
             # machine load. OMPL's simplifier stops by itself once no step improves the path, so we let it
             # converge (bounded by a generous cap): the same seed then gives the same path anywhere.
-            ss.simplifySolution(float(st.simplify_time_cap))
+            ss.simplifySolution(self._simplify_limit(att, planner))
             att.simplify_time = np.nansum([att.simplify_time, ss.getLastSimplificationTime()])
         Q = self._waypoints(ss.getSolutionPath())
         hit = self._path_check(Q)
         if hit is not None and st.simplify and self.si_repair is not None and si is not self.si_repair:
             # Shortcuts validated at the coarse resolution clip thin walls most often: first redo only the
             # simplification of the raw solution, with the finer motion checks.
-            og.PathSimplifier(self.si_repair, goal, obj).simplify(raw, float(st.simplify_time_cap))
+            og.PathSimplifier(self.si_repair, goal, obj).simplify(raw, self._simplify_limit(att, planner))
             Q2 = self._waypoints(raw)
             if self._path_check(Q2) is None:
                 att.repaired = True
                 return Q2, None
         return Q, hit
+
+    def _termination(self, att, checks: int, wall_s: float):
+        """OMPL stops once ``att`` has made ``checks`` more state-validity checks; a wall-clock safety net at
+        ``wall_s`` flags the attempt (``wall_capped``) if it is what fires. Evaluated by the planner between its
+        iterations, on its own thread: no timer thread, so the stopping point is a function of the seed."""
+        limit, deadline = att.n_checks + checks, time.monotonic() + wall_s
+
+        def done() -> bool:
+            if att.n_checks >= limit:
+                return True
+            if time.monotonic() > deadline:  # the safety net only: reported, see the module doc
+                att.wall_capped = True
+                return True
+            return False
+        return self._ob.PlannerTerminationCondition(done)
+
+    def _simplify_limit(self, att, planner: str):
+        """The simplifier's limit: its wall-clock cap (budget=time), or the solve's check budget with that cap
+        as the safety net (budget=checks). Simplification converges long before either in practice."""
+        st = self.settings
+        if st.budget == "time":
+            return float(st.simplify_time_cap)
+        return self._termination(att, check_budget(planner, st), st.simplify_time_cap)
 
     def _path_check(self, Q):
         """The check of a returned path (module doc): a colliding state, or None. The certificate (with the
