@@ -11,9 +11,11 @@ map row and every ranked row, all columns but the timing ones (OMPL's and our wa
 which vary run to run. The sweep id is expected to differ (it hashes the source code); the map's recorded config
 is compared without it.
 
-OMPL stops at a wall-clock time limit, so an attempt that ran into the limit on either side (``planning_time`` ≥
-``sweep.time_limit``; a machine shared with other jobs runs slower at times) can end differently run to run
-without any code change: such attempts are listed apart (``budget-bound``), and a map differing only in them and
+Under ``planning.budget: checks`` (the default) an attempt's outcome is a function of its seed; only one that the
+wall-clock safety net stopped (``wall_capped``) is listed apart. Under ``budget: time`` OMPL stops at a wall-clock
+time limit, so an attempt that ran into the limit on either side (``planning_time`` ≥ ``sweep.time_limit``; a
+machine shared with other jobs runs slower at times) can end differently run to run without any code change: such
+attempts are listed apart (``budget-bound``), and a map differing only in them and
 in the log-min-max normalised columns they shift (φ3-φ5, cost) is reported as such. Two checks have no such
 noise: the after commit's reducer re-reduces the before commit's shards (``re-reduced``: must equal the before
 map) and the after commit's ranker re-ranks with the before commit's maps (``rerank ... same map``).
@@ -159,16 +161,27 @@ def _same(a, b) -> bool:
 NORMALISED = ("phi3", "phi4", "phi5", "cost")  # log-min-max over the whole map: one changed attempt moves them all
 
 
-def budget_bound(a: pa.Table, b: pa.Table, time_limit: float) -> set:
-    """Keys (planner, objective, region, rep, grasp_id) of attempts that reached the time limit on either side."""
+def budget_bound(a: pa.Table, b: pa.Table, time_limit: float, budgets=("time", "time")) -> set:
+    """Keys (planner, objective, region, rep, grasp_id) of attempts whose outcome the wall clock may have decided
+    on either side: under ``planning.budget: time`` those that reached the time limit, under ``checks`` those the
+    wall-clock safety net stopped (``wall_capped``)."""
     out = set()
-    for t in (a, b):
+    for t, budget in zip((a, b), budgets):
         keys = zip(*(t.column(k).to_pylist() for k in SORT_KEYS))
-        out |= {k for k, pt in zip(keys, t.column("planning_time").to_pylist()) if pt >= time_limit}
+        if budget == "checks":
+            out |= {k for k, capped in zip(keys, t.column("wall_capped").to_pylist()) if capped}
+        else:
+            out |= {k for k, pt in zip(keys, t.column("planning_time").to_pylist()) if pt >= time_limit}
     return out
 
 
-def compare_shards(a: pa.Table, b: pa.Table, time_limit: float) -> tuple[str, set]:
+def recorded_budget(sweep: str) -> str:
+    """``planning.budget`` of a sweep's recorded config (sweeps from before it existed ran on the wall clock)."""
+    cfg = json.loads(pq.read_schema(os.path.join(sweep, "map.parquet")).metadata[b"config"])
+    return (cfg.get("planning") or {}).get("budget", "time")
+
+
+def compare_shards(a: pa.Table, b: pa.Table, time_limit: float, budgets=("time", "time")) -> tuple[str, set]:
     """The shards' verdict, and the keys of differing attempts that are budget-bound."""
     a, b = (t.sort_by([(k, "ascending") for k in SORT_KEYS]) for t in (a, b))
     verdict = compare_tables(a, b, SORT_KEYS)
@@ -178,7 +191,7 @@ def compare_shards(a: pa.Table, b: pa.Table, time_limit: float) -> tuple[str, se
     rows_a, rows_b = ([dict(zip(cols, r)) for r in zip(*(t.column(c).to_pylist() for c in cols))] for t in (a, b))
     differing = {tuple(ra[k] for k in SORT_KEYS) for ra, rb in zip(rows_a, rows_b)
                  if any(not _same(ra[c], rb[c]) for c in cols)}
-    bound = budget_bound(a, b, time_limit)
+    bound = budget_bound(a, b, time_limit, budgets)
     if differing <= bound:
         shown = ", ".join(f"rep {k[3]} grasp {k[4]}" for k in sorted(differing))
         return (f"IDENTICAL but for {len(differing)} of {a.num_rows} attempts that reached the {time_limit:g} s "
@@ -289,7 +302,8 @@ def main(argv=None) -> int:
         if name in a and name in only:
             limit = json.loads(pq.read_schema(os.path.join(a[name], "map.parquet")).metadata[b"config"])["sweep"][
                 "time_limit"]
-            verdict, bound = compare_shards(read_shards(a[name]), read_shards(b[name]), float(limit))
+            verdict, bound = compare_shards(read_shards(a[name]), read_shards(b[name]), float(limit),
+                                            (recorded_budget(a[name]), recorded_budget(b[name])))
             lines.append(f"{name} shards: {verdict}")
             maps = [pq.read_table(os.path.join(side[name], "map.parquet")) for side in (a, b)]
             map_verdict[name] = compare_maps(*maps, bound)
