@@ -13,11 +13,13 @@ when its upload completes (write-once). Readers still check completeness from th
 from __future__ import annotations
 
 import errno
+import hashlib
 import io
 import os
 import re
 import tempfile
-from typing import IO, Callable
+from pathlib import Path
+from typing import IO, Callable, Iterable
 
 from . import BinpickError
 
@@ -27,6 +29,28 @@ _SYSTEM_DIRS = ("/proc", "/sys", "/dev")
 # OS errors that a retry cannot fix: the same write fails again
 DETERMINISTIC_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR,
                         errno.EISDIR, errno.EEXIST}
+
+
+CORE = Path(__file__).resolve().parent  # binpick_core/
+
+
+def core_sources(*wings: str, core: Path = CORE) -> list[Path]:
+    """The core's base modules (its top-level files) and the named wings (sub-packages): what a piece of code
+    that imports only those depends on."""
+    return sorted(core.glob("*.py")) + [core / w for w in wings]
+
+
+def source_hash(paths: Iterable[str | os.PathLike], digits: int = 16, root: Path = CORE.parent) -> str:
+    """sha256 over the ``.py`` files at ``paths`` (files, or package folders with their sub-packages), each
+    named by its path relative to ``root`` (the folder holding the packages), in sorted order: a cache key that
+    follows the code wherever it moves inside those packages."""
+    files = set()
+    for p in map(Path, paths):
+        files |= {p} if p.is_file() else {f for f in p.rglob("*.py") if "__pycache__" not in f.parts}
+    h = hashlib.sha256()
+    for f in sorted(files):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:digits]
 
 
 def _umask() -> int:

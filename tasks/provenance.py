@@ -3,9 +3,9 @@ seeds), for the sweep id (``tasks.spec``), the shards' and the map's metadata an
 
 - :func:`code_hash`: every source file of ``binpick_core`` and ``tasks`` (the sweep id: an attempt depends on
   the planning code and on this module's seed function).
-- :func:`planning_code_hash`: ``binpick_core`` without the ranking side (``RANKING_MODULES``: the map, the
-  ranking, the detector): what a *planned* attempt of the evaluation depends on, so re-ranking work does not discard
-  its planned ground truth while a changed planner does.
+- :func:`planning_code_hash`: the core's base and the wings a planned attempt imports (``PLANNING_WINGS``: cell,
+  collision, planning), what a *planned* attempt of the evaluation depends on, so re-ranking work (the
+  reachability and ranking wings) does not discard its planned ground truth while a changed planner does.
 - :func:`attempt_seed` (a sweep's attempts) and :func:`derived_seed` (the evaluation's scenes and poses).
 """
 
@@ -15,43 +15,26 @@ import hashlib
 import os
 import subprocess
 from importlib import metadata
+from pathlib import Path
 
-import binpick_core
 import tasks
+from binpick_core.files import CORE, core_sources, source_hash
 
 # The libraries whose numbers an attempt depends on: an upgrade re-plans instead of reusing old shards.
 PLANNING_PACKAGES = ("ompl", "pin", "coal", "numpy", "ur-analytic-ik")
 RECORDED_PACKAGES = ("ompl", "pin", "coal", "numpy", "pyarrow", "ray", "hydra-core", "ur-analytic-ik", "python-fcl")
-# binpick_core modules that rank with a map but never plan: not part of the evaluation's planned-attempt key
-# (ranking.py's former content now also lives in grasp_io.py and goal_check.py)
-RANKING_MODULES = ("binpick_core/reachability/map.py", "binpick_core/ranking/ranker.py", "binpick_core/ranking/grasp_io.py",
-                   "binpick_core/ranking/goal_check.py", "binpick_core/ranking/detector.py")
-
-
-def source_hash(packages=(binpick_core, tasks), skip=(), digits: int = 16) -> str:
-    """sha256 over the ``.py`` files of ``packages`` (sub-packages too), each with its path relative to the
-    repository, in sorted order; ``skip``: such relative paths left out."""
-    h = hashlib.sha256()
-    for pkg in packages:
-        top = os.path.dirname(os.path.abspath(pkg.__file__))
-        for d, dirs, files in os.walk(top):
-            dirs[:] = sorted(x for x in dirs if x != "__pycache__")
-            for name in sorted(files):
-                rel = os.path.relpath(os.path.join(d, name), os.path.dirname(top))
-                if name.endswith(".py") and rel.replace(os.sep, "/") not in skip:
-                    with open(os.path.join(d, name), "rb") as f:
-                        h.update(rel.encode() + b"\0" + f.read())
-    return h.hexdigest()[:digits]
+# the wings a planned attempt imports (besides the core's base): the evaluation's planned-attempt key
+PLANNING_WINGS = ("cell", "collision", "planning")
 
 
 def code_hash() -> str:
     """The sweep id's code: all of ``binpick_core`` and ``tasks``."""
-    return source_hash()
+    return source_hash((CORE, Path(tasks.__file__).resolve().parent))
 
 
 def planning_code_hash() -> str:
-    """The evaluation's planned attempts' code: ``binpick_core`` but the ranking modules (module doc)."""
-    return source_hash((binpick_core,), skip=RANKING_MODULES, digits=12)
+    """The evaluation's planned attempts' code: the base and the planning wings (module doc)."""
+    return source_hash(core_sources(*PLANNING_WINGS), digits=12)
 
 
 def package_versions(names=RECORDED_PACKAGES) -> dict:

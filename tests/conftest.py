@@ -19,6 +19,27 @@ def checker(cell):
     return CollisionChecker(cell)
 
 
+@pytest.fixture(scope="session")
+def grasps(cell):
+    """The thesis's bin grid (14 x 20 points x 27 orientations)."""
+    from binpick_core.reachability.grasps import make_grasp_set
+    return make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
+
+
+@pytest.fixture(scope="session")
+def reachable(cell, checker, grasps):
+    """A handful of bin grasps spread over the bin that have a collision-free IK branch."""
+    from binpick_core.planning.ik import IKSolver
+    ik, rng, out = IKSolver(cell, checker), np.random.default_rng(42), []
+    for g in rng.permutation(len(grasps)):
+        if ik.solve(grasps.pose(g)).valid:
+            out.append(int(g))
+        if len(out) == 6:
+            break
+    assert len(out) == 6
+    return out
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import time
 
 import pyarrow as pa
 
@@ -26,6 +28,43 @@ def shard_files(root: str) -> list[str]:
 SMALL = ["sweep.region_overrides.bin.counts=[1,3]", "sweep.region_overrides.bin.orientations.spins_deg=[0]",
          "sweep.chunk_size=3"]
 TIMING = ("planning_time",)  # measured, differs run to run; everything else (cost in weights.phi4=checks) must not
+# the measured columns of a shard (and where it was planned): all others are a function of the config and seed
+SHARD_TIMING = ("planning_time", "simplify_time", "attempt_time", "node")
+
+
+def _busy(seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pass
+
+
+@contextlib.contextmanager
+def cpu_hogs(n: int | None = None, seconds: float = 600.0, cpu: int | None = None):
+    """``n`` processes (default: one per core) each spinning a bounded busy loop, stopped on exit: another job on
+    the same machine. ``cpu``: all pinned to that core."""
+    import multiprocessing as mp
+    procs = [mp.get_context("spawn").Process(target=_busy, args=(seconds,), daemon=True)
+             for _ in range(n or os.cpu_count() or 2)]
+    for p in procs:
+        p.start()
+        if cpu is not None:
+            os.sched_setaffinity(p.pid, {cpu})
+    try:
+        yield procs
+    finally:
+        for p in procs:
+            p.terminate()
+            p.join()
+
+
+def assert_same_shard(a, b, skip=SHARD_TIMING):
+    """Two shards (or attempt tables) equal row by row in every column but the measured ones."""
+    assert a.column_names == b.column_names and a.num_rows == b.num_rows
+    for c in a.column_names:
+        if c not in skip:
+            x, y = a[c].to_pylist(), b[c].to_pylist()
+            bad = [i for i, (u, v) in enumerate(zip(x, y)) if u != v and not (u != u and v != v)]  # NaN == NaN
+            assert not bad, f"column {c} differs in rows {bad}"
 
 
 def assert_same_map(a, b, skip=TIMING):

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import BinpickError
-from ..files import write_text_atomic
+from ..files import core_sources, source_hash, write_text_atomic
 
 
 CONSTANT_SAMPLES = 100  # of the ACM's samples, the first this many also measure robot–environment distances
@@ -244,17 +244,14 @@ def cache_root(cache_dir=None) -> Path:
 
 # What an ACM is a function of besides the cell: the code that builds the cell's geometry and samples the matrix,
 # and the libraries that compute the collisions and distances.
-ACM_CODE = ("collision/acm.py", "cell/build.py", "cell/schema.py", "cell/geometry_io.py")  # in binpick_core/
+ACM_CODE = ("cell",)  # the wing that builds the cell's geometry (with the core's base), and this module
 ACM_PACKAGES = ("pin", "coal")
 
 
 @functools.lru_cache(maxsize=None)
 def acm_version() -> str:
     """8 hex digits naming the ACM's code and library versions (part of the cache file's name)."""
-    h = hashlib.sha256()
-    here = Path(__file__).resolve().parent.parent
-    for name in ACM_CODE:
-        h.update(name.encode() + b"\0" + (here / name).read_bytes())
+    h = hashlib.sha256(source_hash([*core_sources(*ACM_CODE), Path(__file__).resolve()]).encode())
     for pkg in ACM_PACKAGES:
         try:
             h.update(f"{pkg}={metadata.version(pkg)}".encode())

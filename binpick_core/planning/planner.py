@@ -11,9 +11,11 @@ path fails its check, even after the repair) and ``error`` (with the message).
 What ends a solve (``budget``): ``checks`` (default) stops OMPL after a number of state-validity checks, counted
 where the checks happen, so an attempt's outcome is a function of its seed alone, on any machine and under any
 load; the number is the work the thesis's wall-clock limit allowed on the reference machine (``CHECK_RATES`` ×
-``time_limit``, docs/determinism.md). A wall-clock safety net (``wall_cap`` × ``time_limit``) stops a solve that
-would never end; an attempt it stopped is flagged ``wall_capped`` and counted in the sweep's summary, never
-silently decisive. ``time``: OMPL's own wall-clock limit, the thesis's (outcomes vary with the machine's load).
+``time_limit``, docs/determinism.md). The repair's re-plan has the same budget; the simplifier converges by itself.
+Wall-clock safety nets (``wall_cap`` × ``time_limit`` per solve, ``simplify_time_cap`` per simplification) stop
+work that would never end; an attempt one stopped is flagged ``wall_capped`` and counted in the sweep's summary,
+never silently decisive. ``time``: OMPL's own wall-clock limit, the thesis's (outcomes vary with the machine's
+load).
 
 The check of a returned path (``certify``, default): every segment is certified continuously by conservative
 advancement (:mod:`binpick_core.collision.path_certificate`: no configuration on the path penetrates any checked pair by more than
@@ -24,7 +26,10 @@ waypoints.
 
 from __future__ import annotations
 
+import atexit
+import gc
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -149,8 +154,9 @@ class PlanSettings:
     max_checks: int = option(0, "budget=checks: state-validity checks per solve and per simplification; 0: "
                                 "time_limit × the planner's reference pace (``CHECK_RATES``)", minimum=0)
     wall_cap: float = option(10.0, "budget=checks: a wall-clock safety net at this many × time_limit per solve "
-                                   "(simplify_time_cap per simplification); an attempt it stops is flagged "
-                                   "``wall_capped`` and counted in the sweep's summary", above=1)
+                                   "(simplify_time_cap per simplification, which converges by itself); an "
+                                   "attempt it stops is flagged ``wall_capped`` and counted in the sweep's "
+                                   "summary", above=1)
     resolution: float = option(0.03, "longest joint-space segment of OMPL's discrete motion validation [rad]",
                                above=0)
     motion_check_mm: float = option(0.0, "> 0: swept-distance motion validation instead of ``resolution`` (no "
@@ -227,10 +233,24 @@ def _ompl_seed(seed: int) -> int:
     return int(seed) % 2147483646 + 1
 
 
+_LIVE_PLANNERS: "weakref.WeakSet[PathPlanner]" = weakref.WeakSet()
+
+
+@atexit.register
+def _release_planners() -> None:
+    """OMPL's SpaceInformation holds our Python validators from C++, and they reach it back through the planner: a
+    cycle Python's collector cannot see, which nanobind reports as ~130 lines of leaks when the interpreter ends.
+    Dropping the live planners' references first lets every OMPL object be freed in order."""
+    for pp in list(_LIVE_PLANNERS):
+        pp.__dict__.clear()
+    gc.collect()
+
+
 class PathPlanner:
     """Everything one worker needs to plan; not thread-safe (one per process/thread)."""
 
     def __init__(self, cell, settings: PlanSettings | None = None):
+        _LIVE_PLANNERS.add(self)
         from ompl import base as ob
         from ompl import util as ou
         ou.setLogLevel(ou.LogLevel.LOG_NONE)
@@ -399,14 +419,14 @@ class PathPlanner:
             # MoveIt simplifies within the time left of the planning budget, which makes the result depend on
             # machine load. OMPL's simplifier stops by itself once no step improves the path, so we let it
             # converge (bounded by a generous cap): the same seed then gives the same path anywhere.
-            ss.simplifySolution(self._simplify_limit(att, planner))
+            self._simplify(ss.simplifySolution, att)
             att.simplify_time = np.nansum([att.simplify_time, ss.getLastSimplificationTime()])
         Q = self._waypoints(ss.getSolutionPath())
         hit = self._path_check(Q)
         if hit is not None and st.simplify and self.si_repair is not None and si is not self.si_repair:
             # Shortcuts validated at the coarse resolution clip thin walls most often: first redo only the
             # simplification of the raw solution, with the finer motion checks.
-            og.PathSimplifier(self.si_repair, goal, obj).simplify(raw, self._simplify_limit(att, planner))
+            self._simplify(lambda cap: og.PathSimplifier(self.si_repair, goal, obj).simplify(raw, cap), att)
             Q2 = self._waypoints(raw)
             if self._path_check(Q2) is None:
                 att.repaired = True
@@ -428,13 +448,15 @@ class PathPlanner:
             return False
         return self._ob.PlannerTerminationCondition(done)
 
-    def _simplify_limit(self, att, planner: str):
-        """The simplifier's limit: its wall-clock cap (budget=time), or the solve's check budget with that cap
-        as the safety net (budget=checks). Simplification converges long before either in practice."""
-        st = self.settings
-        if st.budget == "time":
-            return float(st.simplify_time_cap)
-        return self._termination(att, check_budget(planner, st), st.simplify_time_cap)
+    def _simplify(self, simplify, att) -> None:
+        """Run ``simplify(limit)`` to convergence: OMPL's simplifier stops by itself once no step improves the
+        path, so its only limit is a wall-clock guard against pathological cases. Under budget=checks a
+        simplification the guard stopped flags the attempt (the solve's termination condition, evaluated at
+        every simplifier step, cost 1.4x per RRTConnect attempt for a limit never reached: bench_budget.py)."""
+        t0 = time.monotonic()
+        simplify(float(self.settings.simplify_time_cap))
+        if self.settings.budget == "checks" and time.monotonic() - t0 >= self.settings.simplify_time_cap:
+            att.wall_capped = True
 
     def _path_check(self, Q):
         """The check of a returned path (module doc): a colliding state, or None. The certificate (with the

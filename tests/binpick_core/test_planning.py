@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.reachability.grasps import DOWN, make_grasp_set
+from binpick_core.reachability.grasps import DOWN
 from binpick_core.collision.sweep_bounds import dense_states, joint_sweep_radii
 from binpick_core.planning.metrics import execution_time, path_length
 from binpick_core.planning.planner import OUTCOMES, PathPlanner, PlanSettings
@@ -15,25 +15,6 @@ from binpick_core.planning.planner import OUTCOMES, PathPlanner, PlanSettings
 @pytest.fixture(scope="module")
 def planner(cell):
     return PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True))
-
-
-@pytest.fixture(scope="module")
-def grasps(cell):
-    return make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
-
-
-@pytest.fixture(scope="module")
-def reachable(planner, grasps):
-    """A handful of bin grasps spread over the bin that have a collision-free IK branch."""
-    rng = np.random.default_rng(42)
-    out = []
-    for g in rng.permutation(len(grasps)):
-        if planner.ik.solve(grasps.pose(g)).valid:
-            out.append(int(g))
-        if len(out) == 6:
-            break
-    assert len(out) == 6
-    return out
 
 
 def _pose(xyz, R=DOWN):

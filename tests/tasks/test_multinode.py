@@ -2,7 +2,8 @@
 directory other than the driver's, and nothing shared by assumption: the driver writes every shard (a relative
 output_root is made absolute on the driver), the cell is the user's own robot whose files are hidden while the
 workers plan (they build it from the driver's shipment), chunks run on both nodes, and the map equals a serial
-one-process computation of the same sweep."""
+one-process computation of the same sweep — also when one node is slowed by busy loops pinned to its core
+(under the work budget a slower node plans the same attempts)."""
 
 import os
 
@@ -10,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from cell_files import copy_ur5
-from sweep_helpers import SMALL, assert_same_map, tiny_spec
+from sweep_helpers import SMALL, assert_same_map, cpu_hogs, tiny_spec
 
 pytestmark = pytest.mark.slow  # sweeps, Ray or subprocesses: outside the `-m "not slow"` loop
 
@@ -99,5 +100,33 @@ def test_chunks_run_on_both_nodes_and_the_map_equals_the_serial_one(two_node_clu
     assert not any(f.endswith(".arrow") for _, _, fs in os.walk(tmp_path / "nodes") for f in fs)
     assert_same_map(pq.read_table(out["map"]), serial_map(tmp_path, extra))
     assert len(list((tmp_path / "node_cache").glob("acm_*.srdf"))) == 1  # the shipped matrix (test_faults)
+
+
+def _pin_node(node, cpu: int) -> None:
+    """The node's raylet and every process it started so far (and so every worker it starts later) on ``cpu``."""
+    import psutil
+    raylet = psutil.Process(node.all_processes["raylet"][0].process.pid)
+    for p in [raylet, *raylet.children(recursive=True)]:
+        p.cpu_affinity([cpu])
+
+
+def test_a_slowed_node_gives_the_serial_map(two_node_cluster, tmp_path, monkeypatch):
+    """The extra node's processes share one core with three busy loops; the head's run on the other."""
+    import os as _os
+
+    from results.reduce import load_attempts
+    from sweep.run import run_sweep
+    if len(_os.sched_getaffinity(0)) < 2:
+        pytest.skip("needs two cores")
+    head, extra_node = two_node_cluster.list_all_nodes()
+    _pin_node(extra_node, 1)
+    _pin_node(head, 0)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("BINPICK_CACHE", str(tmp_path / "driver_cache"))
+    spec = tiny_spec(str(tmp_path / "out"), SMALL)
+    with cpu_hogs(3, cpu=1):
+        out = run_sweep(spec, progress=False)
+    assert len(set(load_attempts(spec.root).column("node").to_pylist())) == 2  # both nodes planned
+    assert_same_map(pq.read_table(out["map"]), serial_map(tmp_path, SMALL))
     cell_hash = spec.cell_spec().content_hash()
     assert (tmp_path / "node_cache" / "cells" / cell_hash / "my_ur5.urdf").is_file()  # built from its copies

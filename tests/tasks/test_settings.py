@@ -113,25 +113,29 @@ def test_workers_receive_the_typed_spec_and_a_record_keeps_its_id(monkeypatch):
 
 
 def test_the_provenance_hashes_cover_what_they_say(tmp_path):
-    """The sweep's code hash covers every source file; the evaluation's skips the ranking modules."""
-    from types import SimpleNamespace
-
-    from tasks.provenance import RANKING_MODULES, source_hash
+    """The sweep's code hash covers every source file; the evaluation's covers the base and the planning wings
+    only, wherever a file moves inside them."""
+    from binpick_core.files import core_sources, source_hash
+    from tasks.provenance import PLANNING_WINGS
     pkg = tmp_path / "binpick_core"
-    (pkg / "sub").mkdir(parents=True)
-    (pkg / "ranking").mkdir()
-    for name in ("__init__.py", "planning.py", "ranking/ranker.py", "sub/deep.py", "notes.txt"):
+    for name in ("__init__.py", "typed.py", "planning/planner.py", "planning/deep/deeper.py", "ranking/ranker.py",
+                 "cell/notes.txt"):
+        (pkg / name).parent.mkdir(parents=True, exist_ok=True)
         (pkg / name).write_text("x = 1\n")
-    mod = SimpleNamespace(__file__=str(pkg / "__init__.py"))
 
     def hashes():
-        return source_hash((mod,)), source_hash((mod,), skip=RANKING_MODULES)
+        return (source_hash([pkg], root=tmp_path),
+                source_hash(core_sources(*PLANNING_WINGS, core=pkg), root=tmp_path))
     before = hashes()
     (pkg / "ranking" / "ranker.py").write_text("x = 2\n")
     after_ranking = hashes()
     assert after_ranking[0] != before[0] and after_ranking[1] == before[1]
-    (pkg / "sub" / "deep.py").write_text("x = 3\n")
-    after_deep = hashes()
-    assert all(a != b for a, b in zip(after_deep, after_ranking))  # sub-packages count
-    (pkg / "notes.txt").write_text("not code")
-    assert hashes() == after_deep  # only .py files count
+    for name in ("planning/deep/deeper.py", "typed.py"):  # sub-packages and the base count
+        prev = hashes()
+        (pkg / name).write_text((pkg / name).read_text() + "y = 3\n")
+        assert all(a != b for a, b in zip(hashes(), prev)), name
+    prev = hashes()
+    (pkg / "cell" / "notes.txt").write_text("not code")
+    assert hashes() == prev  # only .py files count
+    (pkg / "planning" / "planner.py").rename(pkg / "planning" / "attempt.py")
+    assert all(a != b for a, b in zip(hashes(), prev))  # a moved module is another key
