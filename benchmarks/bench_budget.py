@@ -16,12 +16,15 @@ the grasp id, the default settings otherwise.
 3. **A CPU hog beside it**: the same attempts planned with a busy loop running on every core in other processes,
    under ``budget: checks`` (every attempt must be identical) and under ``budget: time`` with a limit the attempts
    need (0.05 s: how many differ).
+4. **Calibration**: the outcome mix of the 12 thesis_bin planner × objective pairs on the sample under both
+   budgets (5 s, the preset's), and every attempt whose outcome differs, with the wall-clock side's solve time.
 """
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+from collections import Counter
 import os
 import sys
 import time
@@ -57,7 +60,7 @@ def main(argv=None) -> None:
     ap.add_argument("--grasps", type=int, default=40)
     ap.add_argument("--hog-grasps", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--parts", default="123", help="which of the three measurements to run")
+    ap.add_argument("--parts", default="1234", help="which of the four measurements to run")
     ap.add_argument("--out", default=None, help="also append the report to this file")
     args = ap.parse_args(argv)
     lines = [f"# bench_budget: {args.grasps} grasps x {len(PLANNERS)} planners, seed {args.seed}, "
@@ -71,6 +74,8 @@ def main(argv=None) -> None:
         budget_cost(cell, gs, ids, say)
     if "3" in args.parts:
         beside_a_hog(cell, gs, ids[:args.hog_grasps], say)
+    if "4" in args.parts:
+        calibration(cell, gs, ids, say)
     if args.out:
         with open(args.out, "a") as f:
             f.write("\n".join(lines) + "\n\n")
@@ -117,6 +122,33 @@ def budget_cost(cell, gs, ids, say) -> None:
             f"{cpu[1] / cpu[0]:6.3f} {ident:6d}/{len(ids)}")
     say(f"{'all':12s} {len(ids) * len(PLANNERS):8d} {'':8s} {'':9s} {tot[1] / tot[0]:6.3f}")
 
+
+
+def calibration(cell, gs, ids, say) -> None:
+    from bench_filter import PAIRS
+    from tasks.provenance import attempt_seed
+    pps = {b: PathPlanner(cell, PlanSettings(budget=b, time_limit=5.0)) for b in ("time", "checks")}
+    mix = {b: Counter() for b in pps}
+    differing = []
+    for pair in PAIRS.split(","):
+        planner, objective = pair.split(":")
+        for g in ids:
+            seed = attempt_seed(0, planner, objective, "bin", 0, int(g))
+            a = {b: pp.plan(gs.pose(g), planner, objective, seed=seed) for b, pp in pps.items()}
+            for b in pps:
+                mix[b][a[b].outcome] += 1
+            if a["time"].outcome != a["checks"].outcome:
+                differing.append(f"  {pair} grasp {g}: time {a['time'].outcome} ({a['time'].planning_time:.2f} s "
+                                 f"solve) vs checks {a['checks'].outcome} ({a['checks'].n_checks} checks)")
+    n = sum(mix["time"].values())
+    say(f"\n4. calibration: {n} attempts of the 12 thesis_bin pairs, 5 s / its check budget; outcome mix")
+    outcomes = sorted(set(mix["time"]) | set(mix["checks"]))
+    say(f"{'budget':8s} " + " ".join(f"{o:>17s}" for o in outcomes) + f" {'path %':>7s}")
+    for b, m in mix.items():
+        say(f"{b:8s} " + " ".join(f"{m[o]:>17d}" for o in outcomes) + f" {100 * m['success'] / n:7.2f}")
+    say(f"attempts whose outcome differs: {len(differing)}")
+    for line in differing:
+        say(line)
 
 
 def beside_a_hog(cell, gs, hids, say) -> None:
