@@ -45,7 +45,9 @@ class SweepSection:
     regions: tuple[str, ...] = option(doc="names under ``regions:`` (``region=`` picks one)")
     repetitions: int = option(doc="runs per test grasp, OR-saturated by the reducer (Alg. 4)", minimum=1)
     chunk_size: int = option(doc="test grasps per task and shard", minimum=1)
-    time_limit: float = option(doc="OMPL planning time per attempt [s]", above=0)
+    time_limit: float = option(doc="planning budget per solve [s]: OMPL's wall clock (planning.budget=time) or "
+                                   "the reference machine's seconds of work (planning.budget=checks, the "
+                                   "default; docs/determinism.md)", above=0)
     resume: bool = option(doc="reuse the complete shards of an earlier run of the same sweep")
     region_overrides: dict[str, Any] = option(factory=dict, doc="per region: keys that replace the region's own "
                                                                 "(e.g. a smaller grid for a smoke run)")

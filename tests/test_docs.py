@@ -49,3 +49,21 @@ def test_readme_is_a_front_door():
     commands = [c for c in quick.splitlines() if c.strip() and not c.startswith("bash")]
     assert len(commands) == 2 and "python -m sweep" in commands[0] and "pytest" in commands[1]
     assert "pytest -q tests" in (ROOT / ".ci" / "run").read_text()  # CI runs the README's test command
+
+
+TOP = ("binpick_core", "tasks", "results", "sweep", "conf", "tests", "benchmarks", "docs", ".ci")
+
+
+def test_every_backticked_repository_path_exists():
+    """A path the docs name in backticks (`binpick_core/…`, `tests/…`) is in the tree: docs do not drift from the
+    code. ``<placeholders>``, globs and paths under a sweep's own folder are not repository paths."""
+    missing = []
+    for page in PAGES:
+        text = page.read_text(encoding="utf-8")
+        for ref in re.findall(r"`([^`\s]+)`", text):
+            path = ref.split("::")[0].split(":")[0].rstrip(".,;")
+            if path.split("/")[0] not in TOP or "/" not in path or re.search(r"[<>*{}$]", path):
+                continue
+            if not (ROOT / path).exists():
+                missing.append(f"{page.name}: {ref}")
+    assert not missing, missing
