@@ -130,8 +130,8 @@ def memo_study(pp, gs, ids):
     """Section 4: CPU ms per clearance attempt with and without the memo, and whether the paths agree."""
     make = planning.make_objective
 
-    def unmemoized(name, si):
-        obj = make(name, si)
+    def unmemoized(name, si, checker=None):
+        obj = make(name, si, checker)
         obj._memo = _NoMemo()
         return obj
     print("\n# 4. the clearance objective's memo of motion costs (attempts interleaved)")

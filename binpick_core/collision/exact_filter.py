@@ -175,6 +175,11 @@ class FilteredChecker(CollisionChecker):
         self._flagged = self._SI[ng:ng + np_]
         self._upair, self._ucell = self._SI[ng + np_:ng + 2 * np_], self._SI[ng + 2 * np_:ng + 3 * np_]
 
+    def packed_arrays(self):
+        """The arrays :func:`~binpick_core.collision.kernels.check_packed` reads, in its argument order (constants,
+        scratch and the certificate tables), for the compiled check (compiled_check.py)."""
+        return (self._F, self._LF, self._I, self._LI, self._S, self._LS, self._SI, self._LSI, self.certs.kernel)
+
     def flag(self, q):
         """(number of flagged pairs, number of unknown certificate cells) at q; the pairs are in ``_flagged``,
         the cells in ``_upair`` / ``_ucell``."""
@@ -308,6 +313,7 @@ def prepare(cell, n_attempts: int, checker: str = "filtered", cache_dir=None, wo
     t0 = time.process_time()
     f = FilteredChecker(cell, cache_dir)  # (compiles or loads the collision kernel)
     f.clearance_along(cell.scan()[None])  # and the clearance one (~7 s to compile: once, not in every worker)
+    from . import state_kernel  # noqa: F401  and the compiled state check's cfunc (~12 CPU s to compile)
     c = f.certs
     used = c.tab_of_pair[c.tab_of_pair >= 0]
     todo = sum(int((c.states[c.off[t]:c.off[t] + c.n1[t] * c.n2[t]] == 0).sum()) for t in used)

@@ -32,15 +32,18 @@ def _make_classes():
         segment count; we use the segment MoveIt used in the thesis (0.01 × the maximum extent) rather than our
         5× finer collision resolution, which would make every cost evaluation 5× dearer for the same objective."""
 
-        def __init__(self, si):
+        def __init__(self, si, checker=None):
             super().__init__(si)
             self._si = si
+            # (the Python checker: when OMPL checks states through the compiled check, si's checker is OMPL's
+            # wrapper of it, which has no clearance)
+            self._checker = checker if checker is not None else si.getStateValidityChecker()
             self._segment = 0.01 * si.getStateSpace().getMaximumExtent()
             self._memo = {}  # motion → cost: one objective per attempt, and the simplifier re-costs segments
             self.setCostThreshold(ob.Cost(math.inf))
 
         def stateCost(self, s):
-            return ob.Cost(self._si.getStateValidityChecker().clearance(s))
+            return ob.Cost(self._checker.clearance(s))
 
         def isCostBetterThan(self, c1, c2):
             return c1.value() > c2.value()
@@ -65,7 +68,7 @@ def _make_classes():
             if key in self._memo:
                 return ob.Cost(self._memo[key])
             nd = int(math.ceil(space.distance(s1, s2) / self._segment))
-            along = getattr(self._si.getStateValidityChecker(), "clearance_along", None)
+            along = getattr(self._checker, "clearance_along", None)
             if along is not None:  # our checker: the whole motion in one batched call, same value
                 t = np.arange(1, nd) / max(nd, 1)
                 worst = along(np.vstack([a + t[:, None] * (b - a), b]))  # = RealVectorStateSpace.interpolate
@@ -105,19 +108,19 @@ def _classes():
     return _CLASSES
 
 
-def _length(si):
+def _length(si, checker=None):
     return _ob().PathLengthOptimizationObjective(si)
 
 
-def _clearance(si):
-    return _classes()[0](si)
+def _clearance(si, checker=None):
+    return _classes()[0](si, checker)
 
 
-def _work(si):
+def _work(si, checker=None):
     return _classes()[1](si)
 
 
-def _statecost(si):
+def _statecost(si, checker=None):
     # MoveIt enables motion-cost interpolation for this objective.
     return _ob().StateCostIntegralObjective(si, True)
 
@@ -125,9 +128,11 @@ def _statecost(si):
 OBJECTIVES = {"length": _length, "clearance": _clearance, "work": _work, "statecost": _statecost}
 
 
-def make_objective(name: str, si):
+def make_objective(name: str, si, checker=None):
+    """``checker``: the state validity checker whose clearances the ``clearance`` objective uses (default:
+    ``si``'s)."""
     try:
         factory = OBJECTIVES[name]
     except KeyError:
         raise BinpickError(f"objective: unknown objective {name!r}; choose one of {sorted(OBJECTIVES)}") from None
-    return factory(si)
+    return factory(si, checker)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import BinpickError
+from ..collision.compiled_check import compiled_check
 from ..collision.path_certificate import PathCertifier
 from ..collision.exact_filter import (CHECKERS, USES_LAST_VALID, FilteredChecker, make_checker,  # planning.checker
                            motion_validator)
@@ -192,6 +193,10 @@ class PathPlanner:
         self.cell = cell
         self.settings = settings or PlanSettings()
         self.checker = make_checker(cell, self.settings.checker)
+        # OMPL checks states through the filter's kernel with no Python per state (None: the Python checker)
+        self.compiled = compiled_check(self.checker)
+        self._validity = {}  # id(si) -> its Python checker (the clearance objective's)
+        self._calls0 = 0  # compiled.calls when the current attempt started
         self.ik = IKSolver(cell, self.checker)
         self.radii = joint_sweep_radii(cell)
         self.vmax = cell.velocity_limits  # per joint, from the URDF/cell (robot.limits)
@@ -212,7 +217,8 @@ class PathPlanner:
         self.si = self._space_information(st.resolution, st.motion_check_mm)
         self.si_motion = (self._space_information(st.resolution, 0.0, per_motion=True)  # planning.per_motion
                           if st.per_motion and st.motion_check_mm == 0 and isinstance(self.checker, FilteredChecker)
-                          else self.si)  # (without tables, filtered is the exact checker: OMPL's validator)
+                          and self.compiled is None
+                          else self.si)  # (without tables, filtered is the exact checker; compiled: OMPL's validator)
         self.si_repair = (self._space_information(st.resolution, st.repair_check_mm, certified=st.certify)
                           if st.repair_check_mm > 0 else None)
 
@@ -270,7 +276,11 @@ class PathPlanner:
                 return certifier.certify(np.array([s1[0:nq], s2[0:nq]]), clearance=False).free
 
         validity = Validity(si)
-        si.setStateValidityChecker(validity)
+        if self.compiled is not None:
+            self.compiled.install(si)  # (then OMPL's DiscreteMotionValidator is faster than any Python one)
+        else:
+            si.setStateValidityChecker(validity)
+        self._validity[id(si)] = validity
         si.setStateValidityCheckingResolution(resolution / space.getMaximumExtent())
         keep = [validity]  # the C++ side does not own Python objects: keep them alive with si
         if certified:
@@ -285,6 +295,11 @@ class PathPlanner:
         si.setup()
         self._keep = getattr(self, "_keep", []) + keep
         return si
+
+    def objective(self, name: str, si):
+        """The optimization objective ``name`` on ``si`` (one of this planner's), with its Python checker: under
+        the compiled check ``si.getStateValidityChecker()`` is OMPL's wrapper, whose clearance is 0."""
+        return make_objective(name, si, self._validity[id(si)])
 
     def _count_checks(self, n: int) -> None:
         self._counting.n_checks += n
@@ -333,7 +348,7 @@ class PathPlanner:
         for g in goal_states:
             goal.addState(g)
         ss.setGoal(goal)
-        obj = make_objective(objective, si)
+        obj = self.objective(objective, si)
         ss.setOptimizationObjective(obj)
         p = PLANNERS[planner](si)
         if hasattr(p, "setProjectionEvaluator"):  # KPIECE family, SBL: the cell's projection joints
@@ -374,6 +389,17 @@ class PathPlanner:
         return self._certificate.collision_at
 
     def plan_to_configurations(self, goals, planner: str, objective: str, seed: int, start) -> Attempt:
+        """:meth:`_plan_to_configurations`, with the compiled check's calls counted in ``n_checks``."""
+        self._calls0 = self.compiled.calls if self.compiled is not None else 0
+        att = self._plan_to_configurations(goals, planner, objective, seed, start)
+        att.n_checks = self.checks_so_far()
+        return att
+
+    def checks_so_far(self) -> int:
+        """State-validity checks of the current attempt so far (``n_checks``); cheap, readable while OMPL plans."""
+        return self._counting.n_checks + (self.compiled.calls - self._calls0 if self.compiled is not None else 0)
+
+    def _plan_to_configurations(self, goals, planner: str, objective: str, seed: int, start) -> Attempt:
         """Plan with the fast motion validation. If the path check (certificate or dense re-check) finds a
         collision (a thin wall clipped between two checked states) and ``repair_check_mm`` > 0: re-simplify the
         raw solution with the finer motion checks (certified motions when ``certify``), and if that is not

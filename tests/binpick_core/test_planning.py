@@ -213,9 +213,8 @@ def test_repair_motions_keep_the_certificates_verdict(cell):
 def test_clearance_objective_motion_cost_is_the_minimum_over_the_interpolated_states(cell, planner):
     """The batched motion cost the clearance objective hands to OMPL equals OMPL's own discretization evaluated
     state by state (space.interpolate at j/nd, our checker's clearance at each state)."""
-    from binpick_core.planning.objectives import make_objective
     si, space = planner.si, planner.si.getStateSpace()
-    obj = make_objective("clearance", si)
+    obj = planner.objective("clearance", si)
     seg = 0.01 * space.getMaximumExtent()
     rng = np.random.default_rng(4)
     test, sizes = si.allocState(), []
