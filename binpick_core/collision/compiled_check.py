@@ -91,6 +91,18 @@ def compiled_check(checker) -> CompiledCheck | None:
         return None
 
 
+def joint_space(cell):
+    """OMPL's state space of the cell's joints: a RealVectorStateSpace with the joint limits as bounds."""
+    from ompl import base as ob
+    space = ob.RealVectorStateSpace(cell.nq)
+    bounds = ob.RealVectorBounds(cell.nq)
+    for j in range(cell.nq):
+        bounds.setLow(j, float(cell.lower[j]))
+        bounds.setHigh(j, float(cell.upper[j]))
+    space.setBounds(bounds)
+    return space
+
+
 class _Off(Exception):
     pass
 
@@ -110,13 +122,7 @@ def _guarded(checker) -> CompiledCheck:
     except RuntimeError as e:
         raise _Off(str(e)) from None
     cell, nq = checker.cell, checker.model.nq
-    space = ob.RealVectorStateSpace(nq)
-    bounds = ob.RealVectorBounds(nq)
-    for j in range(nq):
-        bounds.setLow(j, float(cell.lower[j]))
-        bounds.setHigh(j, float(cell.upper[j]))
-    space.setBounds(bounds)
-    si = ob.SpaceInformation(space)
+    si = ob.SpaceInformation(joint_space(cell))
     if not ext.owns(si):
         raise _Off("nanobind internals not shared with ompl's (another nanobind ABI or libstdc++ string ABI)")
     Q = np.vstack([cell.scan(), np.random.default_rng(0).uniform(cell.lower, cell.upper, (SELF_TEST_STATES, nq))])

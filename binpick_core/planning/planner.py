@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import BinpickError
-from ..collision.compiled_check import compiled_check
+from ..collision.compiled_check import compiled_check, joint_space
 from ..collision.path_certificate import PathCertifier
 from ..collision.exact_filter import (CHECKERS, USES_LAST_VALID, FilteredChecker, make_checker,  # planning.checker
                            motion_validator)
@@ -201,14 +201,7 @@ class PathPlanner:
         self.radii = joint_sweep_radii(cell)
         self.vmax = cell.velocity_limits  # per joint, from the URDF/cell (robot.limits)
         self.amax = cell.acceleration_limits
-        n = cell.nq
-        space = ob.RealVectorStateSpace(n)
-        bounds = ob.RealVectorBounds(n)
-        for j in range(n):
-            bounds.setLow(j, float(cell.lower[j]))
-            bounds.setHigh(j, float(cell.upper[j]))
-        space.setBounds(bounds)
-        self.space, self.nq = space, n
+        self.space, self.nq = joint_space(cell), cell.nq
         st = self.settings
         self._counting = Attempt("error", 0)  # the attempt whose n_checks the validity checkers count
         self.certifier = PathCertifier(self.checker)

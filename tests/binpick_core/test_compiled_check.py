@@ -140,3 +140,20 @@ def test_a_failed_guard_plans_with_the_python_checker(cell, tables, compiled, gr
         a = pp.plan(grasps.pose(REACHABLE), "RRTConnect", "length", seed=REACHABLE)
         b = compiled.plan(grasps.pose(REACHABLE), "RRTConnect", "length", seed=REACHABLE)
         assert a.outcome == "success" and _record(a) == _record(b)
+
+
+@pytest.mark.slow
+def test_a_fresh_machine_does_not_load_it(tmp_path):
+    """Without the cell's certificate tables (a fresh machine's default and sweep=tiny runs: the exact checker),
+    nothing of the compiled check is loaded or compiled (the cfunc costs ~12 CPU s to compile): no slower start."""
+    import os
+    import subprocess
+    import sys
+    code = ("import sys; from binpick_core.cell.build import build_cell; "
+            "from binpick_core.planning.planner import PathPlanner; pp = PathPlanner(build_cell()); "
+            "print(pp.compiled is None, 'binpick_core.collision.state_kernel' in sys.modules, "
+            "'binpick_core.collision._ompl_state_check' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, BINPICK_CACHE=str(tmp_path)),
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "False", "False"], out.stderr
+    assert "compiled state check" not in out.stderr  # (not applicable: no warning either)
