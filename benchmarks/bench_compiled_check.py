@@ -118,12 +118,37 @@ def profile(pp, gs, ids, pairs):
           f"the certificate)")
 
 
+def per_check(python, compiled, cell, n=3000, seed=2):
+    """OMPL's DiscreteMotionValidator (si.checkMotion, all in C++ but the checks) on the same random motions
+    around the scan pose, blocks interleaved: CPU µs per state check, Python checker vs compiled check."""
+    rng = np.random.default_rng(seed)
+    A = np.clip(cell.scan() + rng.normal(0, 0.6, (n, cell.nq)), cell.lower, cell.upper)
+    B = np.clip(A + rng.normal(0, 0.4, (n, cell.nq)), cell.lower, cell.upper)
+    t, checks, verdicts = {"python": 0.0, "compiled": 0.0}, {}, {}
+    for name, pp in (("python", python), ("compiled", compiled)):
+        s1, s2 = pp.si.allocState(), pp.si.allocState()
+        checks[name], verdicts[name] = 0, []
+        for lo in range(0, n, 500):
+            for k in range(lo, min(n, lo + 500)):
+                s1[0:cell.nq], s2[0:cell.nq] = A[k].tolist(), B[k].tolist()
+                c0, n0 = time.process_time(), pp.checks_so_far()
+                verdicts[name].append(pp.si.checkMotion(s1, s2))
+                t[name] += time.process_time() - c0
+                checks[name] += pp.checks_so_far() - n0
+    assert verdicts["python"] == verdicts["compiled"] and checks["python"] == checks["compiled"]
+    print(f"# per state check: OMPL's DiscreteMotionValidator on {n} random motions ({checks['python']} checks, "
+          f"{np.mean(verdicts['python']):.0%} valid, same verdicts and checks): python "
+          f"{t['python'] / checks['python'] * 1e6:.2f} µs, compiled {t['compiled'] / checks['compiled'] * 1e6:.2f} µs "
+          f"per check ({t['python'] / t['compiled']:.2f}x; incl. the Python call of checkMotion per motion)\n")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--grasps", type=int, default=90)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--pairs", default=PAIRS)
     ap.add_argument("--profile", type=int, default=20, help="grasps per pair of the profile (0: none)")
+    ap.add_argument("--per-check-only", action="store_true", help="the per-check section alone")
     args = ap.parse_args(argv)
     cell, gs, ids = sample_grasps(args.grasps, args.seed)
     print("prepare:", prepare(cell, 10 ** 9), flush=True)
@@ -136,6 +161,9 @@ def main(argv=None):
     assert compiled.compiled is not None and python.compiled is None
     for pp in (compiled, python):  # warm: numba loads, first allocations
         pp.plan(gs.pose(int(ids[0])), "RRTConnect", "clearance", seed=1)
+    per_check(python, compiled, cell)
+    if args.per_check_only:
+        return
     c0 = time.process_time()
     ab({"python": python, "compiled": compiled}, gs, ids, args.pairs.split(","))
     print(f"(A/B section: {time.process_time() - c0:.0f} CPU s)")
