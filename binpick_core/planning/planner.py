@@ -131,7 +131,8 @@ class PlanSettings:
                                       "first use", choices=tuple(CHECKERS))
     per_motion: bool = option(True, "with checker=filtered: one validator call per motion (OMPL's states, same "
                                     "verdicts) except for planners that use lastValid (KPIECE family: OMPL's "
-                                    "validator); no effect with checker=exact")
+                                    "validator); no effect with checker=exact or the compiled state check "
+                                    "(OMPL's validator for every planner)")
 
     def __post_init__(self):
         check(self, "planning")  # the config's one rule, for settings built in Python too
