@@ -31,7 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from binpick_core.planning.planner import PathPlanner, PlanSettings, _bisection_order  # noqa: E402
-from bench_thesis_bin import sample_grasps  # noqa: E402
+from bench_thesis_bin import checks_made, sample_grasps  # noqa: E402
 
 
 def cpu_us(f, X):
@@ -148,11 +148,11 @@ def main(argv=None):
         rp = PathPlanner(cell, PlanSettings(time_limit=5.0, resolution=r))
         for planner in ("RRTConnect", "SBL", "LBKPIECE1"):
             for objective in ("length", "clearance"):
-                c0 = rp.checker.checks
+                c0 = checks_made(rp)
                 ms, out = attempts(rp, gs, ids, planner, objective)
                 ok = [x for x in out if x[0] == "success"]
                 outcomes = Counter(x[0] for x in out)
-                print(f"{r:5.3f} {planner:10s} {objective:9s} {ms:7.1f} ms  {(rp.checker.checks - c0) / len(ids):6.0f} "
+                print(f"{r:5.3f} {planner:10s} {objective:9s} {ms:7.1f} ms  {(checks_made(rp) - c0) / len(ids):6.0f} "
                       f"checks  {sum(x[2] for x in out):2d} repaired  exec {np.mean([x[3] for x in ok]):.3f} s  "
                       + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())), flush=True)
 

@@ -36,6 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+import binpick_core.planning.planner as planning  # noqa: E402
 from binpick_core.collision.exact_filter import FilteredChecker, prepare  # noqa: E402
 from binpick_core.planning.planner import PathPlanner, PlanSettings  # noqa: E402
 from bench_thesis_bin import sample_grasps  # noqa: E402
@@ -168,9 +169,12 @@ def main(argv=None):
     st = dict(time_limit=5.0, keep_path=True)
     print("prepare (the driver's table fill, where this machine's cache lacks them):", prepare(cell, 10 ** 9),
           flush=True)
+    compiled_check = planning.compiled_check  # (the Python checker's variants: bench_compiled_check.py has the rest)
+    planning.compiled_check = lambda checker: None
     exact = PathPlanner(cell, PlanSettings(**st, checker="exact", per_motion=False))
     filt = PathPlanner(cell, PlanSettings(**st, checker="filtered", per_motion=False))
-    motion = PathPlanner(cell, PlanSettings(**st))  # the defaults: filtered + per-motion
+    motion = PathPlanner(cell, PlanSettings(**st))  # the defaults before the compiled check: filtered + per-motion
+    planning.compiled_check = compiled_check
     assert isinstance(motion.checker, FilteredChecker) and motion.si_motion is not motion.si
     for pp in (filt, motion):
         pp.checker.in_collision(cell.scan())  # numba's cache load is in section 0

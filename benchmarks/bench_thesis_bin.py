@@ -84,11 +84,17 @@ class PhaseTimer:
             setattr(owner, name, fn)
 
 
+def checks_made(pp) -> int:
+    """State checks of the planner's checker so far, with those OMPL made through the compiled check (which
+    the Python checker's counter does not see)."""
+    return pp.checker.checks + (pp.compiled.calls if pp.compiled is not None else 0)
+
+
 def plan_combo(pp, gs, ids, planner, objective):
     """CPU s per attempt, CPU s per phase (summed), the OMPL planning : simplification wall-time ratio, and the
     collision checks made."""
     cpu, plan, simp, outcomes = [], 0.0, 0.0, Counter()
-    checks, timer = pp.checker.checks, PhaseTimer(pp)
+    checks, timer = checks_made(pp), PhaseTimer(pp)
     try:
         for g in ids:
             t = time.process_time()
@@ -101,7 +107,7 @@ def plan_combo(pp, gs, ids, planner, objective):
         timer.close()
     cpu = np.array(cpu)
     phases = dict(timer.t, ompl=cpu.sum() - sum(timer.t.values()))
-    return cpu, phases, plan / max(plan + simp, 1e-12), pp.checker.checks - checks, outcomes
+    return cpu, phases, plan / max(plan + simp, 1e-12), checks_made(pp) - checks, outcomes
 
 
 def naive_clearance(pp):

@@ -49,19 +49,18 @@ class CompiledCheck:
     def __init__(self, ext, checker):
         from .state_kernel import ARRAYS, check_state
         self._ext, self.checker = ext, checker
-        self._q = np.zeros(checker.model.nq)
-        self._out = np.zeros(2, np.int64)
-        self._arrays = checker.packed_arrays()
-        assert len(self._arrays) == len(ARRAYS)
-        tables = self._arrays[-1]
+        q, out = np.zeros(checker.model.nq), np.zeros(2, np.int64)  # the state and (flagged, unknown) of a finish
+        arrays = checker.packed_arrays()
+        assert len(arrays) == len(ARRAYS)
+        tables = arrays[-1]
 
-        def finish():
+        def finish():  # (holds the checker, whose arrays the functor reads, and nothing that holds the functor)
             if checker.certs.kernel is not tables:  # (the kernel must read the arrays the functor was given)
                 raise BinpickError("compiled check: the certificate tables were replaced while planning")
-            return checker._finish(self._q, int(self._out[0]), int(self._out[1]))
+            return checker._finish(q, int(out[0]), int(out[1]))
 
-        ext.bind(check_state.address, [a.ctypes.data for a in self._arrays], [len(a) for a in self._arrays],
-                 self._out.ctypes.data, self._q.ctypes.data, len(self._q), finish)
+        ext.bind(check_state.address, [a.ctypes.data for a in arrays], [len(a) for a in arrays], out.ctypes.data,
+                 q.ctypes.data, len(q), finish)
 
     @property
     def calls(self) -> int:
