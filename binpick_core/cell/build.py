@@ -27,7 +27,8 @@ import numpy as np
 
 from .. import BinpickError
 from .schema import BinSpec, CellSpec, ShapeSpec
-from .geometry_io import package_roots, parse_scene, resolve, robot_data_share, scene_geometry, shape_geometry
+from .geometry_io import (package_roots, parse_scene, resolve, robot_data_share, scene_geometry, shape_geometry,
+                          urdf_mesh_refs)
 from ..typed import fail
 
 __all__ = ["BinSpec", "Cell", "CellSpec", "ShapeSpec", "build_cell", "robot_data_share"]
@@ -94,25 +95,106 @@ class Cell:
 
 
 def _q_to_joint(model) -> dict:
-    """q index -> joint index in ``joint_names`` (0-based)."""
-    return {model.joints[j].idx_q: j - 1 for j in range(1, model.njoints)}
+    """q index -> joint index in ``joint_names`` (0-based), for the joints that own a coordinate (a mimic joint
+    shares its leader's)."""
+    return {model.joints[j].idx_q: j - 1 for j in range(1, model.njoints) if model.joints[j].nq > 0}
+
+
+def _coordinates(model) -> dict:
+    """Joint name -> q index, for the joints that own a coordinate (not the mimic joints that follow them)."""
+    return {model.names[j]: model.joints[j].idx_q for j in range(1, model.njoints) if model.joints[j].nq > 0}
+
+
+def _mimics(model) -> dict:
+    """Mimic joint name -> (leader name, multiplier, offset), as pinocchio parsed the URDF's ``<mimic>``."""
+    leader = {i: name for name, i in _coordinates(model).items()}  # a mimic joint reads its leader's q
+    out = {}
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq == 0 and jm.shortname() == "JointModelMimic":
+            mm = jm.extract()
+            out[model.names[j]] = (leader[jm.idx_q], float(mm.scaling), float(mm.offset))
+    return out
+
+
+# A continuous joint is planned on its angle in [-π, π]: the URDF is read with it as a revolute joint of that
+# range, so every q holds one coordinate per joint (pinocchio's continuous joint has the pair cos, sin: nq ≠ nv)
+# and the planners, the checkers and the metrics see a plain box of joint values (docs/bring-your-own-cell.md).
+CONTINUOUS_RANGE = (-np.pi, np.pi)
+
+
+def planning_urdf(path: str, package_dirs) -> str | None:
+    """The URDF text pinocchio loads for ``path``: None (the file itself) unless it has continuous joints, else
+    the text with those as revolute joints over :data:`CONTINUOUS_RANGE` and its meshes as resolved paths
+    (a text has no folder for relative mesh URIs)."""
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError):
+        return None  # pinocchio's loader reports it
+    continuous = [j for j in root.findall("joint") if j.get("type") == "continuous"]
+    if not continuous:
+        return None
+    for j in continuous:
+        j.set("type", "revolute")
+        lim = j.find("limit")
+        if lim is None:
+            lim = ET.SubElement(j, "limit", effort="0", velocity="0")
+        lim.set("lower", repr(float(CONTINUOUS_RANGE[0])))
+        lim.set("upper", repr(float(CONTINUOUS_RANGE[1])))
+    refs = urdf_mesh_refs(path, package_dirs)
+    for m in root.iter("mesh"):
+        if m.get("filename") in refs:
+            m.set("filename", refs[m.get("filename")])
+    return ET.tostring(root, encoding="unicode")
+
+
+def robot_models(spec: CellSpec, geometry: bool = True):
+    """(pinocchio model, collision geometry model or None) of the cell's URDF: continuous joints as their angle
+    (:func:`planning_urdf`), mimic joints following their leader."""
+    import pinocchio as pin
+    urdf = spec.resolved_urdf()
+    roots = package_roots(spec.robot.package_dirs)
+    text = planning_urdf(urdf, spec.robot.package_dirs)
+    try:
+        if text is None and geometry:
+            model, mesh_model, _ = pin.buildModelsFromUrdf(urdf, package_dirs=roots, mimic=True,
+                                                           geometry_types=[pin.COLLISION, pin.VISUAL])
+        else:
+            model = pin.buildModelFromUrdf(urdf, mimic=True) if text is None else pin.buildModelFromXML(text, True)
+            mesh_model = (pin.buildGeomFromUrdfString(model, text, pin.COLLISION, package_dirs=roots)
+                          if geometry else None)
+    except Exception as e:  # pinocchio raises ValueError/RuntimeError with the parser's message
+        fail("cell.robot.urdf", f"cannot load {urdf!r}: {str(e).strip().splitlines()[0] if str(e) else e}")
+    if model.nq != model.nv or model.nq == 0:
+        kinds = sorted({model.joints[j].shortname() for j in range(1, model.njoints)})
+        fail("cell.robot.urdf", f"only revolute, continuous, prismatic and mimic joints are supported; this URDF "
+                                f"has {kinds}")
+    return model, mesh_model
+
+
+def frame_id(model, name: str, where: str) -> int:
+    """The frame called ``name``; when a link and a joint share the name (a fixed joint named after its child
+    link is common), the link's (body) frame, said in one line on stderr."""
+    import sys
+
+    import pinocchio as pin
+    ids = [i for i, fr in enumerate(model.frames) if fr.name == name]
+    if not ids:
+        fail(where, f"link/frame {name!r} is not in the URDF; frames are {[fr.name for fr in model.frames][1:]}")
+    if len(ids) == 1:
+        return ids[0]
+    body = [i for i in ids if model.frames[i].type == pin.BODY]
+    pick = body[0] if body else ids[0]
+    kinds = ", ".join(str(model.frames[i].type).rsplit(".", 1)[-1].lower() for i in ids)
+    print(f"note: {where}: {name!r} names {len(ids)} frames ({kinds}); using the "
+          f"{str(model.frames[pick].type).rsplit('.', 1)[-1].lower()} frame", file=sys.stderr)
+    return pick
 
 
 def _load_robot(spec: CellSpec):
-    import pinocchio as pin
-    urdf = spec.resolved_urdf()
-    try:
-        model, mesh_model, _ = pin.buildModelsFromUrdf(urdf, package_dirs=package_roots(spec.robot.package_dirs),
-                                                       geometry_types=[pin.COLLISION, pin.VISUAL])
-    except Exception as e:  # pinocchio raises ValueError/RuntimeError with the parser's message
-        fail("cell.robot.urdf", f"cannot load {urdf!r}: {str(e).strip().splitlines()[0] if str(e) else e}")
+    model, mesh_model = robot_models(spec)
     for f in ("base_frame", "tip_frame"):
-        name = getattr(spec.robot, f)
-        if not model.existFrame(name):
-            fail(f"cell.robot.{f}", f"link/frame {name!r} is not in the URDF; frames are "
-                                    f"{[fr.name for fr in model.frames][1:]}")
-    if model.nq != model.nv or model.nq == 0:
-        fail("cell.robot.urdf", "only chains of revolute/prismatic joints are supported")
+        frame_id(model, getattr(spec.robot, f), f"cell.robot.{f}")
     return model, mesh_model
 
 
@@ -127,11 +209,8 @@ def _srdf_root(spec: CellSpec):
 
 def _chain_joints(model, base: str, tip: str, where: str) -> list[str]:
     """Joints on the kinematic path from link ``base`` to link ``tip`` (base to tip order)."""
-    for name in (base, tip):
-        if not model.existFrame(name):
-            fail(where, f"link {name!r} is not in the URDF")
-    j = model.frames[model.getFrameId(tip)].parentJoint
-    stop = model.frames[model.getFrameId(base)].parentJoint
+    j = model.frames[frame_id(model, tip, where)].parentJoint
+    stop = model.frames[frame_id(model, base, where)].parentJoint
     out = []
     while j != stop:
         if j == 0:
@@ -168,8 +247,8 @@ def _srdf_state(root, name: str, where: str) -> dict:
 def _planning_group(spec: CellSpec, model):
     """(planned q indices, locked full q, SRDF root or None)."""
     r = spec.robot
-    names = [model.names[j] for j in range(1, model.njoints)]
-    qidx = {model.names[j]: model.joints[j].idx_q for j in range(1, model.njoints)}
+    qidx = _coordinates(model)
+    names = list(qidx)
     root = _srdf_root(spec) if r.srdf is not None else None
     if r.group is not None:
         group = _srdf_group(root, model, r.group, "cell.robot.group")
@@ -179,6 +258,8 @@ def _planning_group(spec: CellSpec, model):
         group = _chain_joints(model, r.chain[0], r.chain[1], "cell.robot.chain")
     else:
         group = names
+    mimic = _mimics(model)
+    group = [j for j in group if j not in mimic]  # a mimic joint follows its leader (as in MoveIt)
     for j in group:
         if j not in qidx:
             fail("cell.robot.joints" if r.joints is not None else "cell.robot.group",
@@ -188,6 +269,8 @@ def _planning_group(spec: CellSpec, model):
         fail("cell.robot.group", "the planning group has no joints")
     state = _srdf_state(root, r.locked_state, "cell.robot.locked_state") if r.locked_state is not None else {}
     for j in r.locked:
+        if j in mimic:
+            continue  # checked against its leader below
         if j not in qidx:
             fail(f"cell.robot.locked.{j}", f"not a joint of the URDF; joints are {names}")
         if j in group:
@@ -207,14 +290,18 @@ def _planning_group(spec: CellSpec, model):
         lo, hi = model.lowerPositionLimit[qidx[j]], model.upperPositionLimit[qidx[j]]
         if not lo - 1e-12 <= q[qidx[j]] <= hi + 1e-12:
             fail(f"cell.robot.locked.{j}", f"{q[qidx[j]]} is outside its limits [{lo}, {hi}]")
+    for j, (leader, k, offset) in mimic.items():
+        if j in r.locked and abs(r.locked[j] - (k * q[qidx[leader]] + offset)) > 1e-9:
+            fail(f"cell.robot.locked.{j}", f"mimics {leader} (×{k} + {offset}): its value is "
+                                           f"{k * q[qidx[leader]] + offset}, not {r.locked[j]}")
     return tuple(qidx[j] for j in group), q, root
 
 
 def _limits(spec: CellSpec, model, planned, locked_q):
     """(lower, upper, velocity, acceleration) per q index, with the per-joint overrides and scaling factors."""
     L = spec.robot.limits
-    names = [model.names[j] for j in range(1, model.njoints)]
-    qidx = {model.names[j]: model.joints[j].idx_q for j in range(1, model.njoints)}
+    qidx = _coordinates(model)
+    names = list(qidx)
     for j in L.joints:
         if j not in qidx:
             fail(f"cell.robot.limits.joints.{j}", f"not a joint of the URDF; joints are {names}")
@@ -310,16 +397,14 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
     model, mesh_model = _load_robot(spec)
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
-    base_pose = data.oMf[model.getFrameId(spec.robot.base_frame)]
-    tip_id = model.getFrameId(spec.robot.tip_frame)
+    base_pose = data.oMf[frame_id(model, spec.robot.base_frame, "cell.robot.base_frame")]
+    tip_id = frame_id(model, spec.robot.tip_frame, "cell.robot.tip_frame")
 
     links = [model.frames[go.parentFrame].name for go in mesh_model.geometryObjects]
     static = {i for i, go in enumerate(mesh_model.geometryObjects) if go.parentJoint == 0}
     attached = _attached_shapes(spec)
     for name, geom, frame, pose, where in attached:  # rigidly fixed to their frame's joint
-        if not model.existFrame(frame):
-            fail(f"{where}.link", f"link/frame {frame!r} is not in the URDF")
-        fid = model.getFrameId(frame)
+        fid = frame_id(model, frame, f"{where}.link")
         fr = model.frames[fid]
         mesh_model.addGeometryObject(pin.GeometryObject(name, fr.parentJoint, fid, fr.placement * pin.SE3(pose), geom))
         if fr.parentJoint == 0:
@@ -345,7 +430,7 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
     planned, locked_q, srdf_root = _planning_group(spec, model)
     lower, upper, vel, acc = _limits(spec, model, planned, locked_q)
     proj_names = spec.robot.projection
-    qidx = {model.names[j]: model.joints[j].idx_q for j in range(1, model.njoints)}
+    qidx = _coordinates(model)
     if proj_names is None:
         projection = tuple(planned[:2])
     else:
@@ -382,17 +467,12 @@ def joint_table(spec: CellSpec) -> list[dict]:
     """Per joint of the URDF, in q order (a list: JSON objects lose their order): planned or locked, position
     limits (locked: lower = upper = its value), scaled velocity and acceleration limits, from the kinematic
     model alone (no meshes, no ACM): what the map records of the robot."""
-    import pinocchio as pin
-    try:
-        model = pin.buildModelFromUrdf(spec.resolved_urdf())
-    except Exception as e:
-        fail("cell.robot.urdf", f"cannot load {spec.resolved_urdf()!r}: {str(e).strip().splitlines()[0] if str(e) else e}")
+    model, _ = robot_models(spec, geometry=False)
     planned, locked_q, _ = _planning_group(spec, model)
     lower, upper, vel, acc = _limits(spec, model, planned, locked_q)
     out = []
-    for j in range(1, model.njoints):
-        i = model.joints[j].idx_q
-        out.append({"name": model.names[j], "planned": i in planned, "lower": float(lower[i]),
+    for name, i in _coordinates(model).items():
+        out.append({"name": name, "planned": i in planned, "lower": float(lower[i]),
                     "upper": float(upper[i]), "velocity": float(vel[i]), "acceleration": float(acc[i])})
     return out
 

@@ -47,13 +47,39 @@ def geometry_sweep_radii(cell) -> np.ndarray:
         P, j = _geometry_points(go), go.parentJoint
         reach = float(np.linalg.norm(P, axis=1).max())
         w = _joint_axis(model, j)
-        off_axis = reach if w is None else float(np.linalg.norm(P - np.outer(P @ w, w), axis=1).max())
-        r[g, model.joints[j].idx_q] = off_axis
-        while model.parents[j] > 0:  # up the chain: the offset to j's parent adds to the lever
-            reach += float(np.linalg.norm(model.jointPlacements[j].translation))
+        own = reach if w is None else float(np.linalg.norm(P - np.outer(P @ w, w), axis=1).max())
+        _lever(r[g], model, cell, j, own)
+        while model.parents[j] > 0:  # up the chain: the offset to j's parent (and j's stroke) adds to the lever
+            reach += float(np.linalg.norm(model.jointPlacements[j].translation)) + _stroke(model, cell, j)
             j = model.parents[j]
-            r[g, model.joints[j].idx_q] = reach
+            _lever(r[g], model, cell, j, reach)
     return r
+
+
+def _scaling(model, j) -> float:
+    """|dq_joint / dq| of joint j with respect to the coordinate it reads: a mimic joint's multiplier, else 1."""
+    jm = model.joints[j]
+    return abs(float(jm.extract().scaling)) if jm.shortname() == "JointModelMimic" else 1.0
+
+
+def _lever(row, model, cell, j, lever: float) -> None:
+    """A point ``lever`` from joint j's origin moves at most max(lever, 1)·|q̇| through j (revolute: lever·|q̇|,
+    prismatic: |q̇|; a mimic joint scaled by its multiplier); rotation-only joints keep the lever."""
+    jm = model.joints[j]
+    translating = jm.shortname().startswith("JointModelP") or jm.shortname() == "JointModelMimic"
+    i = jm.idx_q
+    row[i] = max(row[i], (max(lever, 1.0) if translating else lever) * _scaling(model, j))
+
+
+def _stroke(model, cell, j) -> float:
+    """How far joint j can displace its child along its axis (prismatic or mimic: |q| at most; revolute: 0)."""
+    jm = model.joints[j]
+    if not (jm.shortname().startswith("JointModelP") or jm.shortname() == "JointModelMimic"):
+        return 0.0
+    i = jm.idx_q
+    q = max(abs(float(cell.lower[i])), abs(float(cell.upper[i])))
+    offset = abs(float(jm.extract().offset)) if jm.shortname() == "JointModelMimic" else 0.0
+    return _scaling(model, j) * q + offset
 
 
 def joint_sweep_radii(cell) -> np.ndarray:
