@@ -5,7 +5,8 @@ Nothing is assumed on a node but the code and the compiled libraries: no path of
 different robot), no cache. So :meth:`Shipment.collect` takes, after ``build_cell`` (and after the driver's
 preparation of the cell's caches):
 
-- every file the cell references (URDF, its meshes, SRDF, mesh shapes, ``.scene``; ``CellSpec.files``), as bytes
+- every file the cell references (URDF — a xacro's expansion —, its meshes, SRDF, joint_limits.yaml, mesh shapes,
+  ``.scene``; ``CellSpec.files``), as bytes
   keyed by their sha256 — ``package://`` files too (the UR5's are 7 MB: one transfer per node);
 - every file of the cache root whose name holds the cell's content hash (``acm_<hash>.srdf``, the certificate
   tables ``certificates_<hash>_*.npz``, ...), so no node samples its own ACM and every node plans with the
@@ -115,6 +116,8 @@ class Shipment:
             if not _MESH_ROLE.match(role):
                 _set_field(d, role, path)
         d["robot"]["package_dirs"] = []  # every reference is a local copy now
+        d["robot"]["moveit_config"] = None  # its URDF (expanded), SRDF and joint limits are among the copies
+        d["robot"]["xacro_args"] = {}
         return CellSpec.from_dict(d)
 
     def build_cell(self, cache_dir=None):

@@ -249,7 +249,7 @@ def _planning_group(spec: CellSpec, model):
     r = spec.robot
     qidx = _coordinates(model)
     names = list(qidx)
-    root = _srdf_root(spec) if r.srdf is not None else None
+    root = _srdf_root(spec) if spec.srdf is not None else None
     if r.group is not None:
         group = _srdf_group(root, model, r.group, "cell.robot.group")
     elif r.joints is not None:
@@ -305,24 +305,31 @@ def _limits(spec: CellSpec, model, planned, locked_q):
     for j in L.joints:
         if j not in qidx:
             fail(f"cell.robot.limits.joints.{j}", f"not a joint of the URDF; joints are {names}")
+    from .moveit import read_joint_limits
+    path = spec.joint_limits_file  # MoveIt's joint_limits.yaml: between the cell's overrides and the URDF
+    moveit = read_joint_limits(path) if path is not None else {"joints": {}, "velocity_scaling": 1.0,
+                                                               "acceleration_scaling": 1.0}
+    v_scale = L.velocity_scaling if L.velocity_scaling is not None else moveit["velocity_scaling"]
+    a_scale = L.acceleration_scaling if L.acceleration_scaling is not None else moveit["acceleration_scaling"]
     lower, upper = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
     vel, acc = np.zeros(model.nq), np.zeros(model.nq)
     for j, i in qidx.items():
         o = L.joints.get(j)
+        m = moveit["joints"].get(j, {})
         if o is not None and o.lower is not None:
             lower[i] = o.lower
         if o is not None and o.upper is not None:
             upper[i] = o.upper
         if not lower[i] < upper[i]:
             fail(f"cell.robot.limits.joints.{j}", f"lower {lower[i]} must be below upper {upper[i]}")
-        v = o.velocity if o is not None and o.velocity is not None else L.velocity
+        v = next((x for x in (o and o.velocity, L.velocity, m.get("velocity")) if x is not None), None)
         if v is None:
             v = float(model.velocityLimit[i])
             if not v > 0:
                 fail(f"cell.robot.limits.joints.{j}.velocity", "the URDF gives this joint no velocity limit; give one")
-        vel[i] = v * L.velocity_scaling
-        a = o.acceleration if o is not None and o.acceleration is not None else L.acceleration
-        acc[i] = a * L.acceleration_scaling
+        vel[i] = v * v_scale
+        a = next(x for x in (o and o.acceleration, m.get("acceleration"), L.acceleration) if x is not None)
+        acc[i] = a * a_scale
     free = set(planned)
     for i in range(model.nq):
         if i not in free:

@@ -102,13 +102,15 @@ class LimitsSpec:
                                     above=0)
     acceleration: float = option(1.0, "maximum acceleration of every joint [rad/s²]; 1.0 is MoveIt's value for "
                                       "joints whose joint_limits.yaml gives none", above=0)
-    velocity_scaling: float = option(1.0, "MoveIt's max_velocity_scaling_factor (0, 1]", above=0)
-    acceleration_scaling: float = option(1.0, "MoveIt's max_acceleration_scaling_factor (0, 1]", above=0)
+    velocity_scaling: float | None = option(None, "MoveIt's max_velocity_scaling_factor (0, 1] (null: the "
+                                                  "joint_limits.yaml's default, else 1.0)", above=0)
+    acceleration_scaling: float | None = option(None, "MoveIt's max_acceleration_scaling_factor (0, 1] (null: "
+                                                      "the joint_limits.yaml's default, else 1.0)", above=0)
     joints: dict[str, JointLimitSpec] = option(factory=dict, doc="per-joint overrides, by URDF joint name")
 
     def validate(self, path: str) -> None:
         for f in ("velocity_scaling", "acceleration_scaling"):
-            if getattr(self, f) > 1:
+            if getattr(self, f) is not None and getattr(self, f) > 1:
                 fail(f"{path}.{f}", f"must be in (0, 1], got {getattr(self, f)}")
 
 
@@ -119,9 +121,17 @@ class RobotSpec:
     Planning group: ``group`` (an SRDF group), or ``joints`` (URDF joint names), or ``chain`` (base and tip
     link: the joints between them); none: every joint. Only those joints are planned, IK'd and counted in the
     path length; every other joint is locked at its value in ``locked`` or else in the SRDF ``locked_state``."""
-    urdf: str = option(doc="URDF file: a path or package://<package>/<path> (found in package_dirs and "
-                           "example-robot-data)")
-    srdf: str | None = option(None, "SRDF file: groups, group states, disable_collisions (used in the ACM)")
+    urdf: str | None = option(None, "URDF (or .xacro) file: a path or package://<package>/<path> (found in "
+                                    "package_dirs and example-robot-data); null: the moveit_config's")
+    srdf: str | None = option(None, "SRDF file: groups, group states, disable_collisions (used in the ACM); "
+                                    "null: the moveit_config's, if any")
+    moveit_config: str | None = option(None, "a MoveIt config package (folder or package://<package>): its "
+                                             ".setup_assistant names the URDF/xacro and the SRDF, its "
+                                             "config/joint_limits.yaml the limits")
+    xacro_args: dict[str, str] = option(factory=dict, doc="xacro arguments (name: value), over the "
+                                                          ".setup_assistant's xacro_args")
+    joint_limits: str | None = option(None, "a MoveIt joint_limits.yaml (null: the moveit_config's "
+                                            "config/joint_limits.yaml, if any)")
     package_dirs: tuple[str, ...] = option((), "extra folders holding the packages that package:// URIs name")
     base_frame: str = option("base_link", "frame every pose of the cell is given in")
     tip_frame: str = option("tool0", "frame the tool is fixed to (the IK's tip)")
@@ -137,12 +147,15 @@ class RobotSpec:
     limits: LimitsSpec = option(LimitsSpec(), "velocity/acceleration (and position) limits")
 
     def validate(self, path: str) -> None:
+        if self.urdf is None and self.moveit_config is None:
+            fail(f"{path}.urdf", "give the robot's URDF (robot.urdf) or a MoveIt config package "
+                                 "(robot.moveit_config)")
         given = [f for f in ("group", "joints", "chain") if getattr(self, f) is not None]
         if len(given) > 1:
             fail(f"{path}.{given[1]}", f"give one of group, joints, chain (also given: {given[0]})")
-        if self.group is not None and self.srdf is None:
+        if self.group is not None and self.srdf is None and self.moveit_config is None:
             fail(f"{path}.group", "an SRDF group needs robot.srdf")
-        if self.locked_state is not None and self.srdf is None:
+        if self.locked_state is not None and self.srdf is None and self.moveit_config is None:
             fail(f"{path}.locked_state", "an SRDF group state needs robot.srdf")
 
 
@@ -269,24 +282,51 @@ class CellSpec:
         return to_dict(self)
 
     # ---- files ---------------------------------------------------------------------------------------------
+    def _moveit(self) -> dict:
+        from .moveit import setup
+        return setup(self.robot) if self.robot.moveit_config is not None else {}
+
     def resolved_urdf(self) -> str:
+        """The URDF file pinocchio reads: ``robot.urdf`` or the MoveIt config's, a ``.xacro`` expanded (with the
+        config's xacro_args under ``robot.xacro_args``) to a file in the cache."""
         from .geometry_io import resolve
-        return resolve(self.robot.urdf, self.robot.package_dirs, "cell.robot.urdf")
+        from .moveit import expand_xacro, roots_with_config
+        r = self.robot
+        if r.urdf is not None:
+            path, args = resolve(r.urdf, r.package_dirs, "cell.robot.urdf"), {}
+        else:
+            m = self._moveit()
+            path, args = resolve(m["urdf"], (), "cell.robot.moveit_config"), m["xacro_args"]
+        if path.endswith(".xacro"):
+            return expand_xacro(path, {**args, **r.xacro_args}, roots_with_config(r), "cell.robot.urdf")
+        return path
 
     @property
     def srdf(self) -> str | None:
         """The SRDF's path (resolved), or None."""
         from .geometry_io import resolve
-        return None if self.robot.srdf is None else resolve(self.robot.srdf, self.robot.package_dirs,
-                                                            "cell.robot.srdf")
+        if self.robot.srdf is not None:
+            return resolve(self.robot.srdf, self.robot.package_dirs, "cell.robot.srdf")
+        return self._moveit().get("srdf")
+
+    @property
+    def joint_limits_file(self) -> str | None:
+        """The MoveIt joint_limits.yaml's path (resolved), or None."""
+        from .geometry_io import resolve
+        if self.robot.joint_limits is not None:
+            return resolve(self.robot.joint_limits, self.robot.package_dirs, "cell.robot.joint_limits")
+        return self._moveit().get("joint_limits")
 
     def files(self) -> dict:
-        """Every file the cell is made of, by role: URDF (and its meshes), SRDF, mesh shapes, scene."""
+        """Every file the cell is made of, by role: URDF (and its meshes), SRDF, joint limits, mesh shapes,
+        scene."""
         from .geometry_io import resolve, urdf_mesh_files
         pk = self.robot.package_dirs
         out = {"robot.urdf": self.resolved_urdf()}
-        if self.robot.srdf is not None:
+        if self.srdf is not None:
             out["robot.srdf"] = self.srdf
+        if self.joint_limits_file is not None:
+            out["robot.joint_limits"] = self.joint_limits_file
         for i, m in enumerate(urdf_mesh_files(out["robot.urdf"], pk)):
             out[f"robot.urdf.meshes[{i}]"] = m
         for where, shapes in (("tool.parts", self.tool.parts), ("obstacles", self.obstacles)):
@@ -325,7 +365,7 @@ class CellSpec:
 
 # Keys that name where a file is, not what it holds: its content enters the hash by role (``files()``), so the
 # same cell copied to another folder (or shipped to a node) keeps its hash and its sweep id.
-LOCATION_KEYS = ("urdf", "srdf", "package_dirs", "file")
+LOCATION_KEYS = ("urdf", "srdf", "package_dirs", "file", "moveit_config", "joint_limits")
 
 
 def _without_locations(d):

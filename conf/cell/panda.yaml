@@ -9,6 +9,9 @@ robot:
   tip_frame: panda_hand_tcp    # between the fingertips (the URDF's TCP frame)
   ik: numeric                  # no analytic solver for a 7-joint arm: damped least squares from many seeds
   package_dirs: []
+  moveit_config: null          # or a MoveIt config package: its URDF/xacro, SRDF, joint_limits.yaml
+  xacro_args: {}
+  joint_limits: null
   ik_seeds: 24
   group: arm                   # the SRDF's 7-joint arm group (panda_joint1..7)
   joints: null

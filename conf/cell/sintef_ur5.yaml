@@ -8,6 +8,9 @@ robot:
   urdf: package://example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf
   srdf: null                   # no SRDF: the ACM is sampled (MoveIt setup assistant's way)
   package_dirs: []
+  moveit_config: null          # or a MoveIt config package: its URDF/xacro, SRDF, joint_limits.yaml
+  xacro_args: {}
+  joint_limits: null
   base_frame: base_link
   tip_frame: tool0
   ik: auto                     # analytic (ur-analytic-ik) for the UR5
@@ -21,8 +24,8 @@ robot:
   limits:
     velocity: 3.14159265       # rad/s, every joint: UR5 data sheet 180°/s (the thesis gives no value)
     acceleration: 3.14159265   # rad/s², UR5 default joint acceleration (teach pendant: 80°/s² .. 2500)
-    velocity_scaling: 1.0
-    acceleration_scaling: 1.0
+    velocity_scaling: null     # 1.0 (no joint_limits.yaml)
+    acceleration_scaling: null # 1.0 (no joint_limits.yaml)
     joints: {}
 tool:
   # tool0: z out of the flange. The camera housing hangs below the flange; the L-shaped suction gripper comes

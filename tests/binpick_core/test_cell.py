@@ -463,7 +463,7 @@ def test_docs_reference_is_generated_from_the_schema():
     assert section == reference(Schema, "cell"), "regenerate: python -m binpick_core.cell.schema"
 
 
-@pytest.mark.parametrize("name", ["sintef_ur5", "no_bin", "ur10", "panda"])
+@pytest.mark.parametrize("name", ["sintef_ur5", "no_bin", "ur10", "panda", "kinova"])
 def test_shipped_cells_spell_out_every_field(name):
     """`--cfg job` shows the whole cell and every field takes a plain override (no `+`): each shipped cell, as
     composed, holds every field of the schema, recursively."""
