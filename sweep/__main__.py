@@ -43,7 +43,7 @@ def main() -> int:
         from tasks.spec import SweepSpec
         spec = None
         try:
-            raw = to_plain(cfg)
+            raw = to_plain(cfg, HydraConfig.get())
             raw["_command"] = "`" + " ".join(["python -m sweep", *map(shlex.quote, HydraConfig.get().overrides.task)]) + "`"
             spec = SweepSpec.from_dict(raw)
             out = run_sweep(spec, snapshot=_hydra_snapshot(cfg))

@@ -37,11 +37,62 @@ def register_schema_defaults() -> None:
 register_schema_defaults()
 
 
-def to_plain(cfg) -> dict:
+def to_plain(cfg, hydra_cfg=None) -> dict:
+    """The composed config as a plain dict, the cell's relative file paths anchored at its YAML's folder
+    (``hydra_cfg``: Hydra's own node, ``HydraConfig.get()`` in an app; a compose with ``return_hydra_config``
+    holds it)."""
     from omegaconf import OmegaConf
+    if "hydra" in cfg:
+        hydra_cfg = cfg.hydra if hydra_cfg is None else hydra_cfg
+        cfg = OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"])
     d = OmegaConf.to_container(cfg, resolve=True)
-    d.pop("hydra", None)
+    if hydra_cfg is not None and isinstance(d.get("cell"), dict):
+        folder = cell_folder(hydra_cfg)
+        if folder is not None:
+            anchor_cell_paths(d["cell"], folder)
     return d
+
+
+def cell_folder(hydra_cfg) -> str | None:
+    """The folder of the cell YAML the config selected (``cell=<name>``): the first config source (``--config-dir``
+    before ``conf/``) holding ``cell/<name>.yaml``."""
+    from pathlib import Path
+    name = _get(hydra_cfg, "runtime", "choices", "cell")
+    if not name:
+        return None
+    for src in _get(hydra_cfg, "runtime", "config_sources") or ():
+        provider, path = _get(src, "schema"), _get(src, "path")
+        if provider == "pkg" and path == "conf":
+            path = str(Path(__file__).resolve().parents[1] / "conf")
+        elif provider != "file":
+            continue
+        if os.path.isfile(os.path.join(path, "cell", f"{name}.yaml")):
+            return os.path.dirname(os.path.abspath(os.path.join(path, "cell", f"{name}.yaml")))
+    return None
+
+
+def _get(node, *keys):
+    for k in keys:
+        node = node.get(k) if isinstance(node, dict) else getattr(node, k, None)
+        if node is None:
+            return None
+    return node
+
+
+def anchor_cell_paths(cell: dict, folder: str) -> None:
+    """Relative file paths of the cell (``binpick_core.cell.schema.CellSpec.path_fields``) that exist relative to
+    the cell YAML's ``folder`` become absolute there; others stay as written (``resolve`` tries the working
+    directory, then the project root, and names every place it looked)."""
+    from binpick_core.cell.schema import path_fields
+
+    def anchored(p):
+        if not isinstance(p, str) or "://" in p or os.path.isabs(p):
+            return p
+        candidate = os.path.join(folder, p)
+        return candidate if os.path.exists(candidate) else p
+
+    for get, put in path_fields(cell):
+        put(anchored(get()))
 
 
 def compose(overrides=(), config_dir: str | None = None) -> dict:
@@ -51,7 +102,7 @@ def compose(overrides=(), config_dir: str | None = None) -> dict:
     from hydra import initialize_config_module
     extra = [f"hydra.searchpath=[file://{os.path.abspath(config_dir)}]"] if config_dir else []
     with initialize_config_module(config_module="conf", version_base="1.3"):
-        return to_plain(hcompose(config_name="config", overrides=list(overrides) + extra))
+        return to_plain(hcompose(config_name="config", overrides=list(overrides) + extra, return_hydra_config=True))
 
 
 def load_spec(overrides=(), config_dir: str | None = None) -> SweepSpec:

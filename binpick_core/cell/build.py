@@ -28,7 +28,7 @@ import numpy as np
 from .. import BinpickError
 from .schema import BinSpec, CellSpec, ShapeSpec
 from .geometry_io import (package_roots, parse_scene, resolve, robot_data_share, scene_geometry, shape_geometry,
-                          urdf_mesh_refs)
+                          urdf_mesh_refs, urdf_package_dirs)
 from ..typed import fail
 
 __all__ = ["BinSpec", "Cell", "CellSpec", "ShapeSpec", "build_cell", "robot_data_share"]
@@ -66,12 +66,13 @@ class Cell:
 
     @property
     def joint_names(self) -> list[str]:
-        return [self.model.names[i] for i in range(1, self.model.njoints)]
+        """Name of the joint of each coordinate of q (mimic joints have none: they follow their leader's)."""
+        return list(_coordinates(self.model))
 
     @property
     def planned_joints(self) -> list[str]:
         """Names of the planning group's joints, in q order."""
-        return [self.joint_names[_q_to_joint(self.model)[i]] for i in self.planned]
+        return [self.joint_names[i] for i in self.planned]
 
     def lock(self, q_group) -> np.ndarray:
         """The full configuration with the group's joints at ``q_group`` and the others at their locked values."""
@@ -94,14 +95,9 @@ class Cell:
         return (self.base_pose.inverse() * data.oMf[self.tip_frame_id] * self.tcp).homogeneous
 
 
-def _q_to_joint(model) -> dict:
-    """q index -> joint index in ``joint_names`` (0-based), for the joints that own a coordinate (a mimic joint
-    shares its leader's)."""
-    return {model.joints[j].idx_q: j - 1 for j in range(1, model.njoints) if model.joints[j].nq > 0}
-
-
 def _coordinates(model) -> dict:
-    """Joint name -> q index, for the joints that own a coordinate (not the mimic joints that follow them)."""
+    """Joint name -> q index, in q order, for the joints that own a coordinate (not the mimic joints that follow
+    them; every other joint has one: continuous joints are read as revolute, see :func:`planning_urdf`)."""
     return {model.names[j]: model.joints[j].idx_q for j in range(1, model.njoints) if model.joints[j].nq > 0}
 
 
@@ -153,7 +149,7 @@ def robot_models(spec: CellSpec, geometry: bool = True):
     (:func:`planning_urdf`), mimic joints following their leader."""
     import pinocchio as pin
     urdf = spec.resolved_urdf()
-    roots = package_roots(spec.robot.package_dirs)
+    roots = package_roots(urdf_package_dirs(urdf, spec.robot.package_dirs))
     text = planning_urdf(urdf, spec.robot.package_dirs)
     try:
         if text is None and geometry:
@@ -460,7 +456,7 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
         bad = (qa < lower - 1e-12) | (qa > upper + 1e-12)
         if np.any(bad):
             j = int(np.argmax(bad))
-            raise BinpickError(f"cell.scan_configurations.{name}: joint {cell.joint_names[_q_to_joint(model)[j]]} = "
+            raise BinpickError(f"cell.scan_configurations.{name}: joint {cell.joint_names[j]} = "
                                f"{qa[j]:.4f} is outside its limits [{lower[j]:.4f}, {upper[j]:.4f}]")
         hit = checker.colliding_pairs(qa)
         if hit:

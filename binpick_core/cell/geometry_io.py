@@ -50,16 +50,25 @@ def resolve(path: str, package_dirs, where: str) -> str:
         fail(where, f"file {path!r} is not in any package folder {roots}; add its folder to robot.package_dirs "
                     f"(or `pip install example-robot-data`)")
     if not os.path.isfile(path):
-        # relative paths: from the working directory, else from the project root (conf/cell/meshes/...)
+        # relative paths (the cell YAML's folder was tried by tasks.config): from the working directory, else
+        # from the project root (conf/cell/meshes/...)
         alt = os.path.join(PROJECT_ROOT, path)
         if not os.path.isabs(path) and os.path.isfile(alt):
             return alt
-        fail(where, f"file {path!r} does not exist")
+        looked = [os.path.abspath(path)] + ([alt] if not os.path.isabs(path) else [])
+        fail(where, f"file {path!r} does not exist (looked at {', '.join(map(repr, looked))})")
     return path
 
 
 def file_sha256(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def urdf_package_dirs(urdf: str, package_dirs) -> tuple:
+    """``package_dirs`` plus the folders above the URDF's: ``package://<pkg>/...`` in a URDF inside ``<pkg>/``
+    (a description package's ``urdf/`` folder) resolves in its own package without configuration."""
+    up = Path(urdf).resolve().parents
+    return tuple(package_dirs) + tuple(str(p) for p in list(up)[1:4])
 
 
 def urdf_mesh_refs(urdf: str, package_dirs) -> dict[str, str]:
@@ -77,7 +86,7 @@ def urdf_mesh_refs(urdf: str, package_dirs) -> dict[str, str]:
         elif not name.startswith("package://") and not os.path.isabs(name):
             name = os.path.join(os.path.dirname(urdf), name)
         try:
-            out[raw] = resolve(name, package_dirs, "urdf mesh")
+            out[raw] = resolve(name, urdf_package_dirs(urdf, package_dirs), "urdf mesh")
         except ValueError:
             continue
     return out

@@ -363,6 +363,23 @@ class CellSpec:
 
 
 
+def path_fields(cell: dict):
+    """(get, put) of every file path in a plain cell dict: the robot's files and package folders, mesh shapes'
+    files, the scene."""
+    def field(d, k):
+        return (lambda: d[k]), (lambda v: d.__setitem__(k, v))
+
+    robot = cell.get("robot") or {}
+    out = [field(robot, k) for k in ("urdf", "srdf", "moveit_config", "joint_limits") if robot.get(k)]
+    dirs = robot.get("package_dirs") or []
+    out += [field(dirs, i) for i in range(len(dirs))]
+    for shapes in ((cell.get("tool") or {}).get("parts") or [], cell.get("obstacles") or []):
+        out += [field(s, "file") for s in shapes if isinstance(s, dict) and s.get("file")]
+    if isinstance(cell.get("scene"), dict) and cell["scene"].get("file"):
+        out.append(field(cell["scene"], "file"))
+    return out
+
+
 # Keys that name where a file is, not what it holds: its content enters the hash by role (``files()``), so the
 # same cell copied to another folder (or shipped to a node) keeps its hash and its sweep id.
 LOCATION_KEYS = ("urdf", "srdf", "package_dirs", "file", "moveit_config", "joint_limits")

@@ -125,10 +125,11 @@ def test_panda_plans_only_its_arm(tiny_sweeps, panda):
     rows = load_attempts(spec.root, exclude=()).to_pylist()
     ok = [r for r in rows if r["outcome"] == "success"]
     assert ok, "no Panda path in the tiny sweep"
-    fingers = [panda.joint_names.index(f"panda_finger_joint{i}") for i in (1, 2)]
+    fingers = [panda.joint_names.index("panda_finger_joint1")]  # finger 2 mimics finger 1: no coordinate of q
+    assert "panda_finger_joint2" not in panda.joint_names
     for r in ok:
         Q = np.array(r["path"])
-        assert Q.shape[1] == 9
+        assert Q.shape[1] == 8
         np.testing.assert_array_equal(Q[:, fingers], 0.04)  # locked open, exactly
         assert r["path_length"] == pytest.approx(path_length(Q[:, :7]), rel=1e-12)  # radians of the 7 arm joints
         assert np.all(Q[:, :7] >= panda.lower[:7] - 1e-12) and np.all(Q[:, :7] <= panda.upper[:7] + 1e-12)
@@ -146,7 +147,7 @@ def test_panda_numeric_ik_moves_only_the_group(panda):
         assert r.branches
         for b in r.branches:
             assert np.abs(panda.tcp_pose(b) - panda.tcp_pose(q)).max() < 1e-8
-            assert b[7] == b[8] == 0.04
+            assert b[7] == 0.04
 
 
 def test_numeric_ik_recovers_the_analytic_branches_on_the_ur5(cell):
