@@ -1,7 +1,7 @@
 """3-D figure of any cell: robot at a configuration, tool parts, obstacles, scene, bin, the swept region's test
 points and the TCP frame; every part labelled by its name in the cell YAML.
 
-    python -m results.cell_figure [--out docs/cell.png] [--config-dir DIR] [Hydra overrides, e.g. cell=panda]
+    python -m results.cell_figure [--out cell.png] [--config-dir DIR] [Hydra overrides, e.g. cell=panda]
     python -m results.cell_figure --sweep outputs/<sweep id>     # the cell and regions that sweep used
 
 Check a new cell with it *before* sweeping it.
@@ -154,6 +154,8 @@ def _inside(p, M, geom, eps=1e-6):
 
 
 def _normals(faces):
+    if not len(faces):  # every face hidden inside another body
+        return np.zeros((0, 3))
     n = np.array([np.cross(f[1] - f[0], f[2] - f[0]) for f in faces])
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-15)
 
@@ -234,10 +236,10 @@ def _region_points(cell, regions):
     return out
 
 
-def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=26.0, azim=-56.0, dpi=150,
+def render_cell(cell, q=None, path=None, out=None, title=None, elev=26.0, azim=-56.0, dpi=150,
                 regions=None):
     """Draw the cell at ``q`` (default: the first scan configuration; with a ``path`` and no q, its start) and
-    write ``out`` (PNG). With ``path`` (n × nq joint waypoints) the TCP trace is drawn and the robot at the path's
+    write ``out`` (PNG; default ``cell_<cell name>.png`` in the working directory). With ``path`` (n × nq joint waypoints) the TCP trace is drawn and the robot at the path's
     end as a ghost. ``regions`` (name -> region config, as ``regions:`` in the sweep config): the test points
     drawn; default the thesis's 14 × 20 bin grid when the cell has a bin. Returns ``out``.
     (Long on purpose: it reads top to bottom as the layers of one picture — geometry, frames and trace, labels,
@@ -246,6 +248,8 @@ def render_cell(cell, q=None, path=None, out="docs/cell.png", title=None, elev=2
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    out = out if out is not None else f"cell_{cell.spec.name}.png"
 
     scan_name = None
     if q is None:
@@ -372,7 +376,7 @@ Draw a cell and the regions a sweep tests, from the same config `python -m sweep
                   sweep=thesis_bin, ...; the regions drawn are the sweep's (sweep.regions, with region_overrides)
   --config-dir    an extra config folder holding your own cell/<name>.yaml (as for `python -m sweep`)
   --sweep         a sweep folder: draw the cell and regions of its config.json
-  --out           the PNG to write (default docs/cell.png)
+  --out           the PNG to write (default cell_<cell name>.png in the working directory)
 """
 
 
@@ -380,7 +384,7 @@ def _figure(args) -> str:
     from binpick_core.cell.build import build_cell
     from tasks.config import compose
     from tasks.spec import SweepSpec
-    out, config_dir, sweep_dir, overrides = "docs/cell.png", None, None, []
+    out, config_dir, sweep_dir, overrides = None, None, None, []
     it = iter(args)
     for a in it:
         if a in ("--out", "--config-dir", "--sweep"):

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .. import BinpickError
+from .overlaps import check_fixed_overlaps
 from .schema import BinSpec, CellSpec, ShapeSpec
 from .geometry_io import (package_roots, parse_scene, resolve, robot_data_share, scene_geometry, shape_geometry,
                           urdf_mesh_refs, urdf_package_dirs)
@@ -355,9 +356,10 @@ def _scan_configurations(spec: CellSpec, cell, root) -> dict:
 
 # ---- geometry ---------------------------------------------------------------------------------------------------
 def _environment_shapes(spec: CellSpec):
-    """(name, coal geometry, pose in the base frame) of the world obstacles, the scene and the bin."""
+    """(name, coal geometry, pose in the base frame, body) of the world obstacles, the scene and the bin; the
+    body is the object a shape belongs to (the bin for its walls, a scene object for its shapes)."""
     pk = spec.robot.package_dirs
-    out = [(s.name, shape_geometry(s, pk, f"cell.obstacles[{i}]"), s.pose)
+    out = [(s.name, shape_geometry(s, pk, f"cell.obstacles[{i}]"), s.pose, s.name)
            for i, s in enumerate(spec.obstacles) if s.link is None]
     if spec.scene is not None:
         path = resolve(spec.scene.file, pk, "cell.scene.file")
@@ -366,9 +368,10 @@ def _environment_shapes(spec: CellSpec):
         except (OSError, UnicodeDecodeError) as e:
             fail("cell.scene.file", f"cannot read {path!r}: {e}")
         T = spec.scene.pose.matrix
-        out += [(d["name"], scene_geometry(d), T @ d["pose"]) for d in parse_scene(text, f"cell.scene.file {path!r}")]
+        out += [(d["name"], scene_geometry(d), T @ d["pose"], d["object"])
+                for d in parse_scene(text, f"cell.scene.file {path!r}")]
     if spec.bin.enabled:
-        out += [(s.name, shape_geometry(s, pk, "cell.bin"), s.pose) for s in spec.bin.shapes()]
+        out += [(s.name, shape_geometry(s, pk, "cell.bin"), s.pose, "bin") for s in spec.bin.shapes()]
     return out
 
 
@@ -415,7 +418,8 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
         links.append(name)
     env = set()
     shapes = _environment_shapes(spec)
-    for name, geom, pose in shapes:
+    check_fixed_overlaps([(body, geom, base_pose * pin.SE3(pose)) for _, geom, pose, body in shapes], spec)
+    for name, geom, pose, _ in shapes:
         mesh_model.addGeometryObject(pin.GeometryObject(name, 0, 0, base_pose * pin.SE3(pose), geom))
         static.add(len(links))
         env.add(len(links))

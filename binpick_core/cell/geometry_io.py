@@ -231,7 +231,7 @@ def parse_scene(text: str, where: str) -> list[dict]:
         count = int(num("the shape count"))
         for k in range(count):
             stype = nxt("a shape type")[1]
-            d = {"name": obj if count == 1 else f"{obj}_{k}"}
+            d = {"name": obj if count == 1 else f"{obj}_{k}", "object": obj}
             if stype == "mesh":
                 nv, nt = int(num("the vertex count")), int(num("the triangle count"))
                 d["vertices"] = np.array([num("a vertex") for _ in range(3 * nv)]).reshape(nv, 3)

@@ -56,6 +56,8 @@ class ShapeSpec:
     rpy: tuple[float, ...] = option((0.0, 0.0, 0.0), "orientation, roll-pitch-yaw [rad]", length=3)
     link: str | None = option(None, "robot link/frame it is fixed to (null: the world for obstacles, "
                                     "robot.tip_frame for tool parts)")
+    touches: tuple[str, ...] = option((), "obstacles: fixed bodies it may overlap (joined parts, one standing in "
+                                          "another); any other overlap of fixed bodies is an error")
 
     def validate(self, path: str) -> None:
         used = _SHAPE_FIELDS[self.type]
@@ -171,6 +173,8 @@ class BinSpec:
     wall_height: float = option(0.10, "wall height above the inner bottom [m]", above=0)
     wall_thickness: float = option(0.01, "[m]", above=0)
     floor_thickness: float = option(0.01, "[m]", above=0)
+    rests_on: str | None = option(None, "the fixed body the bin stands on (e.g. table): their contact is "
+                                        "declared, an overlap is accepted")
 
     @staticmethod
     def from_dict(d: dict | None, where: str = "bin") -> "BinSpec":
@@ -252,6 +256,8 @@ class CellSpec:
         for i, s in enumerate(self.tool.parts):
             if s.type == "plane":
                 fail(f"{path}.tool.parts[{i}].type", "a tool part cannot be an infinite plane")
+            if s.touches:
+                fail(f"{path}.tool.parts[{i}].touches", "only fixed obstacles declare contacts")
 
     # ---- reading -------------------------------------------------------------------------------------------
     @staticmethod

@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import BinpickError
+from ..cell.overlaps import OVERLAP_TOL
 from ..geometry import bin_transform, rot_z  # noqa: F401  (bin_transform: placement.bin_transform in docs)
 from .levels import LevelMap, best_level, highest_level, level_averages  # noqa: F401  (best_level: docs)
 from .orientation_tables import DEFAULT_ORIENTATIONS, orientation_table  # noqa: F401  (orientation_table: docs)
@@ -208,10 +209,7 @@ def place_from_map(table, planner=None, objective=None, region=None, iz=None, **
 
 
 # ---- the placed bin in its cell -------------------------------------------------------------------------
-CONTACT_TOL = 1e-6  # m: a bin resting on the table touches it (signed distance ~0); deeper is a collision
-
-
-def check_bin(cell, q, tol: float = CONTACT_TOL) -> dict:
+def check_bin(cell, q, tol: float = OVERLAP_TOL) -> dict:
     """The enabled bin of a built cell against every obstacle (signed distance, coal) and against the robot and
     tool at joint configuration ``q`` (exact meshes, no allowed-collision matrix: the bin is new to the cell).
 
@@ -220,6 +218,8 @@ def check_bin(cell, q, tol: float = CONTACT_TOL) -> dict:
     under the bin floor's centre whose top is nearest below it, with the gap [m] (None when nothing is under it)."""
     import coal
     import pinocchio as pin
+
+    from ..cell.overlaps import signed_distance
     spec = cell.spec
     if not spec.bin.enabled:
         raise BinpickError("cell.bin.enabled: the cell has no bin to check")
@@ -228,7 +228,6 @@ def check_bin(cell, q, tol: float = CONTACT_TOL) -> dict:
     pin.updateGeometryPlacements(cell.model, cell.model.createData(), gm, gd, np.asarray(q, float))
     objs = list(gm.geometryObjects)
     bin_names = {s.name for s in spec.bin.shapes()}
-    obstacle_names = {o.name for o in spec.obstacles}
     tf = lambda i: coal.Transform3s(gd.oMg[i].rotation, gd.oMg[i].translation)  # noqa: E731
     bins = [i for i, go in enumerate(objs) if go.name in bin_names]
     near = {"obstacles": {}, "robot": {}}
@@ -236,15 +235,16 @@ def check_bin(cell, q, tol: float = CONTACT_TOL) -> dict:
     for j, other in enumerate(objs):
         if other.name in bin_names:
             continue
-        kind = "obstacles" if other.name in obstacle_names else "robot"
+        kind = "obstacles" if j in cell.environment else "robot"  # world obstacles and scene objects
         for i in bins:
-            res = coal.DistanceResult()
-            d = float(coal.distance(objs[i].geometry, tf(i), other.geometry, tf(j), coal.DistanceRequest(), res))
             if kind == "robot":  # mesh distances are unsigned; the boolean query decides collision
+                d = float(coal.distance(objs[i].geometry, tf(i), other.geometry, tf(j), coal.DistanceRequest(),
+                                        coal.DistanceResult()))
                 hit = coal.collide(objs[i].geometry, tf(i), other.geometry, tf(j), coal.CollisionRequest(),
                                    coal.CollisionResult()) > 0
                 d = min(d, 0.0) if hit else max(d, 0.0)
-            else:
+            else:  # the cell's own check of fixed bodies (binpick_core.cell.overlaps)
+                d = signed_distance(objs[i].geometry, gd.oMg[i], other.geometry, gd.oMg[j])
                 hit = d < -tol
             key = other.name
             if key not in near[kind] or d < near[kind][key][1]:
@@ -255,7 +255,7 @@ def check_bin(cell, q, tol: float = CONTACT_TOL) -> dict:
     floor = b.center[2] - b.floor_thickness
     support = None
     for o in spec.obstacles:
-        if o.type != "box" or abs(o.rpy[0]) > 1e-12 or abs(o.rpy[1]) > 1e-12:
+        if o.link is not None or o.type != "box" or abs(o.rpy[0]) > 1e-12 or abs(o.rpy[1]) > 1e-12:
             continue
         local = rot_z(o.rpy[2])[:2, :2].T @ (np.asarray(b.center[:2]) - np.asarray(o.xyz[:2]))
         if np.all(np.abs(local) <= np.asarray(o.dims[:2]) / 2 + 1e-12):

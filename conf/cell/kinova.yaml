@@ -38,6 +38,7 @@ bin:
   wall_height: 0.10
   wall_thickness: 0.01
   floor_thickness: 0.01
+  rests_on: null               # the body the bin stands on, if it may overlap it (e.g. table)
 scan_configurations:
   ready: ready                 # the SRDF group state: TCP 0.36 m over the bin centre, pointing down
 acm: {samples: 2000, seed: 0}

@@ -42,6 +42,7 @@ bin:
   wall_height: 0.10
   wall_thickness: 0.01
   floor_thickness: 0.01
+  rests_on: null               # the body the bin stands on, if it may overlap it (e.g. table)
 scan_configurations:
   ready: default               # the SRDF group state "default": hand down, ~0.49 m over the table
 acm: {samples: 2000, seed: 0}

@@ -41,7 +41,8 @@ obstacles:
   # (seed §7.1.4, Fig 7.4); sizes and positions are our estimates from the photos
   - {name: pedestal, type: cylinder, radius: 0.11, length: 0.80, xyz: [0.0, 0.0, -0.4001]}
   - {name: kinect_post, type: box, size: [0.08, 0.08, 1.80], xyz: [-0.45, 0.55, 0.10]}
-  - {name: kinect_arm, type: box, size: [0.50, 0.06, 0.06], xyz: [-0.20, 0.55, 0.97]}
+  - {name: kinect_arm, type: box, size: [0.50, 0.06, 0.06], xyz: [-0.20, 0.55, 0.97],
+     touches: [kinect_post]}  # its end is fastened inside the post
   - {name: table, type: box, size: [0.80, 1.20, 0.04], xyz: [0.65, 0.0, -0.065]}
 scene: null                    # no MoveIt .scene file
 bin:
@@ -52,6 +53,7 @@ bin:
   wall_height: 0.10
   wall_thickness: 0.01
   floor_thickness: 0.01
+  rests_on: null               # the body the bin stands on, if it may overlap it (e.g. table)
 scan_configurations:
   # camera ~0.55 m above the bin, looking down (seed §7.1.1: Zivid optimal range 50-60 cm)
   north: [-0.2, -1.4, 1.077, -1.248, -1.5708, -0.2]

@@ -283,6 +283,7 @@ def _frozen_in_schema_terms() -> dict:
     r = d["robot"]
     r["urdf"] = "package://example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf"
     r["limits"] = {"velocity": r.pop("max_velocity"), "acceleration": r.pop("max_acceleration")}
+    d["obstacles"][2]["touches"] = ["kinect_post"]  # the joined Kinect mount, declared (binpick_core.cell.overlaps)
     return d
 
 

@@ -15,6 +15,8 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
+from binpick_core import BinpickError
+
 import interop_sweeps
 from binpick_core.cell.build import CellSpec
 
@@ -105,7 +107,10 @@ def test_check_bin_finds_a_bin_sunk_into_the_table(cell, tmp_path):
     assert ok["collisions"] == [] and ok["support"]["obstacle"] == "table" and abs(ok["support"]["gap"]) < 1e-9
     assert ok["obstacles"]["table"]["distance"] == pytest.approx(0.0, abs=1e-6)
     d = cell.spec.to_dict()
-    d["bin"]["center"] = [0.55, 0.0, -0.040]  # 5 mm into the table top
+    d["bin"]["center"] = [0.55, 0.0, -0.040]  # 5 mm into the table top: the cell refuses it ...
+    with pytest.raises(BinpickError, match=r"^cell: bin and table overlap \(by 5.0 mm"):
+        build_cell(d, cache_dir=tmp_path)
+    d["bin"]["rests_on"] = "table"  # ... unless the contact is declared; check_bin still reports it
     sunk = check_bin(build_cell(d, cache_dir=tmp_path), cell.scan())
     hits = {(p, o) for p, o, _ in sunk["collisions"]}
     assert ("bin_floor", "table") in hits
