@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 
 from binpick_core import BinpickError
@@ -116,7 +117,13 @@ def run(args) -> dict:
             raise BinpickError("grasps: no quadrant column and the map's region is not a bin; add a quadrant "
                                "column or pass --no-quadrants")
         grasps = grasps.with_quadrants(b)
-    ranker = Ranker(rmap, settings)
+    checker = None  # the goal check's cell from the files the sweep folder keeps (tasks.shipment.recorded_cell)
+    folder = args.map if os.path.isdir(args.map) else os.path.dirname(os.path.abspath(args.map))
+    if settings.goal_check != "off" and rmap.config.get("cell") and os.path.isdir(os.path.join(folder, "cell")):
+        from binpick_core.ranking.goal_check import GoalCheck
+        from tasks.shipment import recorded_cell
+        checker = GoalCheck(recorded_cell(folder, rmap.config), settings.checker)
+    ranker = Ranker(rmap, settings, goal_checker=checker)
     ranking = ranker.rank(grasps, by_quadrant=not args.no_quadrants)
     write_ranking(ranking, args.out)
     s = ranking.scores

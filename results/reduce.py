@@ -49,9 +49,10 @@ def sweep_spec(storage: Storage) -> SweepSpec | None:
     if data is None:
         return None
     try:
-        return SweepSpec.from_record(json.loads(data))
-    except ValueError:
+        record = json.loads(data)
+    except ValueError:  # (BinpickError is a ValueError: only the parse is guarded here)
         raise BinpickError(f"root: {storage.label('config.json')} is not valid JSON; rerun the sweep") from None
+    return SweepSpec.from_record(record)
 
 
 def missing_message(spec: SweepSpec, bad: dict, n_chunks: int, where: str) -> str:

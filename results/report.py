@@ -360,9 +360,9 @@ class CellPicture(Section):
             return
 
         def cell_fig():
-            from binpick_core.cell.build import CellSpec, build_cell
             from results.cell_figure import render_cell
-            cell = build_cell(CellSpec.from_dict(s.cfg.get("cell") or {}))
+            from tasks.shipment import recorded_cell
+            cell = recorded_cell(s.root, s.cfg)
             names = s.sw.get("regions") or th.regions(s.m)
             p = render_cell(cell, q=cell.scan(s.cfg.get("scan")), out=s.asset("cell.png"), dpi=80,
                             regions={r: s.cfg["regions"][r] for r in names if r in (s.cfg.get("regions") or {})})

@@ -28,7 +28,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from binpick_core import BinpickError, checked_number
-from binpick_core.cell.build import CellSpec, build_cell
+from tasks.shipment import recorded_cell
 from binpick_core.files import write_text_atomic
 from binpick_core.reachability.map import matrix_to_quat, quat_to_matrix
 from results.cli import run_checked
@@ -197,10 +197,11 @@ def draw(vis, root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | N
         raise BinpickError(f"root: {root} has no map.parquet; give a sweep folder (<output_root>/<sweep id>)")
     layers = map_layers(pq.read_table(mp), max_markers)  # bad map: one error before the cell is built
     cfg = sweep_config(root)
-    cell = build_cell(CellSpec.from_dict(cfg.get("cell") or {}))
+    cell = recorded_cell(root, cfg)
     q = cell.scan(cfg.get("scan"))
     spec = cell.spec
     kinds = {**{s.name: "tool" for s in spec.tool_parts}, **{s.name: "obstacle" for s in spec.obstacles},
+             **{cell.geom_links[i]: "obstacle" for i in cell.environment},  # scene objects too
              **{s.name: "bin" for s in (spec.bin.shapes() if spec.bin.enabled else [])}}
     gm = cell.mesh_model.copy()
     for go in gm.geometryObjects:

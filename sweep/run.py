@@ -22,7 +22,7 @@ from pathlib import Path
 from binpick_core import BinpickError
 from binpick_core.files import Storage, is_deterministic_os_error
 from binpick_core.typed import to_dict
-from tasks.shards import SHARD_DIR, run_chunk, scan_shards, store_shard, summary
+from tasks.shards import SHARD_DIR, index_chunk, reuse_chunks, run_chunk, scan_shards, store_shard, summary
 from tasks.shipment import Shipment
 from tasks.spec import SweepSpec
 
@@ -320,6 +320,7 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
                                        f"{_kept(storage, reused + len(done))}") from None
                 try:
                     store_shard(storage, c, table)
+                    index_chunk(spec, c)
                 except OSError as e:
                     hint = "free space or fix the permissions, then rerun" if is_deterministic_os_error(e) else "rerun"
                     raise BinpickError(f"cannot write shard {storage.label(SHARD_DIR, c.relpath)} "
@@ -396,6 +397,7 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
         try:
             _clean_storage(storage)
             storage.write_text("config.json", json.dumps(spec.raw, indent=2, sort_keys=True, default=str))
+            shipment.save(storage)  # the cell's files travel with the sweep folder (tasks.shipment.recorded_cell)
             for name, text in (snapshot or {}).items():
                 storage.write_text(f".hydra/{name}", text)
             _point_latest(spec)
@@ -404,9 +406,11 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
         extra = []
         chunks, todo = pending_chunks(spec, resume, storage, extra)
         warn_extra(storage, extra)
+        earlier, todo = reuse_chunks(spec, storage, todo) if resume else ([], todo)
         n_all = sum(len(c) for c in chunks)
         print(f"sweep {spec.sweep_id}: {len(chunks)} chunks, {n_all} attempts; {len(chunks) - len(todo)} chunks "
-              f"reused, {len(todo)} to compute -> {storage.label()}", file=sys.stderr)
+              f"reused ({len(earlier)} from earlier sweeps in this output root), {len(todo)} to compute -> "
+              f"{storage.label()}", file=sys.stderr)
         log = RunLog(spec.root, n_all, len(chunks) - len(todo), t0)
         log.update()
 

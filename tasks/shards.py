@@ -114,7 +114,45 @@ def plan_chunk(spec: SweepSpec, chunk: Chunk, shipment=None) -> pa.Table:
 
 def shard_metadata(spec: SweepSpec, cell_hash: str, chunk: Chunk) -> dict:
     return {"sweep_id": spec.sweep_id, "cell_hash": cell_hash, "rows": str(len(chunk)),
-            "chunk": json.dumps(chunk.__dict__, sort_keys=True), "versions": json.dumps(package_versions())}
+            "chunk": json.dumps(chunk.__dict__, sort_keys=True), "chunk_key": spec.chunk_key(chunk),
+            "versions": json.dumps(package_versions())}
+
+
+# <output_root>/chunks/<chunk key>: the shard (relative to the output root) that holds that work, so any later
+# sweep in the same output root reuses it (SweepSpec.chunk_key says what "the same work" is)
+CHUNK_INDEX = "chunks"
+
+
+def index_chunk(spec: SweepSpec, chunk: Chunk) -> None:
+    """Record this sweep's shard of ``chunk`` in the output root's chunk index."""
+    Storage(spec.output_root).write_text(f"{CHUNK_INDEX}/{spec.chunk_key(chunk)}",
+                                         f"{spec.sweep_id}/{shard_relpath(chunk)}")
+
+
+def reuse_chunks(spec: SweepSpec, storage: Storage, todo) -> tuple[list, list]:
+    """(chunks copied from earlier sweeps' shards of the same work, chunks still to compute). A shard is taken
+    only when its metadata names the same chunk key and its rows are the chunk's grasps; it is written into
+    this sweep with this sweep's metadata."""
+    root = Storage(spec.output_root)
+    reused, rest = [], []
+    for c in todo:
+        key = spec.chunk_key(c)
+        where = root.read_bytes(f"{CHUNK_INDEX}/{key}")
+        t = None
+        if where is not None:
+            try:
+                t = read_table(root, where.decode())
+            except (OSError, pa.ArrowException):
+                t = None
+        meta = {k.decode(): v.decode() for k, v in ((t.schema.metadata or {}) if t is not None else {}).items()}
+        if (t is None or meta.get("chunk_key") != key or not t.schema.remove_metadata().equals(SHARD_SCHEMA)
+                or t.column("grasp_id").to_pylist() != list(range(c.start, c.stop))):
+            rest.append(c)
+            continue
+        store_shard(storage, c, t.replace_schema_metadata({**shard_metadata(spec, meta["cell_hash"], c),
+                                                           "versions": meta.get("versions", "{}")}))
+        reused.append(c)
+    return reused, rest
 
 
 def shard_relpath(chunk: Chunk) -> str:

@@ -35,6 +35,7 @@ from binpick_core.files import TMP_PREFIX, write_atomic
 from binpick_core.cell.geometry_io import urdf_mesh_refs, urdf_with_meshes
 
 URDF_ROLE = "robot.urdf"
+CELL_DIR = "cell"  # <sweep>/cell/: the cell's files (Shipment.save), so results.* need no original file
 _MESH_ROLE = re.compile(r"^robot\.urdf\.meshes\[\d+\]$")  # reached through the URDF, not a field of the spec
 
 
@@ -87,6 +88,36 @@ class Shipment:
                  if p.is_file() and not p.name.startswith(TMP_PREFIX)}
         return Shipment(cell.hash, spec.to_dict(), roles, meshes, blobs, cache)
 
+    # ---- in the sweep folder: the cell travels with its results -------------------------------------------
+    def save(self, storage) -> None:
+        """``<sweep>/cell/``: ``shipment.json`` (what :meth:`install` needs) and every cell file as
+        ``files/<sha256>`` (the cache files stay out: a reader rebuilds or re-samples them by the cell hash)."""
+        import json
+        for sha, data in self.blobs.items():
+            if storage.read_bytes(f"{CELL_DIR}/files/{sha}") is None:
+                storage.write_bytes(f"{CELL_DIR}/files/{sha}", data)
+        storage.write_text(f"{CELL_DIR}/shipment.json", json.dumps(
+            {"cell_hash": self.cell_hash, "spec": self.spec, "roles": self.roles, "urdf_meshes": self.urdf_meshes},
+            indent=1, sort_keys=True))
+
+    @staticmethod
+    def load(storage) -> "Shipment | None":
+        """The shipment a sweep folder keeps (:meth:`save`), or None (a folder written before it did)."""
+        import json
+        data = storage.read_bytes(f"{CELL_DIR}/shipment.json")
+        if data is None:
+            return None
+        d = json.loads(data)
+        roles = {role: tuple(v) for role, v in d["roles"].items()}
+        blobs = {}
+        for sha, _ in roles.values():
+            blob = storage.read_bytes(f"{CELL_DIR}/files/{sha}")
+            if blob is None:
+                raise BinpickError(f"root: {storage.label(CELL_DIR, 'files', sha)} is missing; the sweep folder "
+                                   f"is incomplete (copy its cell/ folder too)")
+            blobs[sha] = blob
+        return Shipment(d["cell_hash"], d["spec"], roles, d["urdf_meshes"], blobs, {})
+
     # ---- on a worker -----------------------------------------------------------------------------------
     def install(self, cache_dir=None) -> CellSpec:
         """Write this node's copies (see the module doc) and return the cell spec that reads them."""
@@ -124,3 +155,15 @@ class Shipment:
         """Install, then the driver's cell from this node's copies."""
         from binpick_core.cell.build import build_cell
         return build_cell(self.install(cache_dir), cache_dir, content_hash=self.cell_hash)
+
+
+def recorded_cell(root: str, cfg: dict):
+    """The cell a sweep was made with: from the files its folder keeps (``<root>/cell/``, local or a URI; the
+    same bytes as the originals, wherever those are now), else — a folder written before it kept them — from the
+    paths its config records."""
+    from binpick_core.cell.build import build_cell
+    from binpick_core.files import Storage
+    shipment = Shipment.load(Storage(root))
+    if shipment is not None:
+        return shipment.build_cell()
+    return build_cell(CellSpec.from_dict(cfg.get("cell") or {}))

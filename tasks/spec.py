@@ -16,6 +16,7 @@ import it cheaply.
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import json
 from dataclasses import dataclass, replace
@@ -33,6 +34,8 @@ from tasks.settings import RunSettings
 # shards; it does not re-plan them).
 RUNTIME_ONLY = ("ray", "output_root", "report", "weights", "reduce")
 SCHEMA_VERSION = 4  # 4: n_checks column
+# The grid of a sweep (sweep.*): which chunks it holds, not what one of them plans (SweepSpec.chunk_key)
+GRID_KEYS = ("planners", "objectives", "regions", "repetitions", "chunk_size", "resume", "region_overrides")
 
 
 @dataclass(frozen=True)
@@ -111,8 +114,10 @@ class SweepSpec:
                  f"{list(cell.scan_configurations)}")
         planning = replace(settings.planning, time_limit=settings.sweep.time_limit,
                            keep_path=settings.store_waypoints)
-        # the resolved cell, with its files' paths and hashes: config.json and the map's metadata record it
-        cfg["_cell"] = {**cell.resolved(), "joints": joint_table(cell)}
+        # the resolved cell, with its files' paths and hashes: config.json and the map's metadata record it (a
+        # record keeps its own: its files may be elsewhere now, the sweep folder keeps copies, tasks.shipment)
+        if sweep_id is None or not isinstance(cfg.get("_cell"), dict) or "hash" not in cfg["_cell"]:
+            cfg["_cell"] = {**cell.resolved(), "joints": joint_table(cell)}
         spec = SweepSpec(settings, cell, planning, regions, cfg["output_root"], "", cfg.get("_command"), cfg)
         spec = replace(spec, sweep_id=sweep_id or spec.identity_hash())
         cfg["_sweep_id"] = spec.sweep_id
@@ -149,10 +154,29 @@ class SweepSpec:
         ident = {k: v for k, v in self.raw.items() if k not in RUNTIME_ONLY and k != "hydra" and not k.startswith("_")}
         ident = copy.deepcopy(ident)
         ident["sweep"].pop("resume", None)
-        ident["cell_hash"] = self.cell.content_hash()
+        ident["cell_hash"] = self.raw["_cell"]["hash"]  # the cell's content hash (from_dict)
         ident["schema_version"] = SCHEMA_VERSION
         ident["code"] = code_hash()  # results depend on the planning code: a change invalidates old shards
         ident["versions"] = planning_versions()
+        return ident
+
+    def chunk_key(self, chunk: Chunk) -> str:
+        """What a chunk plans (16 hex digits): the sweep's identity (:meth:`identity`: the cell's content, the
+        planning settings as a whole, the seed, the scan configuration, the code and the libraries' versions)
+        without the grid (which planners, objectives, regions, repetitions, chunk size), plus the chunk's
+        planner, objective, region (its resolved definition), repetition and grasp range. Two sweeps in one output
+        root share a chunk's shard when its key is equal (``tasks.shards.reuse_chunks``)."""
+        ident = copy.deepcopy(self._work_identity)
+        ident["regions"] = {chunk.region: ident["regions"].get(chunk.region)}
+        ident["chunk"] = {k: v for k, v in chunk.__dict__.items() if k != "index"}
+        return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+    @functools.cached_property
+    def _work_identity(self) -> dict:
+        ident = self.identity()
+        ident["sweep"] = {k: v for k, v in ident["sweep"].items() if k not in GRID_KEYS}
+        for k in ("planner", "objective", "region"):  # the command line's picks of the grid
+            ident.pop(k, None)
         return ident
 
     def identity_hash(self) -> str:
