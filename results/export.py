@@ -227,6 +227,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     def run(a):
+        from results.reduce import local_sweep
+        a.root = local_sweep(a.root)  # an s3:// sweep: its local copy
         if a.what == "ompl-benchmark":
             r = ompl_benchmark(a.root, a.out)
             return [*r["logs"], r["database"]]

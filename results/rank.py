@@ -98,6 +98,11 @@ def run(args) -> dict:
     out_ext = args.out.lower().rsplit(".", 1)[-1] if "." in args.out else ""
     if out_ext not in ("csv", "parquet", "pq"):
         raise BinpickError(f"--out: {args.out!r}: give a .csv or .parquet file")
+    from results.reduce import local_sweep
+    if "://" in args.map:  # an s3:// sweep (or its map.parquet): its local copy
+        uri, _, query = args.map.partition("?")
+        folder = uri[: -len("/map.parquet")] if uri.endswith("/map.parquet") else uri
+        args.map = local_sweep(folder + (f"?{query}" if query else ""))
     rmap = load_map(args.map, args.planner, args.objective, args.region)
     settings = RankSettings(chi=args.chi, psi=args.psi, alpha=args.alpha, beta=args.beta, delta=args.delta,
                             tolerance=args.tolerance, phi1_max=args.phi1_max, match=args.match,

@@ -43,6 +43,31 @@ def warn_extra(storage: Storage, extra) -> None:
         warn(f"ignoring {len(extra) - MAX_WARNINGS} more such files under {storage.label(SHARD_DIR)}")
 
 
+def local_sweep(root: str) -> str:
+    """A local folder holding the sweep at ``root``: ``root`` itself, or for a URI (``s3://...``) a copy of its
+    files (config, run log, map, shards, the cell's files) in ``<cache>/sweeps/<hash of the URI>/``, fetched
+    where they differ: the presentation commands read local files; their default outputs land in the copy."""
+    import hashlib
+    import os
+
+    from binpick_core.collision.acm import cache_root
+    from binpick_core.files import is_uri
+    if not is_uri(root):
+        return root
+    storage = Storage(root)
+    files = storage.list_files("")
+    if not files:
+        raise BinpickError(f"root: {storage.label()} holds no files; give a sweep folder (<output_root>/<sweep id>)")
+    dest = cache_root() / "sweeps" / hashlib.sha256(root.partition("?")[0].encode()).hexdigest()[:16]
+    for rel in files:
+        if rel.rsplit("/", 1)[-1].startswith(TMP_PREFIX):
+            continue
+        data, path = storage.read_bytes(rel), dest / rel
+        if data is not None and not (path.is_file() and path.read_bytes() == data):
+            Storage(str(path.parent)).write_bytes(path.name, data)
+    return os.fspath(dest)
+
+
 def sweep_spec(storage: Storage) -> SweepSpec | None:
     """The sweep written in ``config.json`` (None for a hand-built folder without one)."""
     data = storage.read_bytes("config.json")

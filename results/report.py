@@ -448,6 +448,7 @@ def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_m
 
 
 def main(argv=None) -> int:
+    from results.reduce import local_sweep
     ap = argparse.ArgumentParser(prog="python -m results.report", description=__doc__.splitlines()[0])
     ap.add_argument("root", help="sweep folder (<output_root>/<sweep id>)")
     ap.add_argument("--out", default=None, help="HTML file (default <root>/report.html)")
@@ -459,6 +460,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     def run(a):
+        a.root = local_sweep(a.root)  # an s3:// sweep: its local copy
         if not os.path.isfile(os.path.join(a.root, "map.parquet")):
             raise BinpickError(f"root: {a.root} has no map.parquet; give a sweep folder (<output_root>/<sweep id>)")
         checked_number(a.ik_max_grasps, "--ik-max-grasps", integer=True, minimum=1)

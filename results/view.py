@@ -322,6 +322,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     def run(a):
+        from results.reduce import local_sweep
+        a.root = local_sweep(a.root)  # an s3:// sweep: its local copy
         n = checked_number(a.max_markers, "--max-markers", integer=True, minimum=1)
         if a.static:
             return write_static(a.root, a.static, n, a.grasps, a.path_grasp)
