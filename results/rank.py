@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 
 from binpick_core import BinpickError
@@ -97,6 +98,11 @@ def run(args) -> dict:
     out_ext = args.out.lower().rsplit(".", 1)[-1] if "." in args.out else ""
     if out_ext not in ("csv", "parquet", "pq"):
         raise BinpickError(f"--out: {args.out!r}: give a .csv or .parquet file")
+    from results.reduce import local_sweep
+    if "://" in args.map:  # an s3:// sweep (or its map.parquet): its local copy
+        uri, _, query = args.map.partition("?")
+        folder = uri[: -len("/map.parquet")] if uri.endswith("/map.parquet") else uri
+        args.map = local_sweep(folder + (f"?{query}" if query else ""))
     rmap = load_map(args.map, args.planner, args.objective, args.region)
     settings = RankSettings(chi=args.chi, psi=args.psi, alpha=args.alpha, beta=args.beta, delta=args.delta,
                             tolerance=args.tolerance, phi1_max=args.phi1_max, match=args.match,
@@ -116,7 +122,13 @@ def run(args) -> dict:
             raise BinpickError("grasps: no quadrant column and the map's region is not a bin; add a quadrant "
                                "column or pass --no-quadrants")
         grasps = grasps.with_quadrants(b)
-    ranker = Ranker(rmap, settings)
+    checker = None  # the goal check's cell from the files the sweep folder keeps (tasks.shipment.recorded_cell)
+    folder = args.map if os.path.isdir(args.map) else os.path.dirname(os.path.abspath(args.map))
+    if settings.goal_check != "off" and rmap.config.get("cell") and os.path.isdir(os.path.join(folder, "cell")):
+        from binpick_core.ranking.goal_check import GoalCheck
+        from tasks.shipment import recorded_cell
+        checker = GoalCheck(recorded_cell(folder, rmap.config), settings.checker)
+    ranker = Ranker(rmap, settings, goal_checker=checker)
     ranking = ranker.rank(grasps, by_quadrant=not args.no_quadrants)
     write_ranking(ranking, args.out)
     s = ranking.scores

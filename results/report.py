@@ -375,9 +375,9 @@ class CellPicture(Section):
             return
 
         def cell_fig():
-            from binpick_core.cell.build import CellSpec, build_cell
             from results.cell_figure import render_cell
-            cell = build_cell(CellSpec.from_dict(s.cfg.get("cell") or {}))
+            from tasks.shipment import recorded_cell
+            cell = recorded_cell(s.root, s.cfg)
             names = s.sw.get("regions") or th.regions(s.m)
             p = render_cell(cell, q=cell.scan(s.cfg.get("scan")), out=s.asset("cell.png"), dpi=80,
                             regions={r: s.cfg["regions"][r] for r in names if r in (s.cfg.get("regions") or {})})
@@ -463,6 +463,7 @@ def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_m
 
 
 def main(argv=None) -> int:
+    from results.reduce import local_sweep
     ap = argparse.ArgumentParser(prog="python -m results.report", description=__doc__.splitlines()[0])
     ap.add_argument("root", help="sweep folder (<output_root>/<sweep id>)")
     ap.add_argument("--out", default=None, help="HTML file (default <root>/report.html)")
@@ -474,6 +475,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     def run(a):
+        a.root = local_sweep(a.root)  # an s3:// sweep: its local copy
         if not os.path.isfile(os.path.join(a.root, "map.parquet")):
             raise BinpickError(f"root: {a.root} has no map.parquet; give a sweep folder (<output_root>/<sweep id>)")
         checked_number(a.ik_max_grasps, "--ik-max-grasps", integer=True, minimum=1)

@@ -9,6 +9,9 @@ robot:
   tip_frame: panda_hand_tcp    # between the fingertips (the URDF's TCP frame)
   ik: numeric                  # no analytic solver for a 7-joint arm: damped least squares from many seeds
   package_dirs: []
+  moveit_config: null          # or a MoveIt config package: its URDF/xacro, SRDF, joint_limits.yaml
+  xacro_args: {}
+  joint_limits: null
   ik_seeds: 24
   group: arm                   # the SRDF's 7-joint arm group (panda_joint1..7)
   joints: null
@@ -39,6 +42,7 @@ bin:
   wall_height: 0.10
   wall_thickness: 0.01
   floor_thickness: 0.01
+  rests_on: null               # the body the bin stands on, if it may overlap it (e.g. table)
 scan_configurations:
   ready: default               # the SRDF group state "default": hand down, ~0.49 m over the table
 acm: {samples: 2000, seed: 0}

@@ -283,6 +283,7 @@ def _frozen_in_schema_terms() -> dict:
     r = d["robot"]
     r["urdf"] = "package://example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf"
     r["limits"] = {"velocity": r.pop("max_velocity"), "acceleration": r.pop("max_acceleration")}
+    d["obstacles"][2]["touches"] = ["kinect_post"]  # the joined Kinect mount, declared (binpick_core.cell.overlaps)
     return d
 
 
@@ -463,7 +464,7 @@ def test_docs_reference_is_generated_from_the_schema():
     assert section == reference(Schema, "cell"), "regenerate: python -m binpick_core.cell.schema"
 
 
-@pytest.mark.parametrize("name", ["sintef_ur5", "no_bin", "ur10", "panda"])
+@pytest.mark.parametrize("name", ["sintef_ur5", "no_bin", "ur10", "panda", "kinova"])
 def test_shipped_cells_spell_out_every_field(name):
     """`--cfg job` shows the whole cell and every field takes a plain override (no `+`): each shipped cell, as
     composed, holds every field of the schema, recursively."""
