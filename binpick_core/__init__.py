@@ -12,13 +12,16 @@ class BinpickError(ValueError):
     """Bad input: the message names the offending field and how to fix it."""
 
 
-def checked_number(value, field: str, *, integer: bool = False, minimum=None, above=None):
-    """``value`` as a finite float (an int with ``integer``), ≥ ``minimum`` and > ``above`` when given; anything
-    else is one :class:`BinpickError` naming ``field``. Booleans are refused: YAML reads ``yes`` as True."""
+def checked_number(value, field: str, *, integer: bool = False, minimum=None, above=None, maximum=None):
+    """``value`` as a finite float (an int with ``integer``), ≥ ``minimum``, > ``above`` and ≤ ``maximum`` when
+    given; anything else is one :class:`BinpickError` naming ``field``. Booleans are refused: YAML reads ``yes`` as
+    True."""
     ok = (isinstance(value, numbers.Integral if integer else numbers.Real) and not isinstance(value, bool)
-          and math.isfinite(value) and (minimum is None or value >= minimum) and (above is None or value > above))
+          and math.isfinite(value) and (minimum is None or value >= minimum) and (above is None or value > above)
+          and (maximum is None or value <= maximum))
     if not ok:
-        bound = "".join(f" {op} {b}" for op, b in (("≥", minimum), (">", above)) if b is not None)
+        bound = " and".join(f" {op} {b}" for op, b in (("≥", minimum), (">", above), ("≤", maximum))
+                            if b is not None)
         raise BinpickError(f"{field}: must be {'an integer' if integer else 'a number'}{bound}, got {value!r}")
     return int(value) if integer else float(value)
 

@@ -1,7 +1,7 @@
 """Typed config sections: frozen dataclasses whose fields carry their documentation, read by ONE rule.
 
 A section is a ``@dataclass(frozen=True)``; each field is declared with :func:`option`, which holds the default,
-a one-line description and the checks (``above``/``minimum``, ``length``, ``choices``). :func:`from_dict`
+a one-line description and the checks (``above``/``minimum``/``maximum``, ``length``, ``choices``). :func:`from_dict`
 turns a plain mapping (YAML, Hydra's resolved config) into the dataclass, field by field, by the type
 annotation:
 
@@ -41,11 +41,12 @@ def fail(path: str, message: str):
     raise e
 
 
-def option(default=MISSING, doc: str = "", *, factory=MISSING, above=None, minimum=None, length=None,
-           choices=None, set_by=None):
+def option(default=MISSING, doc: str = "", *, factory=MISSING, above=None, minimum=None, maximum=None,
+           length=None, choices=None, set_by=None):
     """A documented field. ``default`` (or ``factory`` for mutable ones) absent: the field is required.
     ``set_by``: the config key this field is filled from (not settable in its own section)."""
-    meta = {"doc": doc, "above": above, "minimum": minimum, "length": length, "choices": choices, "set_by": set_by}
+    meta = {"doc": doc, "above": above, "minimum": minimum, "maximum": maximum, "length": length, "choices": choices,
+            "set_by": set_by}
     if factory is not MISSING:
         return dataclasses.field(default_factory=factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -87,7 +88,8 @@ def _convert(tp, value, path: str, meta: dict):
         return value
     if tp is float or tp is int:
         try:
-            return checked_number(value, path, integer=tp is int, minimum=meta.get("minimum"), above=meta.get("above"))
+            return checked_number(value, path, integer=tp is int, minimum=meta.get("minimum"), above=meta.get("above"),
+                                  maximum=meta.get("maximum"))
         except BinpickError as e:  # (the one rule for numbers, with the path as data)
             e.field = path
             raise
@@ -104,12 +106,12 @@ def _convert(tp, value, path: str, meta: dict):
         if n is not None and len(value) != n:
             fail(path, f"expected {n} values, got {len(value)} ({list(value)!r})")
         item = args[0]
-        inner = {k: v for k, v in meta.items() if k in ("above", "minimum")}
+        inner = {k: v for k, v in meta.items() if k in ("above", "minimum", "maximum")}
         return tuple(_convert(item, v, f"{path}[{i}]", inner) for i, v in enumerate(value))
     if origin is dict:
         if not isinstance(value, dict):
             fail(path, f"expected a mapping, got {value!r}")
-        inner = {k: v for k, v in meta.items() if k in ("above", "minimum", "length")}
+        inner = {k: v for k, v in meta.items() if k in ("above", "minimum", "maximum", "length")}
         return {str(k): _convert(args[1], v, f"{path}.{k}", inner) for k, v in value.items()}
     raise TypeError(f"typed: unsupported annotation {tp!r} at {path}")  # a schema bug, not bad input
 
@@ -226,8 +228,9 @@ def reference(cls, path: str, values: dict | None = None) -> str:
         hints = _hints(c)
         for f in dataclasses.fields(c):
             tp = hints[f.name]
-            checks = ", ".join(f"{k} {v}" for k, v in (("> ", f.metadata.get("above")), ("≥ ", f.metadata.get("minimum")))
-                               if v is not None)
+            checks = ", ".join(f"{k} {v}" for k, v in (("> ", f.metadata.get("above")),
+                                                       ("≥ ", f.metadata.get("minimum")),
+                                                       ("≤ ", f.metadata.get("maximum"))) if v is not None)
             extra = f" ({checks.replace('  ', ' ')})" if checks else ""
             if f.metadata.get("choices"):
                 extra += f" (one of {', '.join(f.metadata['choices'])})"

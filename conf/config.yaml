@@ -28,6 +28,11 @@ weights:                       # cost J = alpha*phi3 (path length) + beta*phi4 (
   phi4: checks                 # planning effort = collision checks (deterministic: same seed, same cost and
                                # ranking); `time` = OMPL's wall-clock planning time (the thesis's; varies run to run)
 
+sweep:                         # (the grid is the sweep preset's, conf/sweep/; these are the driver's limits)
+  max_attempts: 10000000       # a larger sweep is refused before anything is built (22 x thesis_bin)
+  max_memory_gb: null          # the driver's estimated memory above this is refused (null: half of the RAM)
+  dry_run: false               # true (or --dry-run): print the sweep's size and time estimate, then exit
+
 reduce:
   allow_partial: false         # true: reduce a sweep with missing shards anyway (the map is labelled partial=true)
 

@@ -23,6 +23,8 @@ def main() -> int:
 
     status = {"code": 0}
     install_sigterm()
+    # --dry-run: the spelling of sweep.dry_run=true a lab types before a thesis-size run (Hydra has no such flag)
+    sys.argv[1:] = ["sweep.dry_run=true" if a == "--dry-run" else a for a in sys.argv[1:]]
 
     # Hydra reports a composition error (an override of a key that does not exist, an unknown group option) on
     # several lines and exits 1; hold stderr until the config is composed and turn such a report into one line.
@@ -89,6 +91,9 @@ def main() -> int:
 
 
 def _print_result(out: dict) -> None:
+    if out.get("dry_run"):
+        print("dry run: nothing was built or written")
+        return
     if out.get("partial"):
         print(f"warning: PARTIAL map: {out['missing_chunks']} chunks missing (reduce.allow_partial=true)",
               file=sys.stderr)

@@ -24,6 +24,7 @@ from binpick_core.files import Storage, is_deterministic_os_error
 from binpick_core.typed import to_dict
 from tasks.shards import SHARD_DIR, run_chunk, scan_shards, store_shard, summary
 from tasks.shipment import Shipment
+from tasks.size import check_cpus, check_size, sweep_size
 from tasks.spec import SweepSpec
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -376,6 +377,13 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
     from results.reduce import reduce_sweep, warn_extra
 
     t0 = time.time()
+    size = sweep_size(spec)  # before anything big is built: a refused size costs a second, not the machine
+    print(f"sweep {spec.sweep_id} -> {spec.root.partition('?')[0]}\n{size.text()}" if spec.sweep.dry_run
+          else size.text(), file=sys.stdout if spec.sweep.dry_run else sys.stderr)
+    check_size(spec, size)
+    check_cpus(spec)
+    if spec.sweep.dry_run:
+        return {"dry_run": True}
     resume = spec.sweep.resume
     cell = build_cell(spec.cell_spec())  # fail on a bad cell before any work; the collision matrix is computed here
     # the exact filter's certificate tables, where the sweep is long enough to pay for them (cached by cell hash)

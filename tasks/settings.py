@@ -18,7 +18,7 @@ from typing import Any
 
 from binpick_core import BinpickError
 from binpick_core.reachability.grasps import Region
-from binpick_core.planning.planner import PlanSettings, check_objective, check_planner
+from binpick_core.planning.planner import MAX_TIME_LIMIT, PlanSettings, check_objective, check_planner
 from binpick_core.reachability.reduce import PHI4_MODES
 from binpick_core.typed import fail, option
 
@@ -43,10 +43,17 @@ class SweepSection:
     planners: tuple[str, ...] = option(doc="OMPL planner names (``planner=`` picks one); ``IK``: IK only, no paths")
     objectives: tuple[str, ...] = option(doc="length, clearance, work, statecost (``objective=`` picks one)")
     regions: tuple[str, ...] = option(doc="names under ``regions:`` (``region=`` picks one)")
-    repetitions: int = option(doc="runs per test grasp, OR-saturated by the reducer (Alg. 4)", minimum=1)
-    chunk_size: int = option(doc="test grasps per task and shard", minimum=1)
-    time_limit: float = option(doc="OMPL planning time per attempt [s]", above=0)
+    repetitions: int = option(doc="runs per test grasp, OR-saturated by the reducer (Alg. 4)", minimum=1,
+                              maximum=1000)
+    chunk_size: int = option(doc="test grasps per task and shard", minimum=1, maximum=100_000)
+    time_limit: float = option(doc="OMPL planning time per attempt [s] (at most a day: OMPL's deadline overflows "
+                                   "past ~9.2e9 s)", above=0, maximum=MAX_TIME_LIMIT)
     resume: bool = option(doc="reuse the complete shards of an earlier run of the same sweep")
+    max_attempts: int = option(doc="the driver refuses a larger sweep before building anything (tasks/size.py); "
+                                   "raise it for a bigger run", minimum=1)
+    max_memory_gb: float | None = option(doc="the driver refuses a sweep whose estimated driver memory is larger "
+                                             "(null: half of this machine's RAM)", above=0)
+    dry_run: bool = option(doc="print the sweep's size and time estimate and exit (``--dry-run``)")
     region_overrides: dict[str, Any] = option(factory=dict, doc="per region: keys that replace the region's own "
                                                                 "(e.g. a smaller grid for a smoke run)")
 
@@ -61,11 +68,15 @@ class RaySection:
     """Where the tasks run (``ray=local|cluster``)."""
     address: str | None = option(doc="null: start a local Ray here; ``auto`` or ``ray://host:10001``: join a "
                                        "running cluster")
-    num_cpus: int | None = option(doc="local Ray's worker count (null: all cores)", minimum=1)
-    max_retries: int = option(doc="a task whose worker died is retried this often", minimum=0)
-    max_in_flight: int | None = option(doc="tasks queued at once (null: 2 × the cluster's CPUs)", minimum=1)
+    num_cpus: int | None = option(doc="local Ray's worker count (null: all cores; at most this machine's cores "
+                                        "unless ``force_num_cpus``)", minimum=1, maximum=1_000_000)
+    force_num_cpus: bool = option(doc="accept a ``num_cpus`` above this machine's cores (oversubscribed workers "
+                                      "plan slower and reach less within a wall-clock time limit)")
+    max_retries: int = option(doc="a task whose worker died is retried this often", minimum=0, maximum=100)
+    max_in_flight: int | None = option(doc="tasks queued at once (null: 2 × the cluster's CPUs)", minimum=1,
+                                       maximum=1_000_000)
     connect_timeout: float | None = option(doc="seconds to reach ``address`` before failing with one line",
-                                           above=0)
+                                           above=0, maximum=3600)
 
 
 @dataclass(frozen=True)
@@ -89,7 +100,8 @@ class ReduceSection:
 @dataclass(frozen=True, kw_only=True)
 class RunSettings:
     """The top level of the config. ``cell`` is checked by its own schema (``binpick_core.cell.schema``)."""
-    seed: int = option(doc="every attempt's OMPL seed is derived from this and the attempt's keys", minimum=0)
+    seed: int = option(doc="every attempt's OMPL seed is derived from this and the attempt's keys", minimum=0,
+                       maximum=2**63 - 1)
     output_root: str = option(doc="the sweep lands in <output_root>/<sweep id>/: a folder (made absolute on "
                                          "the driver) or a pyarrow.fs URI (s3://bucket/prefix, gs://...)")
     scan: str | None = option(doc="the cell's scan configuration to plan from (null: its first)")

@@ -32,6 +32,7 @@ from tasks.settings import RunSettings
 # Never part of the sweep id: where and how it runs, and the reducer's cost weights (re-weighting re-reduces the
 # shards; it does not re-plan them).
 RUNTIME_ONLY = ("ray", "output_root", "report", "weights", "reduce")
+RUNTIME_SWEEP_KEYS = ("resume", "max_attempts", "max_memory_gb", "dry_run")  # sweep.* keys of the same kind
 SCHEMA_VERSION = 4  # 4: n_checks column
 
 
@@ -142,13 +143,19 @@ class SweepSpec:
     def grasp_set(self, region: str) -> GraspSet:
         return make_grasp_set(self.regions[region], self.cell)
 
+    def n_grasps(self, region: str) -> int:
+        """The region's number of test grasps, without building them."""
+        r = self.regions[region]
+        return r.n_points * len(r.orientations)
+
     def identity(self) -> dict:
         """What the results depend on (not where they are written or which machines compute them): the recorded
         config minus the runtime sections and provenance keys, plus the cell's content, the code and the
         planning libraries' versions."""
         ident = {k: v for k, v in self.raw.items() if k not in RUNTIME_ONLY and k != "hydra" and not k.startswith("_")}
         ident = copy.deepcopy(ident)
-        ident["sweep"].pop("resume", None)
+        for k in RUNTIME_SWEEP_KEYS:
+            ident["sweep"].pop(k, None)
         ident["cell_hash"] = self.cell.content_hash()
         ident["schema_version"] = SCHEMA_VERSION
         ident["code"] = code_hash()  # results depend on the planning code: a change invalidates old shards
@@ -166,7 +173,7 @@ class SweepSpec:
     def chunks(self) -> list[Chunk]:
         out = []
         sw = self.sweep
-        sizes = {r: len(self.grasp_set(r)) for r in sw.regions}
+        sizes = {r: self.n_grasps(r) for r in sw.regions}
         for p in sw.planners:
             for o in sw.objectives:
                 for r in sw.regions:

@@ -6,7 +6,6 @@ box, cylinder or any other shape is cut into sub-boxes, each inside the sphere t
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 MESH_SPHERES = 64  # spheres per mesh cover
 MAX_EDGE = 0.01  # m, mesh triangles are cut into pieces with edges at most this long before grouping
@@ -44,6 +43,7 @@ def _split_triangles(V, T, max_edge=MAX_EDGE):
 
 def _cluster(points, k, iterations=12, sample=4000):
     """k-means labels of ``points`` (farthest-point start, centres fitted on a regular subsample: deterministic)."""
+    from scipy.spatial import cKDTree  # (here: scipy.spatial takes a second to import, a dry run needs none of it)
     k = min(k, len(points))
     fit = points[::max(1, len(points) // sample)]
     centres = [fit[0]]

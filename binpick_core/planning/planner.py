@@ -98,6 +98,11 @@ def check_objective(name: str) -> None:
         raise BinpickError(f"objective: unknown objective {name!r}; choose one of {sorted(OBJECTIVES)}")
 
 
+# s: the longest time limit accepted (a day per attempt). OMPL turns a limit into a deadline of int64 nanoseconds
+# from now, which overflows past ~9.2e9 s: solve() then returns at once, and the map is silently wrong.
+MAX_TIME_LIMIT = 86400.0
+
+
 @dataclass(frozen=True)
 class PlanSettings:
     """How one attempt is planned and its path checked (``planning:`` in the config). These defaults are the
@@ -105,7 +110,7 @@ class PlanSettings:
     ``planning.<field>=...`` overrides them. ``time_limit`` and ``keep_path`` are set by ``sweep.time_limit``
     and ``store_waypoints``."""
     time_limit: float = option(5.0, "OMPL planning time per attempt [s] (the thesis's 5 s)", above=0,
-                               set_by="sweep.time_limit")
+                               maximum=MAX_TIME_LIMIT, set_by="sweep.time_limit")
     resolution: float = option(0.03, "longest joint-space segment of OMPL's discrete motion validation [rad]",
                                above=0)
     motion_check_mm: float = option(0.0, "> 0: swept-distance motion validation instead of ``resolution`` (no "
@@ -120,7 +125,8 @@ class PlanSettings:
                                          "path_invalid at once, as the thesis did [mm]", minimum=0)
     simplify: bool = option(True, "simplify with OMPL's PathSimplifier as MoveIt does, to convergence (not to a "
                                   "deadline) so that a seed replays exactly")
-    simplify_time_cap: float = option(30.0, "guard against pathological simplifications only [s]", above=0)
+    simplify_time_cap: float = option(30.0, "guard against pathological simplifications only [s]", above=0,
+                                      maximum=MAX_TIME_LIMIT)
     min_waypoints: int = option(10, "MoveIt's minimum_waypoint_count of the interpolated path", minimum=2)
     path_clearance: bool = option(True, "record the path's minimum robot-to-environment clearance (exact meshes)")
     keep_path: bool = option(False, "return the waypoints", set_by="store_waypoints")

@@ -26,12 +26,20 @@ from ..typed import check, convert, fail, option
 DOWN = np.diag([1.0, -1.0, -1.0])
 
 
+# Physical bounds of a grid's counts (the sweep's total size is the driver's check, tasks/size.py): tilts, 181
+# angles (a 1° step over ±90°, the widest a downward approach allows); spins, a 1° step; points, 100,000 along an
+# axis (10 µm over a 1 m bin side).
+MAX_TILTS = 181
+MAX_SPINS = 360
+MAX_COUNT = 100_000
+
+
 @dataclass(frozen=True)
 class Orientations:
     """The orientation set of a region: ``tilts`` × ``tilts`` approach directions (tilted about base x and base y
     by evenly spaced angles in [−tilt_deg, +tilt_deg] from straight down) × the spins about the approach axis."""
     tilt_deg: float = option(30.0, "largest tilt of the approach from straight down [°] (< 90)", minimum=0)
-    tilts: int = option(3, "tilt angles per axis, an odd count (so 0° is included)", minimum=1)
+    tilts: int = option(3, "tilt angles per axis, an odd count (so 0° is included)", minimum=1, maximum=MAX_TILTS)
     spins_deg: tuple[float, ...] = option((0.0, 120.0, 240.0), "spins about the approach axis [°]")
 
     def validate(self, path: str) -> None:
@@ -41,6 +49,12 @@ class Orientations:
             fail(f"{path}.tilts", f"must be an odd count ≥ 1 (so 0° is included), got {self.tilts}")
         if not self.spins_deg:
             fail(f"{path}.spins_deg", "give at least one spin angle")
+        if len(self.spins_deg) > MAX_SPINS:
+            fail(f"{path}.spins_deg", f"at most {MAX_SPINS} spin angles (a 1° step), got {len(self.spins_deg)}")
+
+    def __len__(self) -> int:
+        """The number of orientations (without building them)."""
+        return self.tilts * self.tilts * len(self.spins_deg)
 
     def rotations(self) -> np.ndarray:
         """(n, 3, 3) rotations: tilts × tilts approach directions × spins, in that nesting order."""
@@ -67,7 +81,7 @@ class BinRegion:
     placement study emits these)."""
     type: str = option(doc="``bin``", choices=("bin",))
     counts: tuple[int, ...] = option((14, 20), "points along the short × long side (the thesis: 14 × 20, §7.5.1)",
-                                     length=2, minimum=1)
+                                     length=2, minimum=1, maximum=MAX_COUNT)
     height: float = option(0.035, "grasp points this far above the inner bottom [m]", minimum=0)
     center: tuple[float, ...] | None = option(None, "centre of the inner bottom, base frame [m] (null: the "
                                                     "cell's bin)", length=3)
@@ -76,6 +90,11 @@ class BinRegion:
                                              length=2, above=0)
     orientations: Orientations = option(Orientations(), "the orientation set")
 
+    @property
+    def n_points(self) -> int:
+        """The number of grasp points (without building them)."""
+        return self.counts[0] * self.counts[1]
+
 
 @dataclass(frozen=True)
 class BoxSpec:
@@ -83,7 +102,7 @@ class BoxSpec:
     lo: tuple[float, ...] = option(doc="lower corner, base frame [m]", length=3)
     hi: tuple[float, ...] = option(doc="upper corner, base frame [m]", length=3)
     counts: tuple[int, ...] = option(doc="points per axis (the thesis: 6 × 6 × 11 in a 1 m voxel)", length=3,
-                                     minimum=1)
+                                     minimum=1, maximum=MAX_COUNT)
     index_offset: tuple[int, ...] = option((0, 0, 0), "places the box in a common grid, so that boxes sharing a "
                                                       "face share grid indices", length=3)
 
@@ -98,6 +117,11 @@ class BoxesRegion:
     def validate(self, path: str) -> None:
         if not self.boxes:
             fail(f"{path}.boxes", "give a list of at least one box (lo, hi, counts)")
+
+    @property
+    def n_points(self) -> int:
+        """The number of grasp points (without building them)."""
+        return sum(b.counts[0] * b.counts[1] * b.counts[2] for b in self.boxes)
 
 
 Region = BinRegion | BoxesRegion

@@ -1,0 +1,132 @@
+"""Fault injection, the cases of issue 23 (docs/robustness.md): sizes refused before anything is built, numbers out
+of their physical bounds, caches that fail their proof, storage URIs that would hang or escape, signals, and user
+files that are not what they claim. Each asserts the exit code and the one line (≤ 200 characters, no traceback);
+where a run completes, its map equals an uninterrupted one (the sweep cases of tests/tasks/test_faults.py).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+MAX_LINE = 200
+
+
+# the child reports its own peak RSS at exit (RUSAGE_SELF: the driver process, not Ray's workers)
+_REPORT_RSS = ("import atexit, resource, runpy, sys; atexit.register(lambda: print('peak-rss-kb', "
+               "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)); "
+               "sys.argv = [sys.argv[1], *sys.argv[2:]]; runpy.run_module(sys.argv[0], run_name='__main__')")
+
+
+def run(args, tmp_path, module="sweep", env=None, timeout=120):
+    """Run ``python -m <module> args`` in the project; returns (exit code, stdout, stderr, peak RSS in MB)."""
+    try:
+        p = subprocess.run([sys.executable, "-c", _REPORT_RSS, module, *args], cwd=ROOT, capture_output=True,
+                           text=True, timeout=timeout,
+                           env={**os.environ, "PYTHONPATH": ROOT, "BINPICK_CACHE": str(tmp_path / "cache"),
+                                **(env or {})})
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"{module} {args} did not end within {timeout} s (a hang)") from None
+    lines = [l for l in p.stderr.splitlines() if "leaked" not in l]
+    rss = [int(l.split()[1]) / 1024 for l in lines if l.startswith("peak-rss-kb")]
+    err = "\n".join(l for l in lines if not l.startswith("peak-rss-kb"))
+    return p.returncode, p.stdout, err, (rss[0] if rss else None)
+
+
+def one_error(err: str, prefix: str = "error: ") -> str:
+    lines = [l for l in err.splitlines() if l.startswith(prefix)]
+    assert len(lines) == 1, err[-3000:]
+    assert "Traceback" not in err, err[-3000:]
+    assert len(lines[0]) <= MAX_LINE, lines[0]
+    return lines[0]
+
+
+def refused(tmp_path, args, *needles, module="sweep"):
+    code, out, err, rss = run([*args, f"output_root={tmp_path / 'out'}"] if module == "sweep" else args, tmp_path,
+                              module)
+    assert code == 2, (code, err[-3000:])
+    line = one_error(err)
+    for n in needles:
+        assert n in line, line
+    return line, rss
+
+
+# ---- 1. size before work -------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_dry_run_prints_the_size_and_writes_nothing(tmp_path):
+    code, out, err, _ = run(["sweep=thesis_bin", "--dry-run", f"output_root={tmp_path / 'out'}"], tmp_path)
+    assert code == 0, err[-3000:]
+    # 3 planners × 4 objectives × 5 repetitions × 14 × 20 points × 27 orientations, chunks of 180
+    assert "453,600 attempts" in out and "2,520 chunks" in out and "driver memory ~" in out, out
+    assert "on 2 CPUs" in out or " CPUs" in out
+    assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()  # nothing built, nothing written
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("args,needle", [
+    (["sweep=thesis_bin", "++sweep.region_overrides.bin.counts=[31623,31623]"], "sweep.max_attempts"),
+    (["sweep=thesis_bin", "++sweep.region_overrides.bin.counts=[31623,31623]", "--dry-run"], "sweep.max_attempts"),
+    (["sweep=tiny", "sweep.chunk_size=1", "++sweep.region_overrides.bin.counts=[3000,3000]",
+      "sweep.max_attempts=1000000000"], "sweep.max_memory_gb"),
+])
+def test_a_huge_sweep_is_refused_before_anything_is_built(tmp_path, args, needle):
+    line, rss = refused(tmp_path, args, needle)
+    assert rss is not None and rss < 500, rss  # MB: the 10⁹-point grid was 22 GB and a kernel kill
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("override,field", [
+    ("sweep.repetitions=1000000000", "sweep.repetitions"),
+    ("++regions.bin.orientations.tilts=9999", "regions.bin.orientations.tilts"),
+    ("sweep.time_limit=1e10", "sweep.time_limit"),  # OMPL's deadline overflows past ~9.2e9 s
+    ("sweep.time_limit=1e308", "sweep.time_limit"),
+    ("planning.simplify_time_cap=1e12", "planning.simplify_time_cap"),
+    ("sweep.chunk_size=1000000000", "sweep.chunk_size"),
+    ("ray.max_retries=1000000", "ray.max_retries"),
+    ("ray.num_cpus=100000", "ray.num_cpus"),  # more workers than cores: refused unless forced
+])
+def test_numbers_beyond_their_physical_bounds_are_one_line(tmp_path, override, field):
+    refused(tmp_path, [override], f"error: {field}:")
+
+
+def test_bounds_in_the_schema(tmp_path):
+    """The same bounds, in process (the quick loop)."""
+    from binpick_core import BinpickError
+    from sweep_helpers import tiny_spec
+    from tasks.size import check_cpus, machine_cpus
+    for override, field in (("sweep.time_limit=1e10", "sweep.time_limit"),
+                            ("sweep.repetitions=1001", "sweep.repetitions"),
+                            ("++regions.bin.counts=[100001,2]", r"regions.bin.counts\[0\]"),
+                            ("++regions.bin.orientations.tilts=183", "regions.bin.orientations.tilts")):
+        with pytest.raises(BinpickError, match=field):
+            tiny_spec(tmp_path, [override])
+    spec = tiny_spec(tmp_path, [f"ray.num_cpus={machine_cpus() + 1}"])
+    with pytest.raises(BinpickError, match="ray.force_num_cpus"):
+        check_cpus(spec)
+    check_cpus(tiny_spec(tmp_path, [f"ray.num_cpus={machine_cpus() + 1}", "ray.force_num_cpus=true"]))
+
+
+def test_size_is_arithmetic_and_matches_the_chunk_list(tmp_path):
+    """The size the driver checks is the chunk list's and the grasp sets' (an independent count: built here)."""
+    from sweep_helpers import tiny_spec
+    from tasks.size import sweep_size
+    spec = tiny_spec(tmp_path, ["sweep.chunk_size=5", "sweep.repetitions=3"])
+    size = sweep_size(spec)
+    chunks = spec.chunks()
+    assert size.chunks == len(chunks)
+    assert size.attempts == sum(map(len, chunks))
+    assert size.grasps == len(spec.grasp_set("bin"))
+    assert size.points == spec.grasp_set("bin").n_points
+
+
+def test_the_runtime_limits_are_not_part_of_the_sweep_id(tmp_path):
+    from sweep_helpers import tiny_spec
+    a = tiny_spec(tmp_path)
+    b = tiny_spec(tmp_path, ["sweep.max_attempts=5000", "sweep.max_memory_gb=3", "sweep.dry_run=true",
+                             "ray.force_num_cpus=true"])
+    assert a.sweep_id == b.sweep_id
