@@ -44,8 +44,20 @@ class AllowedCollisionMatrix:
     def allowed(self, a: str, b: str) -> bool:
         return frozenset((a, b)) in self.disabled
 
-    def to_srdf(self, robot_name: str = "robot") -> str:
+    def content_hash(self, inputs: str = "") -> str:
+        """sha256 of the matrix (its pairs, reasons and distances) and of ``inputs``: what a cache file carries to
+        prove it is whole and unedited (a file of the right name with other pairs in it is not trusted)."""
+        pairs = ([sorted(p) + [r] for p, r in self.disabled.items()]
+                 + [sorted(p) + [repr(float(d))] for p, d in self.constant.items()])
+        return hashlib.sha256(repr((inputs, sorted(pairs))).encode()).hexdigest()
+
+    def to_srdf(self, robot_name: str = "robot", inputs: str | None = None) -> str:
+        """SRDF text; with ``inputs`` (the hash of what the matrix was computed from), a cache file: the root also
+        carries ``inputs`` and ``content`` (:meth:`content_hash`), checked by :func:`read_cached_acm`."""
         root = ET.Element("robot", name=robot_name, constant_samples=str(CONSTANT_SAMPLES))
+        if inputs is not None:
+            root.set("inputs", inputs)
+            root.set("content", self.content_hash(inputs))
         for pair, reason in sorted(self.disabled.items(), key=lambda kv: sorted(kv[0])):
             a, b = sorted(pair)
             ET.SubElement(root, "disable_collisions", link1=a, link2=b, reason=reason)
@@ -271,22 +283,44 @@ def acm_path(cell, cache_dir=None) -> Path:
     return cache_root(cache_dir) / f"acm_{cell.hash}_{acm_version()}.srdf"
 
 
+def acm_inputs(cell) -> str:
+    """The hash of what a cell's ACM is computed from: the cell (its content hash covers the sampling's count and
+    seed) and the code and libraries (:func:`acm_version`)."""
+    return hashlib.sha256(f"{cell.hash}|{acm_version()}|{CONSTANT_SAMPLES}|{CONSTANT_TOL!r}".encode()).hexdigest()
+
+
+def read_cached_acm(path, cell) -> tuple[AllowedCollisionMatrix | None, str]:
+    """(the cached ACM, "") if the file at ``path`` proves itself — readable UTF-8 XML, made from this cell's
+    inputs (:func:`acm_inputs`), its content equal to the hash it carries — else (None, why not)."""
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+        root = ET.fromstring(text)
+        acm = AllowedCollisionMatrix.from_srdf(text, set(cell.geom_links), str(path))
+    except (OSError, UnicodeDecodeError, ET.ParseError, BinpickError) as e:
+        return None, f"unreadable ({type(e).__name__})"
+    inputs = root.get("inputs")
+    if inputs != acm_inputs(cell):
+        return None, "made from other inputs" if inputs else "carries no hash of its inputs"
+    if root.get("content") != acm.content_hash(inputs):
+        return None, "its content does not match its hash (edited or damaged)"
+    return acm, ""
+
+
 def load_or_compute_acm(cell, cache_dir=None) -> AllowedCollisionMatrix:
-    """ACM from :func:`acm_path`, computed and written atomically when missing."""
+    """ACM from :func:`acm_path`; computed and written atomically when missing or when the file does not prove
+    itself (:func:`read_cached_acm`: random bytes, a truncated file, an edited matrix are recomputed, never
+    trusted)."""
     check_fixed_base(cell)  # (no ACM sample shows it: fixed pairs are never checked)
     path = acm_path(cell, cache_dir)
     if path.is_file():
-        try:
-            acm = AllowedCollisionMatrix.from_srdf(path.read_text(), set(cell.geom_links), str(path))
-        except BinpickError:
-            acm = None  # a damaged cache is recomputed, not trusted
-        if acm is not None:  # (a user-edited file may allow such pairs)
+        acm, _why = read_cached_acm(path, cell)
+        if acm is not None:  # (an older cache may allow such pairs)
             robot = {cell.geom_links[i] for i in _robot_geoms(cell)}
             check_environment_pairs(cell, [p for p, why in acm.disabled.items()
                                            if why == "Always" and len(p & robot) == 1])
             return acm
     acm = compute_acm(cell)
-    write_text_atomic(path, acm.to_srdf(cell.spec.name))
+    write_text_atomic(path, acm.to_srdf(cell.spec.name, acm_inputs(cell)))
     return acm
 
 

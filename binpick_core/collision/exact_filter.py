@@ -280,7 +280,7 @@ def make_checker(cell, kind: str = "filtered"):
     which gives the same verdicts."""
     if kind == "filtered" and has_tables(cell):
         checker = FilteredChecker(cell)
-        if checker.certs.path.is_file():  # (not tables of another code version)
+        if checker.certs.loaded:  # (not tables of another code version, nor a file failing its hashes)
             return checker
     return CollisionChecker(cell) if kind == "filtered" else CHECKERS[kind](cell)
 

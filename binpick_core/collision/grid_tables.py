@@ -106,6 +106,7 @@ class Certificates:
         key = hashlib.sha256(repr((_FORMAT, CELL_WIDTH, CERT_EPS, MARGIN, self.names,
                                    [(list(r[1]), r[3].tolist(), round(r[4], 12)) for r in rows])).encode())
         self.path = cache_root(cache_dir) / f"certificates_{cell.hash}_{key.hexdigest()[:12]}.npz"
+        self.inputs = f"{cell.hash}|{key.hexdigest()}"  # what the tables are proofs of (carried by the file)
         self.computed = 0  # cells proven (or not) by this process
         self._unsaved = 0
         self._load()
@@ -118,16 +119,24 @@ class Certificates:
         self.kernel = self.states if self.lazy else np.where(self.states == 0, 2, self.states).astype(np.int8)
 
     def _load(self):
-        try:
-            with np.load(self.path) as z:
-                disk = z["states"]
-            if disk.shape == self.states.shape and disk.dtype == np.int8 and disk.max(initial=0) <= 2:
-                self.states[:] = np.where(self.states == 0, disk, self.states)
-        except FileNotFoundError:
-            pass
-        except Exception:  # a damaged cache is recomputed, not trusted
-            pass
+        disk = self.read_cached()
+        self.loaded = disk is not None  # a cache file that proved itself was merged
+        if disk is not None:
+            self.states[:] = np.where(self.states == 0, disk, self.states)
         self._publish()
+
+    def read_cached(self):
+        """The states of the cache file if it proves itself — a readable npz of this shape, made from these
+        inputs, its states equal to the hash it carries — else None: a damaged, truncated or edited table (e.g.
+        every cell marked "proven") is recomputed, never trusted."""
+        try:
+            with np.load(self.path, allow_pickle=False) as z:
+                disk, inputs, content = z["states"], str(z["inputs"]), str(z["content"])
+        except Exception:  # missing, random bytes, truncated, an older format without the hashes
+            return None
+        ok = (disk.shape == self.states.shape and disk.dtype == np.int8 and inputs == self.inputs
+              and content == _states_hash(disk, inputs) and disk.max(initial=0) <= 2)
+        return disk if ok else None
 
     def save(self):
         """Merge this process's cells into the cache file (atomically)."""
@@ -135,7 +144,8 @@ class Certificates:
             return
         self._load()
         buf = io.BytesIO()
-        np.savez_compressed(buf, states=self.states, names=np.array(self.names))
+        np.savez_compressed(buf, states=self.states, names=np.array(self.names), inputs=np.array(self.inputs),
+                            content=np.array(_states_hash(self.states, self.inputs)))
         write_atomic(self.path, lambda f: f.write(buf.getvalue()))
         self._unsaved = 0
 
@@ -213,6 +223,10 @@ class Certificates:
         self._settle(ti, int(k), i1, i2, q)
         if self._unsaved >= 200000:
             self.save()
+
+
+def _states_hash(states, inputs: str) -> str:
+    return hashlib.sha256(inputs.encode() + b"\0" + np.ascontiguousarray(states, np.int8).tobytes()).hexdigest()
 
 
 _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}

@@ -7,7 +7,8 @@ import pinocchio as pin
 import pytest
 
 from binpick_core import BinpickError
-from binpick_core.collision.acm import AllowedCollisionMatrix, acm_path, candidate_pairs, load_or_compute_acm
+from binpick_core.collision.acm import (AllowedCollisionMatrix, acm_inputs, acm_path, candidate_pairs,
+                                        load_or_compute_acm)
 
 
 def _obstacles(cell):
@@ -114,12 +115,13 @@ def test_sampled_reasons_against_independent_recount(cell):
 def test_acm_cache_is_written_and_reused(cell, tmp_path):
     path = acm_path(cell, tmp_path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(cell.acm.to_srdf())
+    path.write_text(cell.acm.to_srdf("r", acm_inputs(cell)))
     assert load_or_compute_acm(cell, tmp_path) == cell.acm
-    # a user-edited cache file is what is loaded (proves the cache is really read)
+    # another matrix in a file that proves itself (its inputs' and content's hashes) is what is loaded (proves the
+    # cache is really read); one without them is recomputed (tests/tasks/test_fault_injection.py)
     edited = AllowedCollisionMatrix(dict(cell.acm.disabled))
     edited.disabled[frozenset(("forearm_link", "table"))] = "User"
-    path.write_text(edited.to_srdf())
+    path.write_text(edited.to_srdf("r", acm_inputs(cell)))
     assert load_or_compute_acm(cell, tmp_path) == edited
 
 

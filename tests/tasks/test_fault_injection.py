@@ -130,3 +130,94 @@ def test_the_runtime_limits_are_not_part_of_the_sweep_id(tmp_path):
     b = tiny_spec(tmp_path, ["sweep.max_attempts=5000", "sweep.max_memory_gb=3", "sweep.dry_run=true",
                              "ray.force_num_cpus=true"])
     assert a.sweep_id == b.sweep_id
+
+
+# ---- 3. caches that prove themselves -------------------------------------------------------------------------
+CORRUPTIONS = ("random bytes", "valid but wrong", "truncated")
+
+
+def _corrupt(path, how, wrong: bytes):
+    good = path.read_bytes()
+    if how == "random bytes":
+        path.write_bytes(os.urandom(len(good)))
+    elif how == "truncated":
+        path.write_bytes(good[:len(good) // 2])
+    else:
+        path.write_bytes(wrong)
+
+
+@pytest.mark.parametrize("how", CORRUPTIONS)
+def test_a_damaged_or_edited_acm_cache_is_recomputed(cell, tmp_path, monkeypatch, how):
+    """The issue's cases: random bytes gave a UnicodeDecodeError traceback on every run; 4 bin_floor–tool pairs
+    marked ``Never`` (the file otherwise valid) were used as is and changed 14 rows of min_clearance."""
+    import xml.etree.ElementTree as ET
+
+    from binpick_core.collision import acm as acm_module
+    calls = []
+
+    def compute(c):  # the sampled matrix (the session cell's), counted
+        calls.append(1)
+        return cell.acm
+    monkeypatch.setattr(acm_module, "compute_acm", compute)
+    first = acm_module.load_or_compute_acm(cell, tmp_path)
+    path = acm_module.acm_path(cell, tmp_path)
+    assert calls == [1] and first.disabled == cell.acm.disabled
+    assert acm_module.load_or_compute_acm(cell, tmp_path).disabled == cell.acm.disabled and calls == [1]  # reused
+    root = ET.fromstring(path.read_text())
+    tool = sorted(l for l in set(cell.geom_links) if "tool" in l or "gripper" in l or "wrist_3" in l)[:4]
+    assert tool
+    for link in tool:  # "valid but wrong": robot–bin pairs disabled, the hash the file carries left as it was
+        ET.SubElement(root, "disable_collisions", link1="bin_floor", link2=link, reason="Never")
+    _corrupt(path, how, ET.tostring(root))
+    acm = acm_module.load_or_compute_acm(cell, tmp_path)
+    assert calls == [1, 1]  # recomputed, not trusted
+    assert acm.disabled == cell.acm.disabled and acm.constant == cell.acm.constant
+    assert acm_module.read_cached_acm(path, cell)[0] is not None  # and the rewritten file proves itself
+
+
+def test_an_acm_cache_from_other_inputs_is_not_trusted(cell, tmp_path):
+    """A file whose content hash is right but that was made for another cell or code (renamed into place)."""
+    from binpick_core.collision.acm import acm_path, read_cached_acm
+    path = acm_path(cell, tmp_path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(cell.acm.to_srdf("r", "0" * 64))
+    acm, why = read_cached_acm(path, cell)
+    assert acm is None and "other inputs" in why
+    path.write_text(cell.acm.to_srdf("r"))  # an older cache: no hashes at all
+    assert read_cached_acm(path, cell)[0] is None
+
+
+@pytest.fixture(scope="module")
+def certificate_file(cell, tmp_path_factory):
+    """A valid certificate table file (every cell "not proven": no proof is claimed) and its bytes."""
+    from binpick_core.collision.exact_filter import FilteredChecker
+    d = tmp_path_factory.mktemp("certs")
+    c = FilteredChecker(cell, cache_dir=d).certs
+    c.states[:] = 2
+    c._unsaved = 1
+    c.save()
+    return d, c.path, c.path.read_bytes()
+
+
+@pytest.mark.parametrize("how", CORRUPTIONS)
+def test_a_damaged_or_edited_certificate_table_is_not_trusted(cell, certificate_file, how):
+    """Every grid cell marked "proven" in a file that was otherwise valid was used as is (97/216 attempts changed,
+    77.8 vs 79.6 % path reachability)."""
+    import io
+
+    import numpy as np
+
+    from binpick_core.collision.exact_filter import FilteredChecker
+    d, path, good = certificate_file
+    path.write_bytes(good)
+    assert FilteredChecker(cell, cache_dir=d).certs.loaded
+    with np.load(io.BytesIO(good)) as z:
+        parts = {k: z[k] for k in z.files}
+    parts["states"] = np.ones_like(parts["states"])  # "proven" everywhere; the hash it carries is the old one
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **parts)
+    _corrupt(path, how, buf.getvalue())
+    certs = FilteredChecker(cell, cache_dir=d).certs
+    assert not certs.loaded and not (certs.states == 1).any()  # nothing taken from it
+    assert (certs.kernel == 2).all()  # the kernel sends every pair to coal: exact verdicts, no false proof
+    path.write_bytes(good)

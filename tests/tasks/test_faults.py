@@ -380,7 +380,7 @@ def test_workers_plan_with_the_collision_matrix_the_driver_ships(tmp_path, monke
     import dataclasses
 
     from binpick_core.cell.build import build_cell
-    from binpick_core.collision.acm import acm_path
+    from binpick_core.collision.acm import acm_inputs, acm_path
     from tasks import shards
     from tasks.shipment import Shipment
     spec = tiny_spec(tmp_path, SMALL)
@@ -390,7 +390,8 @@ def test_workers_plan_with_the_collision_matrix_the_driver_ships(tmp_path, monke
     marked.disabled[frozenset(("shoulder_link", "wrist_3_link"))] = "User"  # sampling would not disable this pair
     assert not acm.allowed("shoulder_link", "wrist_3_link")
     shipment = Shipment.collect(cell)
-    shipment = dataclasses.replace(shipment, cache={acm_path(cell).name: marked.to_srdf().encode()})
+    shipment = dataclasses.replace(shipment, cache={acm_path(cell).name:
+                                                            marked.to_srdf("r", acm_inputs(cell)).encode()})
     monkeypatch.setenv("BINPICK_CACHE", str(tmp_path / "node_cache"))  # a fresh node
     monkeypatch.setattr(shards, "_WORKER", {})
     node_cell, _, _ = shards._worker_state(spec, shipment)
