@@ -25,6 +25,10 @@ TMP_PREFIX = ".part-"  # temporary files of the local writer: ``.part-XXXX.tmp``
 _URI = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 _SYSTEM_DIRS = ("/proc", "/sys", "/dev")
 # OS errors that a retry cannot fix: the same write fails again
+# s: the longest a check of an object-store output_root may take (a GCS client without credentials retried for
+# 10 min with SIGTERM ignored; an endpoint that accepts and never answers waits for ever)
+STORAGE_TIMEOUT = 30.0
+OBJECT_STORES = ("s3", "gs", "gcs")  # schemes whose URI must name a bucket
 DETERMINISTIC_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR,
                         errno.EISDIR, errno.EEXIST}
 
@@ -70,6 +74,11 @@ def normalize_root(root) -> str:
     if root.startswith("file://"):
         root = root[len("file://"):]
     if is_uri(root):
+        scheme, _, rest = root.partition("://")
+        if scheme.lower() in OBJECT_STORES and not rest.partition("?")[0].partition("/")[0]:
+            # (without one, joining the sweep id made "s3:/<id>", a local folder, and pyarrow asked AWS)
+            raise BinpickError(f"output_root: {root.partition('?')[0]} names no bucket; give "
+                               f"{scheme}://<bucket>/<prefix>")
         return root
     return os.path.abspath(os.path.expanduser(root))
 
@@ -94,6 +103,36 @@ class Storage:
         else:
             self.fs, self.base = pafs.LocalFileSystem(), self.root
         self.local = isinstance(self.fs, pafs.LocalFileSystem)
+
+    @staticmethod
+    def open_checked(root: str, timeout: float = STORAGE_TIMEOUT) -> "Storage":
+        """The folder, created and probed with a write (:meth:`check_writable`) within ``timeout`` s: an object
+        store that does not answer (no credentials, an endpoint that never replies) is one line naming the URI
+        and what is missing, instead of a hang. The probe runs in a daemon thread, so the main thread stays
+        responsive to Ctrl-C and SIGTERM while it waits."""
+        import threading
+        if not is_uri(normalize_root(root)):
+            storage = Storage(root)
+            storage.check_writable()
+            return storage
+        box: dict = {}
+
+        def probe():
+            try:
+                storage = Storage(root)
+                storage.check_writable()
+                box["storage"] = storage
+            except BaseException as e:  # handed to the main thread
+                box["error"] = e
+        t = threading.Thread(target=probe, daemon=True, name="storage-check")
+        t.start()
+        t.join(timeout)
+        if "error" in box:
+            raise box["error"]
+        if "storage" not in box:
+            label = root.partition("?")[0]
+            raise BinpickError(f"output_root: {label} did not answer within {timeout:g} s ({missing_access(root)})")
+        return box["storage"]
 
     def label(self, *parts: str) -> str:
         """Where something is, for messages (a URI without its query, which may hold endpoints or keys)."""
@@ -186,6 +225,29 @@ class Storage:
                       for i in self.fs.get_file_info(sel) if i.type == pafs.FileType.File)
 
 
+def missing_access(root: str) -> str:
+    """What an object-store URI may lack, for the message of a check that got no answer: the credentials the
+    environment does not provide, else the endpoint."""
+    scheme, _, rest = root.partition("://")
+    query = rest.partition("?")[2]
+    home = os.path.expanduser("~")
+    if "endpoint_override" in query:
+        return "check its endpoint_override"
+    if scheme in ("gs", "gcs"):
+        if not (os.environ.get("GOOGLE_APPLICATION_CREDENTIALS") or "anonymous" in query or os.path.isfile(
+                os.path.join(home, ".config/gcloud/application_default_credentials.json"))):
+            return "no credentials: set GOOGLE_APPLICATION_CREDENTIALS or log in with gcloud"
+        return "check the network and the bucket"
+    if scheme == "s3":
+        if not (any(os.environ.get(v) for v in ("AWS_ACCESS_KEY_ID", "AWS_PROFILE", "AWS_WEB_IDENTITY_TOKEN_FILE",
+                                                "AWS_CONTAINER_CREDENTIALS_FULL_URI",
+                                                "AWS_CONTAINER_CREDENTIALS_RELATIVE_URI"))
+                or "anonymous" in query or os.path.isfile(os.path.join(home, ".aws/credentials"))):
+            return "no credentials: set AWS_ACCESS_KEY_ID or AWS_PROFILE, or write ~/.aws/credentials"
+        return "check the network and the bucket"
+    return "no answer"
+
+
 def is_deterministic_os_error(e: BaseException) -> bool:
     """No space, no permission, read-only: the same write fails again, so it is not retried."""
     if isinstance(e, OSError) and e.errno in DETERMINISTIC_ERRNOS:
@@ -200,5 +262,5 @@ def _first_line(e: BaseException) -> str:
     return s.splitlines()[0]
 
 
-__all__ = ["write_atomic", "write_text_atomic", "Storage", "normalize_root", "join_root", "is_uri",
+__all__ = ["write_atomic", "write_text_atomic", "Storage", "normalize_root", "join_root", "is_uri", "missing_access",
            "is_deterministic_os_error", "TMP_PREFIX"]

@@ -17,6 +17,7 @@ defaults:
 seed: 0                        # every attempt's OMPL seed is derived from this and the attempt's keys
 output_root: outputs           # the sweep lands in <output_root>/<sweep id>/: a folder (made absolute) or a
                                # pyarrow.fs URI (s3://bucket/prefix, gs://..., hdfs://...); docs/robustness.md
+storage_timeout: 30            # s: an object-store output_root that does not answer by then is one line
 scan: null                     # scan configuration to plan from (null: the cell's first)
 store_waypoints: false         # keep every path's waypoints in the shards (replay, drawing, re-checks)
 report: true                   # build <sweep>/report.html at the end (python -m results.report <sweep> does it later)

@@ -11,18 +11,39 @@ import io
 import os
 import shlex
 import sys
+import threading
 
 
 def main() -> int:
+    from sweep.signals import install_sigterm, terminated
+    install_sigterm()  # first: a SIGTERM while the libraries load is the same one line and exit 143
+    try:
+        code = _main(terminated)
+    except KeyboardInterrupt as e:  # a signal outside the sweep (loading, composing, shutting down): nothing started
+        print(f"\n{_interrupted_line(terminated(e), None)}", file=sys.stderr)
+        code = 143 if terminated(e) else 130
+    if any(t.name == "storage-check" and t.is_alive() for t in threading.enumerate()):
+        # a storage check that got no answer is still inside pyarrow, whose exit handlers would wait for it
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _interrupted_line(term: bool, spec) -> str:
+    where = spec.root.partition("?")[0] if spec else "the output root"
+    what = "terminated (SIGTERM)" if term else "interrupted"
+    return f"{what}: complete shards are kept in {where}; rerun the same command to resume"
+
+
+def _main(terminated) -> int:
     import hydra
     from omegaconf import DictConfig
 
     from binpick_core import BinpickError
-    from sweep.run import Terminated, install_sigterm
     import tasks.config  # noqa: F401  (registers the schema's planning and regions defaults with Hydra)
 
     status = {"code": 0}
-    install_sigterm()
     # --dry-run: the spelling of sweep.dry_run=true a lab types before a thesis-size run (Hydra has no such flag)
     sys.argv[1:] = ["sweep.dry_run=true" if a == "--dry-run" else a for a in sys.argv[1:]]
 
@@ -56,11 +77,8 @@ def main() -> int:
             return
         except KeyboardInterrupt as e:  # shards are atomic: what finished is kept, a rerun computes the rest
             _debug()
-            where = spec.root.partition("?")[0] if spec else "the output root"
-            what = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
-            print(f"\n{what}: complete shards are kept in {where}; rerun the same command to resume",
-                  file=sys.stderr)
-            status["code"] = 143 if isinstance(e, Terminated) else 130
+            print(f"\n{_interrupted_line(terminated(e), spec)}", file=sys.stderr)
+            status["code"] = 143 if terminated(e) else 130
             return
         except OSError as e:  # storage the checks could not foresee (e.g. the disk filled while reducing)
             _debug()

@@ -12,7 +12,6 @@ from __future__ import annotations
 import fcntl
 import json
 import os
-import signal
 import socket
 import sys
 import threading
@@ -22,6 +21,7 @@ from pathlib import Path
 from binpick_core import BinpickError
 from binpick_core.files import Storage, is_deterministic_os_error
 from binpick_core.typed import to_dict
+from sweep.signals import install_sigterm, interrupt_if_signalled, signals_installed
 from tasks.shards import SHARD_DIR, run_chunk, scan_shards, store_shard, summary
 from tasks.shipment import Shipment
 from tasks.size import check_cpus, check_size, sweep_size
@@ -32,39 +32,15 @@ CONNECT_TIMEOUT = 30.0  # s, default of ray.connect_timeout (conf/ray/*.yaml set
 LOCK_NAME = ".lock"
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (what cluster schedulers send): the same path as Ctrl-C, exit 143."""
-
-
-_SIGNALS = {"installed": False, "received": None}
-
-
-def install_sigterm() -> None:
-    """Make SIGTERM raise :class:`Terminated` in the main thread, and remember which signal came (``ray.init``
-    replaces the handlers: call again after it)."""
-    if threading.current_thread() is not threading.main_thread():
-        return
-
-    def handler(signum, frame):
-        _SIGNALS["received"] = signum
-        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
-    _SIGNALS["installed"] = True
-
-
-def _interrupt_if_signalled() -> None:
-    """A signal can reach Ray's own code first (``ray.wait``/``ray.get`` cancelling the tasks): the error Ray then
-    raises is the interruption, not a failed chunk."""
-    if _SIGNALS["received"] is not None:
-        raise (Terminated if _SIGNALS["received"] == signal.SIGTERM else KeyboardInterrupt)() from None
-
-
 def _probe_address(address: str, timeout: float) -> None:
     """An unreachable cluster is one line within ``timeout`` (``ray.init`` would wait without end)."""
-    if address == "auto":
-        return  # found through the local session file; ray.init fails fast without one
+    if address == "auto":  # Ray picks the latest of this machine's instances, whoever started it: refuse a choice
+        found = local_ray_instances()
+        if len(found) > 1:
+            shown = ", ".join(f"{a} ({user})" for a, user in found[:4]) + (", ..." if len(found) > 4 else "")
+            raise BinpickError(f"ray.address: auto is ambiguous, {len(found)} Ray instances run on this machine "
+                               f"({shown}); give one as ray.address=<host:port>")
+        return  # one (or none: ray.init fails fast)
     hostport = address.removeprefix("ray://")
     host, _, port = hostport.rpartition(":")
     if not host or not port.isdigit():
@@ -74,6 +50,34 @@ def _probe_address(address: str, timeout: float) -> None:
     except OSError as e:
         raise BinpickError(f"ray.address: cannot reach {address} within {timeout:g} s ({e.strerror or e}); start "
                            f"the cluster (`ray start --head`) or fix ray.address / ray.connect_timeout") from None
+
+
+def local_ray_instances() -> list[tuple[str, str]]:
+    """(GCS address, user) of every Ray instance running on this machine: its ``gcs_server`` processes, their
+    node address and the port their session folder records (``gcs_server_port_<node id>``)."""
+    import glob
+    import pwd
+    found = []
+    for proc in glob.glob("/proc/[0-9]*"):
+        try:
+            with open(f"{proc}/cmdline", "rb") as f:
+                args = f.read().decode(errors="replace").split("\0")
+            if not args[0].endswith("gcs_server"):
+                continue
+            opts = dict(a[2:].partition("=")[::2] for a in args[1:] if a.startswith("--"))
+            port = opts.get("gcs_server_port", "0")
+            if port == "0":  # a dynamic port: the session folder holds it
+                ports = glob.glob(os.path.join(os.path.dirname(opts.get("log_dir", "").rstrip("/")),
+                                               "gcs_server_port_*"))
+                port = open(ports[0]).read().strip() if ports else "?"
+            try:
+                user = pwd.getpwuid(os.stat(proc).st_uid).pw_name
+            except KeyError:
+                user = str(os.stat(proc).st_uid)
+            found.append((f"{opts.get('node-ip-address', '?')}:{port}", user))
+        except OSError:  # ended meanwhile, or not ours to read
+            continue
+    return sorted(found)
 
 
 _OWN_RAY: dict = {}  # the ray.* settings of the Ray this driver started (a multirun's later jobs may differ)
@@ -90,8 +94,9 @@ def _init_ray(ray_cfg: dict):
     address = ray_cfg.get("address")
     kwargs = dict(include_dashboard=False, log_to_driver=True, configure_logging=False)
     try:
+        timeout = float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT)
         if address:
-            _probe_address(address, float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT))
+            _probe_address(address, timeout)
             # Ship our code to the cluster's workers (they may not have this checkout).
             kwargs["runtime_env"] = {"py_modules": [str(PROJECT_ROOT / m) for m in ("binpick_core", "sweep", "tasks")]}
             ray.init(address=address, **kwargs)
@@ -101,9 +106,10 @@ def _init_ray(ray_cfg: dict):
     except BinpickError:
         raise
     except Exception as e:  # ConnectionError, RuntimeError, ...: no cluster there
-        raise BinpickError(f"ray.address: cannot connect to {address or 'a local Ray'}: "
-                           f"{(str(e).strip() or type(e).__name__).splitlines()[0]}") from None
-    if _SIGNALS["installed"]:
+        raise BinpickError(f"ray.address: cannot connect to {address or 'a local Ray'}"
+                           f"{f' (ray.connect_timeout={timeout:g} s)' if address else ''}: "
+                           f"{(str(e).strip() or type(e).__name__).splitlines()[0][:120]}") from None
+    if signals_installed():
         install_sigterm()
     return ray
 
@@ -310,12 +316,12 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
                 try:
                     table = ray.get(ref)
                 except ray.exceptions.RayTaskError as e:
-                    _interrupt_if_signalled()
+                    interrupt_if_signalled()
                     cause = e.cause if getattr(e, "cause", None) is not None else e
                     raise BinpickError(f"chunk {c.relpath} failed on a worker ({type(cause).__name__}: "
                                        f"{_first_line(cause)}); {_kept(storage, reused + len(done))}") from None
                 except ray.exceptions.RayError as e:  # worker or node died, retries exhausted
-                    _interrupt_if_signalled()
+                    interrupt_if_signalled()
                     raise BinpickError(f"chunk {c.relpath}: its worker died {retries + 1} time(s) "
                                        f"({type(e).__name__}; ray.max_retries={retries}); "
                                        f"{_kept(storage, reused + len(done))}") from None
@@ -385,6 +391,11 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
     if spec.sweep.dry_run:
         return {"dry_run": True}
     resume = spec.sweep.resume
+    ray_cfg = to_dict(spec.settings.ray)
+    if ray_cfg.get("address"):  # an unreachable or ambiguous cluster fails before anything is written
+        _probe_address(ray_cfg["address"], float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT))
+    # the output root answers, within a bounded time, before any work (an object store without credentials hung)
+    storage = Storage.open_checked(spec.root, spec.settings.storage_timeout)
     cell = build_cell(spec.cell_spec())  # fail on a bad cell before any work; the collision matrix is computed here
     # the exact filter's certificate tables, where the sweep is long enough to pay for them (cached by cell hash)
     prepare(cell, sum(map(len, spec.chunks())), spec.plan_settings().checker,
@@ -394,11 +405,6 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
         warning = check_reach(cell, spec.grasp_set(name).points.xyz, f"regions.{name}")
         if warning:
             print(warning, file=sys.stderr)
-    ray_cfg = to_dict(spec.settings.ray)
-    if ray_cfg.get("address"):  # an unreachable cluster fails before anything is written
-        _probe_address(ray_cfg["address"], float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT))
-    storage = Storage(spec.root)
-    storage.check_writable()
     lock = SweepLock(storage, spec.sweep_id)
     try:
         try:

@@ -104,6 +104,9 @@ class RunSettings:
                        maximum=2**63 - 1)
     output_root: str = option(doc="the sweep lands in <output_root>/<sweep id>/: a folder (made absolute on "
                                          "the driver) or a pyarrow.fs URI (s3://bucket/prefix, gs://...)")
+    storage_timeout: float = option(doc="seconds an object-store output_root may take to answer its first write "
+                                        "before the run stops with one line (no credentials, a silent endpoint)",
+                                    above=0, maximum=3600)
     scan: str | None = option(doc="the cell's scan configuration to plan from (null: its first)")
     store_waypoints: bool = option(doc="keep every path's waypoints in the shards (replay, drawing, re-checks)")
     report: bool = option(doc="build <sweep>/report.html at the end")

@@ -31,7 +31,7 @@ from tasks.settings import RunSettings
 
 # Never part of the sweep id: where and how it runs, and the reducer's cost weights (re-weighting re-reduces the
 # shards; it does not re-plan them).
-RUNTIME_ONLY = ("ray", "output_root", "report", "weights", "reduce")
+RUNTIME_ONLY = ("ray", "output_root", "storage_timeout", "report", "weights", "reduce")
 RUNTIME_SWEEP_KEYS = ("resume", "max_attempts", "max_memory_gb", "dry_run")  # sweep.* keys of the same kind
 SCHEMA_VERSION = 4  # 4: n_checks column
 

@@ -221,3 +221,157 @@ def test_a_damaged_or_edited_certificate_table_is_not_trusted(cell, certificate_
     assert not certs.loaded and not (certs.states == 1).any()  # nothing taken from it
     assert (certs.kernel == 2).all()  # the kernel sends every pair to coal: exact verdicts, no false proof
     path.write_bytes(good)
+
+
+# ---- 5. signals ------------------------------------------------------------------------------------------------
+CRASH_MARKS = ("Traceback", "core dumped", "Aborted", "SIGSEGV", "Check failed", "*** ", "Fatal Python error")
+
+
+@pytest.fixture(scope="module")
+def warm_cache(tmp_path_factory):
+    """A cache with the tiny cell's collision matrix, so every interrupted run below starts in seconds."""
+    from binpick_core.cell.build import build_cell
+    from sweep_helpers import tiny_spec
+    d = tmp_path_factory.mktemp("cache")
+    build_cell(tiny_spec(tmp_path_factory.mktemp("o")).cell_spec(), cache_dir=d)
+    return d
+
+
+@pytest.mark.slow
+def test_ctrl_c_and_sigterm_twenty_times_end_in_their_line(tmp_path, warm_cache):
+    """20 runs of a small sweep, each sent SIGINT or SIGTERM (alternately) at another moment — while loading,
+    composing, building the cell, starting Ray, planning: each ends in its one line and exit code (130 / 143),
+    never a traceback or a Ray core dump (1 of 7 Ctrl-C runs did; SIGTERM inside ray.wait gave 130)."""
+    import signal
+    import time
+
+    from sweep_helpers import SMALL
+    for i in range(20):
+        sig, code, word = ((signal.SIGINT, 130, "interrupted:") if i % 2 == 0
+                           else (signal.SIGTERM, 143, "terminated (SIGTERM):"))
+        p = subprocess.Popen([sys.executable, "-m", "sweep", "sweep=tiny", "report=false", "ray.num_cpus=1",
+                              f"output_root={tmp_path / str(i)}", *SMALL], cwd=ROOT, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True,
+                             env={**os.environ, "PYTHONPATH": ROOT, "BINPICK_CACHE": str(warm_cache)})
+        time.sleep(0.3 + 0.45 * i)  # 0.3 … 8.9 s: every phase of a run
+        p.send_signal(sig)
+        try:
+            out, err = p.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            raise AssertionError(f"run {i}: no exit within 60 s of {sig.name}")
+        err = "\n".join(l for l in err.splitlines() if "leaked" not in l and "nanobind" not in l)
+        if p.returncode == 0:  # finished before the signal: nothing to check
+            continue
+        assert p.returncode == code, (i, p.returncode, err[-3000:])
+        assert not any(m in err for m in CRASH_MARKS), (i, err[-3000:])
+        lines = [l for l in err.splitlines() if l.startswith(word)]
+        assert len(lines) == 1 and len(lines[0]) <= MAX_LINE, (i, err[-3000:])
+
+
+# ---- 4. no hang, no escape -------------------------------------------------------------------------------------
+@pytest.fixture()
+def silent_endpoint():
+    """A TCP server on localhost that accepts connections and never answers (an endpoint that hangs)."""
+    import socket
+    import threading
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(16)
+    held, stop = [], threading.Event()
+
+    def accept():
+        srv.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                held.append(srv.accept()[0])
+            except OSError:
+                pass
+    t = threading.Thread(target=accept, daemon=True)
+    t.start()
+    yield srv.getsockname()[1]
+    stop.set()
+    t.join()
+    for c in held:
+        c.close()
+    srv.close()
+
+
+NO_CLOUD_CREDENTIALS = {"GOOGLE_APPLICATION_CREDENTIALS": "", "AWS_ACCESS_KEY_ID": "", "AWS_PROFILE": "",
+                        "AWS_SECRET_ACCESS_KEY": ""}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("root,needles", [
+    ("s3://", ["names no bucket", "s3://<bucket>/<prefix>"]),
+    ("s3:///prefix", ["names no bucket"]),
+    ("gs://", ["names no bucket"]),
+])
+def test_an_object_store_uri_without_a_bucket_is_refused(tmp_path, root, needles):
+    """``s3://`` wrote a local ``s3:/<id>/`` folder in the working directory, then asked the public AWS endpoint."""
+    code, out, err, _ = run(["sweep=tiny", f"output_root={root}"], tmp_path, env=NO_CLOUD_CREDENTIALS)
+    assert code == 2, err[-3000:]
+    line = one_error(err)
+    assert all(n in line for n in needles), line
+    assert not os.path.exists(os.path.join(ROOT, "s3:")) and not os.path.exists(os.path.join(ROOT, "gs:"))
+
+
+@pytest.mark.slow
+def test_a_silent_endpoint_is_one_line_within_the_storage_timeout(tmp_path, silent_endpoint):
+    root = f"s3://bucket/x?endpoint_override=127.0.0.1:{silent_endpoint}&scheme=http"
+    code, out, err, _ = run(["sweep=tiny", f"output_root='{root}'", "storage_timeout=3"], tmp_path,
+                            env={"AWS_ACCESS_KEY_ID": "k", "AWS_SECRET_ACCESS_KEY": "s"}, timeout=90)
+    assert code == 2, err[-3000:]
+    line = one_error(err)
+    assert "s3://bucket/x/" in line and "did not answer within 3 s" in line and "endpoint_override" in line, line
+    assert "127.0.0.1" not in line  # the query (endpoints, keys) is not shown
+
+
+@pytest.mark.slow
+def test_gcs_without_credentials_is_one_line_and_honours_sigterm(tmp_path):
+    """``gs://nobucket/x`` without credentials printed nothing for 583 s and ignored SIGTERM (the main thread
+    slept in pyarrow's GCS retry)."""
+    import signal
+    import time
+    env = {**NO_CLOUD_CREDENTIALS, "HOME": str(tmp_path)}  # (no gcloud login either)
+    code, out, err, _ = run(["sweep=tiny", "output_root=gs://nobucket/x", "storage_timeout=3"], tmp_path, env=env,
+                            timeout=90)
+    assert code == 2, err[-3000:]
+    line = one_error(err)
+    assert "gs://nobucket/x" in line and "GOOGLE_APPLICATION_CREDENTIALS" in line, line
+    # and a SIGTERM while it waits ends the run at once, in its line
+    p = subprocess.Popen([sys.executable, "-m", "sweep", "sweep=tiny", "output_root=gs://nobucket/x",
+                          "storage_timeout=600"], cwd=ROOT, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                         env={**os.environ, **env, "PYTHONPATH": ROOT, "BINPICK_CACHE": str(tmp_path / "c")})
+    time.sleep(8)
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=30)  # within seconds, not after the 600 s
+    assert p.returncode == 143, err[-3000:]
+    assert len([l for l in err.splitlines() if l.startswith("terminated (SIGTERM):")]) == 1, err[-3000:]
+    assert "Traceback" not in err
+
+
+def test_ray_auto_with_several_instances_refuses_and_lists_them(monkeypatch, local_ray):
+    """``ray.address=auto`` joined whichever Ray this machine started last (another user's private one)."""
+    from binpick_core import BinpickError
+    from sweep import run as run_module
+    mine = local_ray.get_runtime_context().gcs_address
+    found = run_module.local_ray_instances()  # read from the processes: this module's own Ray is among them
+    assert mine in [a for a, _ in found], (mine, found)
+    monkeypatch.setattr(run_module, "local_ray_instances", lambda: [(mine, "me"), ("10.0.0.7:6379", "other")])
+    with pytest.raises(BinpickError, match=r"^ray.address: auto is ambiguous, 2 Ray instances .*10.0.0.7:6379 "
+                                           r"\(other\).*ray.address=<host:port>"):
+        run_module._probe_address("auto", 1.0)
+    monkeypatch.setattr(run_module, "local_ray_instances", lambda: [(mine, "me")])
+    run_module._probe_address("auto", 1.0)  # one: Ray's own choice is no choice
+
+
+@pytest.mark.slow
+def test_an_unreachable_address_names_the_timeout_setting(tmp_path):
+    import socket
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    line, _ = refused(tmp_path, ["sweep=tiny", f"ray.address=127.0.0.1:{port}", "ray.connect_timeout=2"],
+                      "ray.connect_timeout")
