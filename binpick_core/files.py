@@ -44,7 +44,10 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO], None], *, text: 
     path = os.fspath(path)
     folder = os.path.dirname(path) or "."
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=TMP_PREFIX, suffix=".tmp")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=TMP_PREFIX, suffix=".tmp")
+    except OSError as e:  # (it names its temporary file: name the file asked for)
+        raise OSError(e.errno, e.strerror, path) from None
     try:
         os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "w" if text else "wb", **({"encoding": "utf-8"} if text else {})) as f:
@@ -52,9 +55,11 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO], None], *, text: 
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(e, OSError) and e.filename == tmp:  # name the file asked for, not the temporary one
+            raise OSError(e.errno, e.strerror, path) from None
         raise
     return path
 
@@ -248,6 +253,39 @@ def missing_access(root: str) -> str:
     return "no answer"
 
 
+def read_text_file(path, what: str) -> str:
+    """A user's text file as str: UTF-8 with or without a BOM (Excel's "CSV UTF-8" writes one); anything else is
+    one error line naming ``what`` and the file (a UTF-16 file, latin-1, binary garbage)."""
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as e:
+        raise BinpickError(f"{what}: cannot read {path}: {e.strerror or e}") from None
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise BinpickError(f"{what}: {path} is UTF-16 text; save it as UTF-8")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = data.count(b"\n", 0, e.start) + 1
+        raise BinpickError(f"{what}: {path} is not UTF-8 text (byte 0x{data[e.start]:02x} on line {line}); save "
+                           f"it as UTF-8") from None
+
+
+def read_yaml(path, what: str):
+    """A user's YAML file, parsed; a syntax error is one line with the file, line and column."""
+    import yaml  # PyYAML comes with hydra-core / omegaconf
+    text = read_text_file(path, what)
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" line {mark.line + 1} column {mark.column + 1}" if mark is not None else ""
+        problem = " ".join(str(getattr(e, "problem", None) or e).split())[:120]
+        context = getattr(e, "context", None)
+        raise BinpickError(f"{what}: {path}{where}: {problem}" + (f" ({context})" if context else "")) from None
+
+
 def is_deterministic_os_error(e: BaseException) -> bool:
     """No space, no permission, read-only: the same write fails again, so it is not retried."""
     if isinstance(e, OSError) and e.errno in DETERMINISTIC_ERRNOS:
@@ -263,4 +301,5 @@ def _first_line(e: BaseException) -> str:
 
 
 __all__ = ["write_atomic", "write_text_atomic", "Storage", "normalize_root", "join_root", "is_uri", "missing_access",
+           "read_text_file", "read_yaml",
            "is_deterministic_os_error", "TMP_PREFIX"]

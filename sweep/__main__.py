@@ -44,6 +44,11 @@ def _main(terminated) -> int:
     import tasks.config  # noqa: F401  (registers the schema's planning and regions defaults with Hydra)
 
     status = {"code": 0}
+    try:
+        _check_config_files(sys.argv[1:])
+    except BinpickError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     # --dry-run: the spelling of sweep.dry_run=true a lab types before a thesis-size run (Hydra has no such flag)
     sys.argv[1:] = ["sweep.dry_run=true" if a == "--dry-run" else a for a in sys.argv[1:]]
 
@@ -96,6 +101,8 @@ def _main(terminated) -> int:
         if sys.stderr is held and e.code not in (0, None):
             sys.stderr = real_stderr
             text = held.getvalue().split("Config search path:")[0]
+            if "Traceback (most recent call last)" in text:  # Hydra's own failure: its last exception, not its stack
+                text = _last_exception(text)
             lines = [l.strip() for l in text.splitlines()
                      if l.strip() and not l.strip().startswith(("Set the environment variable HYDRA_FULL_ERROR",
                                                                 "full_key:", "object_type="))]
@@ -106,6 +113,29 @@ def _main(terminated) -> int:
         release()
         _shutdown_ray()
     return status["code"]
+
+
+def _check_config_files(argv) -> None:
+    """The YAML files of the user's ``--config-dir`` that the overrides pick (``cell=my_cell``): read first, so a
+    syntax error is one line with the file, line and column, and a file that is not text is named (Hydra prints a
+    traceback for either)."""
+    from binpick_core.files import read_yaml
+    dirs = [a.split("=", 1)[1] for a in argv if a.startswith(("--config-dir=", "-cd="))]
+    dirs += [b for a, b in zip(argv, argv[1:]) if a in ("--config-dir", "-cd")]
+    for d in dirs:
+        for a in argv:
+            key, eq, value = a.lstrip("+~").partition("=")
+            path = os.path.join(d, key, f"{value}.yaml")
+            if eq and not a.startswith("-") and "." not in key and value and os.path.isfile(path):
+                read_yaml(path, key)
+
+
+def _last_exception(text: str) -> str:
+    """The exception lines at the end of a traceback (after its last source line)."""
+    lines = text.rstrip().splitlines()
+    last = max((i for i, l in enumerate(lines) if l.lstrip().startswith('File "')), default=-1)
+    rest = [l for l in lines[last + 1:] if l.strip() and not set(l.strip()) <= set("^~ ")]
+    return "\n".join(rest[1:] if len(rest) > 1 else rest)[:400]
 
 
 def _print_result(out: dict) -> None:

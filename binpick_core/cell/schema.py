@@ -249,12 +249,8 @@ class CellSpec:
     @staticmethod
     def from_yaml(path) -> "CellSpec":
         """A self-contained cell YAML (one with a Hydra ``defaults:`` list is composed by ``tasks.config``)."""
-        import yaml  # PyYAML comes with hydra-core / omegaconf
-        try:
-            with open(path) as f:
-                d = yaml.safe_load(f)
-        except OSError as e:
-            fail("cell", f"cannot read {str(path)!r}: {e.strerror}")
+        from ..files import read_yaml
+        d = read_yaml(path, "cell")
         if isinstance(d, dict) and "defaults" in d:
             fail("cell.defaults", f"{path} composes other cells; load it through Hydra (tasks.config.compose)")
         return CellSpec.from_dict(d)

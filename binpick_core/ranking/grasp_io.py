@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .. import BinpickError, geometry
+from ..files import read_text_file
 
 QUADRANTS = ("NW", "NE", "SW", "SE")
 _X_REF = (1.0, 0.0, 0.0)
@@ -112,8 +113,14 @@ class Grasps:
         for i in range(n):
             if not np.all(np.isfinite(d[i])):
                 raise BinpickError(f"grasps {labels[i]}: d (grasp point) must be 3 finite numbers, got {d[i].tolist()}")
+            if np.abs(d[i]).max() > MAX_COORD:
+                raise BinpickError(f"grasps {labels[i]}: d (grasp point) {d[i].tolist()} is farther than "
+                                   f"{MAX_COORD:g} m from the base; give it in metres, in the robot's base frame")
             if not np.all(np.isfinite(v[i])):
                 raise BinpickError(f"grasps {labels[i]}: v (approach vector) must be 3 finite numbers, got {v[i].tolist()}")
+            if not np.isfinite(np.linalg.norm(v[i])) or np.abs(v[i]).max() > 1e6:
+                raise BinpickError(f"grasps {labels[i]}: v (approach vector) {v[i].tolist()} is absurdly long; "
+                                   f"give a direction (its length does not matter)")
             if np.linalg.norm(v[i]) < 1e-9:
                 raise BinpickError(f"grasps {labels[i]}: v (approach vector) has zero length, got {v[i].tolist()}")
         q = None
@@ -211,6 +218,8 @@ def _file_order_ranks(q, n) -> np.ndarray:
     return r
 
 
+MAX_FIELD = 1000  # characters of one CSV field: numbers and quadrant labels are short
+MAX_COORD = 1000.0  # m: a grasp point farther from the base is no grasp of a cell (millimetres given as metres?)
 _D_COLS = ("dx", "dy", "dz")
 _V_COLS = ("vx", "vy", "vz")
 
@@ -265,14 +274,17 @@ def _numeric_rows(columns, what, labels) -> np.ndarray:
 
 
 def _read_csv(path):
-    with open(path, newline="") as f:
-        rd = csv.reader(f)
+    import io
+    name = os.path.basename(path)
+    text = read_text_file(path, "grasps")  # UTF-8, with or without a BOM; anything else is one line
+    rd = csv.reader(io.StringIO(text, newline=""))
+    try:
         try:
             header = [h.strip().lower() for h in next(rd)]
         except StopIteration:
-            raise BinpickError(f"grasps: {os.path.basename(path)} is empty; it needs a header row") from None
+            raise BinpickError(f"grasps: {name} is empty; it needs a header row") from None
         if len(set(header)) != len(header):
-            raise BinpickError(f"grasps: {os.path.basename(path)}: repeated column names in the header {header}")
+            raise BinpickError(f"grasps: {name}: repeated column names in the header {header}")
         cols = {h: [] for h in header}
         labels = []
         for row in rd:
@@ -280,11 +292,17 @@ def _read_csv(path):
                 continue
             line = rd.line_num
             if len(row) != len(header):
-                raise BinpickError(f"grasps {os.path.basename(path)} row {len(labels) + 1} (line {line}): has "
+                raise BinpickError(f"grasps {name} row {len(labels) + 1} (line {line}): has "
                                    f"{len(row)} fields, the header has {len(header)}")
             for h, c in zip(header, row):
+                if len(c) > MAX_FIELD:
+                    raise BinpickError(f"grasps {name} row {len(labels) + 1} (line {line}): column {h} holds "
+                                       f"{len(c):,} characters; a grasp file holds numbers and short labels")
                 cols[h].append(c.strip())
             labels.append(f"row {len(labels) + 1} (line {line})")
+    except csv.Error as e:  # a field beyond csv's own limit, a NUL byte
+        raise BinpickError(f"grasps {name} line {rd.line_num}: not a CSV row ({e}); a grasp file holds numbers and "
+                           f"short labels") from None
     return cols, labels
 
 

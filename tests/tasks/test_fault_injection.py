@@ -375,3 +375,77 @@ def test_an_unreachable_address_names_the_timeout_setting(tmp_path):
     s.close()
     line, _ = refused(tmp_path, ["sweep=tiny", f"ray.address=127.0.0.1:{port}", "ray.connect_timeout=2"],
                       "ray.connect_timeout")
+
+
+# ---- 6. user files -----------------------------------------------------------------------------------------------
+HEADER = "quadrant,rank,dx,dy,dz,vx,vy,vz\n"
+ROWS = "NE,1,0.6,0.1,0.0,0,0,1\nSW,1,0.5,-0.1,0.0,0,0,1\n"
+
+
+@pytest.mark.parametrize("data,needle", [
+    ((HEADER + ROWS).encode("latin-1") + "NE,2,0.6,0.1,0.0,0,0,1,é\n".encode("latin-1"), "is not UTF-8 text"),
+    ((HEADER + ROWS).encode("utf-16"), "is UTF-16 text; save it as UTF-8"),
+    (bytes(range(256)) * 8, "is not UTF-8 text"),
+    (HEADER.encode() + b"NE,1,0.6,0.1,0.0,0,0,1\n" + b"NE,2,0.6,0.1,\0,0,0,1\n", "row 2 (line 3)"),
+    ((HEADER + ROWS + "NE,2,0.6,0.1,0.0,0,0," + "1" * 10_000_000 + "\n").encode(), "line 4: not a CSV row"),
+    ((HEADER + ROWS + 'NE,2,0.6,0.1,0.0,0,0,"' + "1" * 5000 + '"\n').encode(), "row 3 (line 4): column vz holds"),
+    ((HEADER + ROWS + "NE,2,1e308,0.1,0.0,0,0,1\n").encode(), "farther than 1000 m"),
+    ((HEADER + ROWS + "NE,2,0.6,0.1,0.0,1e308,1e308,1\n").encode(), "absurdly long"),
+    ((HEADER + ROWS + "NE,2,0.6,0.1,0.0,0,0,nan\n").encode(), "finite"),
+])
+def test_bad_grasp_files_are_one_line_naming_the_file(tmp_path, data, needle):
+    """``results.rank``'s reader: other encodings (24-line UnicodeDecodeError), a 10 MB field (_csv.Error), 1e308
+    (scipy's KD-tree overflow)."""
+    from binpick_core import BinpickError
+    from binpick_core.ranking.grasp_io import read_grasps
+    p = tmp_path / "g.csv"
+    p.write_bytes(data)
+    with pytest.raises(BinpickError) as e:
+        read_grasps(p)
+    msg = f"error: {e.value}"
+    assert needle in msg and "g.csv" in msg and len(msg) <= MAX_LINE and "\n" not in msg, msg
+
+
+def test_a_utf8_bom_is_accepted(tmp_path):
+    """Excel's "CSV UTF-8" starts with a BOM, which was read as part of the first column's name."""
+    from binpick_core.ranking.grasp_io import read_grasps
+    p = tmp_path / "g.csv"
+    p.write_bytes((HEADER + ROWS).encode("utf-8-sig"))
+    g = read_grasps(p)
+    assert len(g) == 2 and g.quadrant.tolist() == ["NE", "SW"] and g.d[0].tolist() == [0.6, 0.1, 0.0]
+
+
+def test_an_unwritable_output_names_the_path_given(capsys):
+    """``rank --out /proc/nope.csv`` named the writer's temporary file (the CLIs report OSErrors this way)."""
+    from binpick_core.files import write_text_atomic
+    from results.cli import run_checked
+    _, code = run_checked(lambda _: write_text_atomic("/proc/nope.csv", "x"), None)
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith("error: /proc/nope.csv: ") and ".part-" not in err, err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("content,needle", [
+    (b"robot:\n  urdf: x.urdf\n  bad: [1, 2\nname: a\n", "broken.yaml line 4 column 5: expected ',' or ']'"),
+    (bytes(range(128, 256)) * 4, "broken.yaml is not UTF-8 text"),
+    (b"robot: {urdf: x.urdf}\n\tname: a\n", "broken.yaml line 2 column 1"),
+])
+def test_a_broken_cell_yaml_is_one_line_with_file_line_and_column(tmp_path, content, needle):
+    """A YAML syntax error printed one "line" of 5 KB holding Hydra's traceback; binary garbage never named the
+    file."""
+    (tmp_path / "cells" / "cell").mkdir(parents=True)
+    (tmp_path / "cells" / "cell" / "broken.yaml").write_bytes(content)
+    line, _ = refused(tmp_path, ["--config-dir", str(tmp_path / "cells"), "cell=broken", "--dry-run"], needle)
+    assert str(tmp_path / "cells" / "cell" / "broken.yaml") in line
+
+
+def test_cell_from_yaml_reports_file_line_and_column(tmp_path):
+    from binpick_core import BinpickError
+    from binpick_core.cell.schema import CellSpec
+    p = tmp_path / "c.yaml"
+    p.write_bytes(b"robot:\n  urdf: [x\n")
+    with pytest.raises(BinpickError, match=r"^cell: .*c.yaml line 3 column 1: "):
+        CellSpec.from_yaml(p)
+    p.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(BinpickError, match=r"^cell: .*c.yaml is UTF-16 text"):
+        CellSpec.from_yaml(p)
