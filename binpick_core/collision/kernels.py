@@ -13,8 +13,57 @@ packed array inside the kernel (~30 ns each).
 
 from __future__ import annotations
 
+import glob
+import os
+import pickle
+import pickletools
+
 import numpy as np
 from numba import njit
+
+
+def drop_unreadable_cache(module_file: str = __file__) -> list[str]:
+    """Delete this module's numba cache files that do not read back (random bytes, a truncated write), so numba
+    recompiles them instead of failing with a traceback in every worker (its loader trusts them). Run at import,
+    before any kernel is loaded; the index and data files are numba's pickles (numba.core.caching), parsed here
+    opcode by opcode without building anything (a truncated or random pickle does not parse). A readable file
+    numba wrote for other code is still trusted: numba keys the index by the source file's stamp, not content."""
+    stem = os.path.splitext(os.path.basename(module_file))[0]
+    dirs = [os.path.join(os.path.dirname(module_file), "__pycache__")]
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        dirs += glob.glob(os.path.join(os.environ["NUMBA_CACHE_DIR"], "**", ""), recursive=True)
+    dropped = []
+    for d in dirs:
+        for index in glob.glob(os.path.join(d, f"{stem}.*.nbi")):
+            prefix = index[:-len("nbi")]
+            files = [index, *glob.glob(glob.escape(prefix) + "*.nbc")]
+            try:
+                with open(index, "rb") as f:
+                    pickle.load(f)  # numba's version (a string)
+                    _parse(f.read())  # (source stamp, overloads)
+                for data in files[1:]:
+                    with open(data, "rb") as f:
+                        _parse(f.read())
+            except FileNotFoundError:
+                continue
+            except Exception:
+                for path in files:
+                    try:
+                        os.unlink(path)
+                        dropped.append(path)
+                    except OSError:
+                        pass
+    return dropped
+
+
+def _parse(data: bytes) -> None:
+    """Every opcode of one whole pickle (ValueError if it is not one)."""
+    ops = list(pickletools.genops(data))
+    if not ops or ops[-1][0].name != "STOP":
+        raise ValueError("not a whole pickle")
+
+
+drop_unreadable_cache()
 
 # parts of F (floats), I (ints), S (float scratch), SI (int scratch), in FilteredChecker._pack's order
 F_PR, F_PT, F_AXIS, F_BS_C, F_BS_R, F_SPH_C, F_SPH_R, F_BOX_R, F_BOX_T, F_BOX_H, F_LO1, F_LO2, F_W, F_MARGIN, \

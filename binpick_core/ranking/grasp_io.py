@@ -118,7 +118,7 @@ class Grasps:
                                    f"{MAX_COORD:g} m from the base; give it in metres, in the robot's base frame")
             if not np.all(np.isfinite(v[i])):
                 raise BinpickError(f"grasps {labels[i]}: v (approach vector) must be 3 finite numbers, got {v[i].tolist()}")
-            if not np.isfinite(np.linalg.norm(v[i])) or np.abs(v[i]).max() > 1e6:
+            if np.abs(v[i]).max() > 1e6:  # (its norm would overflow)
                 raise BinpickError(f"grasps {labels[i]}: v (approach vector) {v[i].tolist()} is absurdly long; "
                                    f"give a direction (its length does not matter)")
             if np.linalg.norm(v[i]) < 1e-9:

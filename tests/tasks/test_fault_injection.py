@@ -449,3 +449,35 @@ def test_cell_from_yaml_reports_file_line_and_column(tmp_path):
     p.write_bytes(b"\xff\xfe\x00garbage")
     with pytest.raises(BinpickError, match=r"^cell: .*c.yaml is UTF-16 text"):
         CellSpec.from_yaml(p)
+
+
+_TINY_KERNEL = '''
+from numba import njit
+@njit(cache=True)
+def twice(x):
+    return 2 * x
+'''
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["random bytes", "truncated"])
+def test_an_unreadable_numba_cache_is_dropped_and_recompiled(tmp_path, how):
+    """numba trusts its cache files: a damaged one is a traceback in every worker. The kernels' module drops such
+    files at import (``drop_unreadable_cache``), here on a small kernel of its own with numba's real cache."""
+    import glob
+    (tmp_path / "tinyk.py").write_text(_TINY_KERNEL)
+    call = [sys.executable, "-c", "import tinyk; print(tinyk.twice(21))"]
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    assert subprocess.run(call, env=env, capture_output=True, text=True).stdout.strip() == "42"
+    data = glob.glob(str(tmp_path / "__pycache__" / "tinyk.*.nbc"))
+    assert data  # numba wrote its cache
+    for f in data:
+        good = open(f, "rb").read()
+        open(f, "wb").write(os.urandom(len(good)) if how == "random bytes" else good[:len(good) // 2])
+    broken = subprocess.run(call, env=env, capture_output=True, text=True)
+    assert broken.returncode != 0 and "Traceback" in broken.stderr  # what numba does with it
+    from binpick_core.collision.kernels import drop_unreadable_cache
+    dropped = drop_unreadable_cache(str(tmp_path / "tinyk.py"))
+    assert set(data) <= set(dropped) and not glob.glob(str(tmp_path / "__pycache__" / "tinyk.*.nb[ci]"))
+    assert subprocess.run(call, env=env, capture_output=True, text=True).stdout.strip() == "42"  # recompiled
+    assert drop_unreadable_cache(str(tmp_path / "tinyk.py")) == []  # and the new files read back
