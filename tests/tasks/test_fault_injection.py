@@ -481,3 +481,34 @@ def test_an_unreadable_numba_cache_is_dropped_and_recompiled(tmp_path, how):
     assert set(data) <= set(dropped) and not glob.glob(str(tmp_path / "__pycache__" / "tinyk.*.nb[ci]"))
     assert subprocess.run(call, env=env, capture_output=True, text=True).stdout.strip() == "42"  # recompiled
     assert drop_unreadable_cache(str(tmp_path / "tinyk.py")) == []  # and the new files read back
+
+
+@pytest.mark.slow
+def test_a_run_over_an_edited_acm_cache_gives_the_map_of_a_clean_one(tmp_path, monkeypatch, local_ray):
+    """End to end: the cache holds the issue's "valid but wrong" matrix (bin_floor–tool pairs disabled, the file's
+    hash left as it was); the run recomputes it and its map equals the map of a run on a clean cache."""
+    import xml.etree.ElementTree as ET
+
+    import pyarrow.parquet as pq
+
+    from binpick_core.cell.build import build_cell
+    from binpick_core.collision.acm import acm_path
+    from sweep.run import run_sweep
+    from sweep_helpers import SMALL, assert_same_map, tiny_spec
+    monkeypatch.delenv("BINPICK_CACHE", raising=False)  # the clean run: the machine's cache (keyed, proven)
+    small = [*SMALL, "sweep.repetitions=1", "++sweep.region_overrides.bin.counts=[1,2]"]  # 18 attempts
+    spec = tiny_spec(tmp_path / "a", small)
+    ref = pq.read_table(run_sweep(spec, progress=False)["map"])
+    cell = build_cell(spec.cell_spec())
+    root = ET.fromstring(acm_path(cell).read_text())
+    tool = sorted(l for l in set(cell.geom_links) if "tool" in l or "gripper" in l or "wrist_3" in l)[:4]
+    for link in tool:
+        ET.SubElement(root, "disable_collisions", link1="bin_floor", link2=link, reason="Never")
+    wrong = acm_path(cell, tmp_path / "wrong")
+    wrong.parent.mkdir(parents=True)
+    wrong.write_bytes(ET.tostring(root))
+    monkeypatch.setenv("BINPICK_CACHE", str(tmp_path / "wrong"))
+    out = run_sweep(tiny_spec(tmp_path / "b", small), progress=False)
+    assert_same_map(pq.read_table(out["map"]), ref)
+    assert "bin_floor" not in [e.get("link1") for e in ET.fromstring(wrong.read_text()).iter("disable_collisions")
+                               if e.get("reason") == "Never"]  # the file was rewritten with the sampled matrix
