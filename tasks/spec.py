@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 from binpick_core import BinpickError
 from binpick_core.cell.build import CellSpec, joint_table
-from binpick_core.files import join_root, normalize_root
+from binpick_core.files import STORAGE_TIMEOUT, join_root, normalize_root
 from binpick_core.reachability.grasps import GraspSet, Region, make_grasp_set, region_from_dict
 from binpick_core.planning.planner import PlanSettings
 from binpick_core.typed import fail, from_dict
@@ -123,6 +123,14 @@ class SweepSpec:
     def from_record(cfg: dict) -> "SweepSpec":
         """The spec of a recorded config (``config.json``, a map's ``config`` metadata), under the id it was made
         with (the code may have changed since)."""
+        cfg = copy.deepcopy(cfg)
+        # limits a record may predate (issue 23): its run had none; none of them changes a result or the id
+        cfg.setdefault("storage_timeout", STORAGE_TIMEOUT)
+        for section, keys in (("sweep", {"max_attempts": 2**62, "max_memory_gb": None, "dry_run": False}),
+                              ("ray", {"force_num_cpus": False})):
+            if isinstance(cfg.get(section), dict):
+                for k, v in keys.items():
+                    cfg[section].setdefault(k, v)
         return SweepSpec.from_dict(cfg, sweep_id=cfg.get("_sweep_id"))
 
     # ---- views ----------------------------------------------------------------------------------------

@@ -512,3 +512,14 @@ def test_a_run_over_an_edited_acm_cache_gives_the_map_of_a_clean_one(tmp_path, m
     assert_same_map(pq.read_table(out["map"]), ref)
     assert "bin_floor" not in [e.get("link1") for e in ET.fromstring(wrong.read_text()).iter("disable_collisions")
                                if e.get("reason") == "Never"]  # the file was rewritten with the sampled matrix
+
+
+def test_a_record_made_before_the_limits_existed_is_still_read(tmp_path):
+    """config.json of a sweep run before issue 23 has no sweep.max_attempts & co.: reducing it must not fail."""
+    from sweep_helpers import tiny_spec
+    from tasks.spec import SweepSpec
+    spec = tiny_spec(tmp_path)
+    old = {k: v for k, v in spec.raw.items() if k != "storage_timeout"}
+    old["sweep"] = {k: v for k, v in old["sweep"].items() if k not in ("max_attempts", "max_memory_gb", "dry_run")}
+    old["ray"] = {k: v for k, v in old["ray"].items() if k != "force_num_cpus"}
+    assert SweepSpec.from_record(old).sweep_id == spec.sweep_id
