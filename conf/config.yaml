@@ -17,6 +17,7 @@ defaults:
 seed: 0                        # every attempt's OMPL seed is derived from this and the attempt's keys
 output_root: outputs           # the sweep lands in <output_root>/<sweep id>/: a folder (made absolute) or a
                                # pyarrow.fs URI (s3://bucket/prefix, gs://..., hdfs://...); docs/robustness.md
+storage_timeout: 30            # s: an object-store output_root that does not answer by then is one line
 scan: null                     # scan configuration to plan from (null: the cell's first)
 store_waypoints: false         # keep every path's waypoints in the shards (replay, drawing, re-checks)
 report: true                   # build <sweep>/report.html at the end (python -m results.report <sweep> does it later)
@@ -27,6 +28,11 @@ weights:                       # cost J = alpha*phi3 (path length) + beta*phi4 (
   delta: 1.0
   phi4: checks                 # planning effort = collision checks (deterministic: same seed, same cost and
                                # ranking); `time` = OMPL's wall-clock planning time (the thesis's; varies run to run)
+
+sweep:                         # (the grid is the sweep preset's, conf/sweep/; these are the driver's limits)
+  max_attempts: 10000000       # a larger sweep is refused before anything is built (22 x thesis_bin)
+  max_memory_gb: null          # the driver's estimated memory above this is refused (null: half of the RAM)
+  dry_run: false               # true (or --dry-run): print the sweep's size and time estimate, then exit
 
 reduce:
   allow_partial: false         # true: reduce a sweep with missing shards anyway (the map is labelled partial=true)

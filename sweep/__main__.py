@@ -11,18 +11,46 @@ import io
 import os
 import shlex
 import sys
+import threading
 
 
 def main() -> int:
+    from sweep.signals import install_sigterm, terminated
+    install_sigterm()  # first: a SIGTERM while the libraries load is the same one line and exit 143
+    try:
+        code = _main(terminated)
+    except KeyboardInterrupt as e:  # a signal outside the sweep (loading, composing, shutting down): nothing started
+        print(f"\n{_interrupted_line(terminated(e), None)}", file=sys.stderr)
+        code = 143 if terminated(e) else 130
+    if any(t.name == "storage-check" and t.is_alive() for t in threading.enumerate()):
+        # a storage check that got no answer is still inside pyarrow, whose exit handlers would wait for it
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _interrupted_line(term: bool, spec) -> str:
+    where = spec.root.partition("?")[0] if spec else "the output root"
+    what = "terminated (SIGTERM)" if term else "interrupted"
+    return f"{what}: complete shards are kept in {where}; rerun the same command to resume"
+
+
+def _main(terminated) -> int:
     import hydra
     from omegaconf import DictConfig
 
     from binpick_core import BinpickError
-    from sweep.run import Terminated, install_sigterm
     import tasks.config  # noqa: F401  (registers the schema's planning and regions defaults with Hydra)
 
     status = {"code": 0}
-    install_sigterm()
+    try:
+        _check_config_files(sys.argv[1:])
+    except BinpickError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    # --dry-run: the spelling of sweep.dry_run=true a lab types before a thesis-size run (Hydra has no such flag)
+    sys.argv[1:] = ["sweep.dry_run=true" if a == "--dry-run" else a for a in sys.argv[1:]]
 
     # Hydra reports a composition error (an override of a key that does not exist, an unknown group option) on
     # several lines and exits 1; hold stderr until the config is composed and turn such a report into one line.
@@ -54,11 +82,8 @@ def main() -> int:
             return
         except KeyboardInterrupt as e:  # shards are atomic: what finished is kept, a rerun computes the rest
             _debug()
-            where = spec.root.partition("?")[0] if spec else "the output root"
-            what = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
-            print(f"\n{what}: complete shards are kept in {where}; rerun the same command to resume",
-                  file=sys.stderr)
-            status["code"] = 143 if isinstance(e, Terminated) else 130
+            print(f"\n{_interrupted_line(terminated(e), spec)}", file=sys.stderr)
+            status["code"] = 143 if terminated(e) else 130
             return
         except OSError as e:  # storage the checks could not foresee (e.g. the disk filled while reducing)
             _debug()
@@ -76,6 +101,8 @@ def main() -> int:
         if sys.stderr is held and e.code not in (0, None):
             sys.stderr = real_stderr
             text = held.getvalue().split("Config search path:")[0]
+            if "Traceback (most recent call last)" in text:  # Hydra's own failure: its last exception, not its stack
+                text = _last_exception(text)
             lines = [l.strip() for l in text.splitlines()
                      if l.strip() and not l.strip().startswith(("Set the environment variable HYDRA_FULL_ERROR",
                                                                 "full_key:", "object_type="))]
@@ -88,7 +115,33 @@ def main() -> int:
     return status["code"]
 
 
+def _check_config_files(argv) -> None:
+    """The YAML files of the user's ``--config-dir`` that the overrides pick (``cell=my_cell``): read first, so a
+    syntax error is one line with the file, line and column, and a file that is not text is named (Hydra prints a
+    traceback for either)."""
+    from binpick_core.files import read_yaml
+    dirs = [a.split("=", 1)[1] for a in argv if a.startswith(("--config-dir=", "-cd="))]
+    dirs += [b for a, b in zip(argv, argv[1:]) if a in ("--config-dir", "-cd")]
+    for d in dirs:
+        for a in argv:
+            key, eq, value = a.lstrip("+~").partition("=")
+            path = os.path.join(d, key, f"{value}.yaml")
+            if eq and not a.startswith("-") and "." not in key and value and os.path.isfile(path):
+                read_yaml(path, key)
+
+
+def _last_exception(text: str) -> str:
+    """The exception lines at the end of a traceback (after its last source line)."""
+    lines = text.rstrip().splitlines()
+    last = max((i for i, l in enumerate(lines) if l.lstrip().startswith('File "')), default=-1)
+    rest = [l for l in lines[last + 1:] if l.strip() and not set(l.strip()) <= set("^~ ")]
+    return "\n".join(rest[1:] if len(rest) > 1 else rest)[:400]
+
+
 def _print_result(out: dict) -> None:
+    if out.get("dry_run"):
+        print("dry run: nothing was built or written")
+        return
     if out.get("partial"):
         print(f"warning: PARTIAL map: {out['missing_chunks']} chunks missing (reduce.allow_partial=true)",
               file=sys.stderr)

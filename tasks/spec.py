@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 
 from binpick_core import BinpickError
 from binpick_core.cell.build import CellSpec, joint_table
-from binpick_core.files import join_root, normalize_root
+from binpick_core.files import STORAGE_TIMEOUT, join_root, normalize_root
 from binpick_core.reachability.grasps import GraspSet, Region, make_grasp_set, region_from_dict
 from binpick_core.planning.planner import PlanSettings
 from binpick_core.typed import fail, from_dict
@@ -32,7 +32,8 @@ from tasks.settings import RunSettings
 
 # Never part of the sweep id: where and how it runs, and the reducer's cost weights (re-weighting re-reduces the
 # shards; it does not re-plan them).
-RUNTIME_ONLY = ("ray", "output_root", "report", "weights", "reduce")
+RUNTIME_ONLY = ("ray", "output_root", "storage_timeout", "report", "weights", "reduce")
+RUNTIME_SWEEP_KEYS = ("resume", "max_attempts", "max_memory_gb", "dry_run")  # sweep.* keys of the same kind
 SCHEMA_VERSION = 5  # 4: n_checks column; 5: wall_capped
 # The grid of a sweep (sweep.*): which chunks it holds, not what one of them plans (SweepSpec.chunk_key)
 GRID_KEYS = ("planners", "objectives", "regions", "repetitions", "chunk_size", "resume", "region_overrides")
@@ -127,6 +128,14 @@ class SweepSpec:
     def from_record(cfg: dict) -> "SweepSpec":
         """The spec of a recorded config (``config.json``, a map's ``config`` metadata), under the id it was made
         with (the code may have changed since)."""
+        cfg = copy.deepcopy(cfg)
+        # limits a record may predate (issue 23): its run had none; none of them changes a result or the id
+        cfg.setdefault("storage_timeout", STORAGE_TIMEOUT)
+        for section, keys in (("sweep", {"max_attempts": 2**62, "max_memory_gb": None, "dry_run": False}),
+                              ("ray", {"force_num_cpus": False})):
+            if isinstance(cfg.get(section), dict):
+                for k, v in keys.items():
+                    cfg[section].setdefault(k, v)
         return SweepSpec.from_dict(cfg, sweep_id=cfg.get("_sweep_id"))
 
     # ---- views ----------------------------------------------------------------------------------------
@@ -147,13 +156,19 @@ class SweepSpec:
     def grasp_set(self, region: str) -> GraspSet:
         return make_grasp_set(self.regions[region], self.cell)
 
+    def n_grasps(self, region: str) -> int:
+        """The region's number of test grasps, without building them."""
+        r = self.regions[region]
+        return r.n_points * len(r.orientations)
+
     def identity(self) -> dict:
         """What the results depend on (not where they are written or which machines compute them): the recorded
         config minus the runtime sections and provenance keys, plus the cell's content, the code and the
         planning libraries' versions."""
         ident = {k: v for k, v in self.raw.items() if k not in RUNTIME_ONLY and k != "hydra" and not k.startswith("_")}
         ident = copy.deepcopy(ident)
-        ident["sweep"].pop("resume", None)
+        for k in RUNTIME_SWEEP_KEYS:
+            ident["sweep"].pop(k, None)
         ident["cell_hash"] = self.raw["_cell"]["hash"]  # the cell's content hash (from_dict)
         ident["schema_version"] = SCHEMA_VERSION
         ident["code"] = code_hash()  # results depend on the planning code: a change invalidates old shards
@@ -190,7 +205,7 @@ class SweepSpec:
     def chunks(self) -> list[Chunk]:
         out = []
         sw = self.sweep
-        sizes = {r: len(self.grasp_set(r)) for r in sw.regions}
+        sizes = {r: self.n_grasps(r) for r in sw.regions}
         for p in sw.planners:
             for o in sw.objectives:
                 for r in sw.regions:

@@ -139,6 +139,11 @@ def check_objective(name: str) -> None:
         raise BinpickError(f"objective: unknown objective {name!r}; choose one of {sorted(OBJECTIVES)}")
 
 
+# s: the longest time limit accepted (a day per attempt). OMPL turns a limit into a deadline of int64 nanoseconds
+# from now, which overflows past ~9.2e9 s: solve() then returns at once, and the map is silently wrong.
+MAX_TIME_LIMIT = 86400.0
+
+
 @dataclass(frozen=True)
 class PlanSettings:
     """How one attempt is planned and its path checked (``planning:`` in the config). These defaults are the
@@ -147,7 +152,7 @@ class PlanSettings:
     and ``store_waypoints``."""
     time_limit: float = option(5.0, "planning budget per solve [s] (the thesis's 5 s): OMPL's wall clock under "
                                     "budget=time, the reference machine's seconds of work under budget=checks",
-                               above=0, set_by="sweep.time_limit")
+                               above=0, maximum=MAX_TIME_LIMIT, set_by="sweep.time_limit")
     budget: str = option("checks", "what ends a solve: ``checks`` (a work budget of state-validity checks, "
                                    "time_limit × the planner's reference pace: the same seed gives the same "
                                    "outcome on any machine and under any load) or ``time`` (OMPL's wall clock, "
@@ -172,7 +177,8 @@ class PlanSettings:
                                          "path_invalid at once, as the thesis did [mm]", minimum=0)
     simplify: bool = option(True, "simplify with OMPL's PathSimplifier as MoveIt does, to convergence (not to a "
                                   "deadline) so that a seed replays exactly")
-    simplify_time_cap: float = option(30.0, "guard against pathological simplifications only [s]", above=0)
+    simplify_time_cap: float = option(30.0, "guard against pathological simplifications only [s]", above=0,
+                                      maximum=MAX_TIME_LIMIT)
     min_waypoints: int = option(10, "MoveIt's minimum_waypoint_count of the interpolated path", minimum=2)
     path_clearance: bool = option(True, "record the path's minimum robot-to-environment clearance (exact meshes)")
     keep_path: bool = option(False, "return the waypoints", set_by="store_waypoints")
