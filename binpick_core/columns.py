@@ -62,6 +62,11 @@ COLUMNS: dict[str, tuple[str, str, str]] = {
     "phi4": ("1", "", "log-min-max normalized planning effort: n_checks or planning_time (weights.phi4; Eq 8.5)"),
     "phi5": ("1", "", "log-min-max normalized execution time (Eq 8.5)"),
     "cost": ("1", "", "alpha*phi3 + beta*phi4 + delta*phi5 (weights metadata); +inf when unreachable"),
+    "rep_path_length": ("rad", "", "path_length of each successful repetition, in repetition order (null: none)"),
+    "rep_planning_time": ("s", "", "planning_time of each successful repetition, in repetition order"),
+    "rep_n_checks": ("1", "", "n_checks of each successful repetition, in repetition order"),
+    "rep_execution_time": ("s", "", "execution_time of each successful repetition, in repetition order"),
+    "rep_goal": ("rad", "", "the joint configuration (IK branch) each successful repetition's path ended in"),
 }
 # In the map, path_length, planning_time, execution_time, min_clearance and waypoints are means over the
 # successful repetitions (NaN when none succeeded).

@@ -52,7 +52,8 @@ class PlanWorker:
         f = lambda x: None if x is None or not math.isfinite(x) else float(x)  # noqa: E731
         return {"outcome": a.outcome, "wall": wall, "planning_time": f(a.planning_time),
                 "simplify_time": f(a.simplify_time), "execution_time": f(a.execution_time),
-                "path_length": f(a.path_length), "seed": int(seed)}
+                "path_length": f(a.path_length), "n_checks": int(a.n_checks), "seed": int(seed),
+                "goal": None if a.goal is None else [float(x) for x in a.goal]}  # the IK branch the path ends in
 
     def episode(self, task) -> dict:
         """Plan down both orders of one (scene, quadrant) until a success; each grasp planned once."""
@@ -87,7 +88,8 @@ class PlanPool:
         from ray.util import ActorPool
         if self.pool is None:
             if not ray.is_initialized():
-                ray.init(num_cpus=self.workers, include_dashboard=False, configure_logging=False, log_to_driver=False)
+                ray.init(address="local", num_cpus=self.workers, include_dashboard=False, configure_logging=False,
+                         log_to_driver=False)  # a Ray of our own even when another one runs here (as sweep.run)
                 self.started = True
             actor = ray.remote(num_cpus=1)(PlanWorker)
             self.pool = ActorPool([actor.remote(*self.args) for _ in range(self.workers)])

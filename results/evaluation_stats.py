@@ -47,6 +47,48 @@ def binary_metrics(pred, truth) -> dict:
             "tp": tp, "fp": fp, "fn": fn, "tn": tn, "base_rate": (tp + fn) / n if n else float("nan")}
 
 
+def rank_agreement(pred, truth, n_boot: int = 1000, seed: int = 0) -> dict:
+    """How well ``pred`` orders ``truth``: Spearman ρ and the pairwise concordance (over the pairs whose truths
+    differ, the share that ``pred`` orders the same way; a tie in ``pred`` counts one half), each with a 95%
+    percentile bootstrap interval over the items (``n_boot`` resamples). +inf in ``pred`` ranks last (tied)."""
+    pred, truth = np.asarray(pred, float), np.asarray(truth, float)
+    n = len(pred)
+    if n < 3:
+        return {"n": n, "spearman": float("nan"), "spearman_ci95": [float("nan")] * 2,
+                "concordance": float("nan"), "concordance_ci95": [float("nan")] * 2}
+    rp, rt = stats.rankdata(pred), stats.rankdata(truth)
+
+    def rho(idx):
+        a, b = stats.rankdata(rp[idx]), stats.rankdata(rt[idx])
+        a, b = a - a.mean(), b - b.mean()
+        den = math.sqrt(float((a * a).sum() * (b * b).sum()))
+        return float((a * b).sum() / den) if den > 0 else float("nan")
+
+    def concordance(idx):
+        dp = np.sign(rp[idx][:, None] - rp[idx][None, :])
+        dt = np.sign(rt[idx][:, None] - rt[idx][None, :])
+        pairs = dt != 0
+        return float(np.where(dp == dt, 1.0, np.where(dp == 0, 0.5, 0.0))[pairs].mean()) if pairs.any() else float("nan")
+
+    rng = np.random.default_rng(seed)
+    boot = [rng.integers(0, n, n) for _ in range(n_boot)]
+    out = {"n": n}
+    for name, f in (("spearman", rho), ("concordance", concordance)):
+        b = np.array([f(i) for i in boot])
+        out[name] = f(np.arange(n))
+        out[f"{name}_ci95"] = [float(np.nanpercentile(b, 2.5)), float(np.nanpercentile(b, 97.5))]
+    return out
+
+
+def proportion_ci(k: int, n: int) -> list:
+    """95% Wilson interval of a proportion k/n."""
+    if n == 0:
+        return [float("nan")] * 2
+    z, p = 1.959963984540054, k / n
+    c, h = (p + z * z / (2 * n)) / (1 + z * z / n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return [max(0.0, c - h), min(1.0, c + h)]
+
+
 def first_grasps_stats(rankings, extra=None) -> dict:
     """Fig 8.10. Per quadrant: mean φ3, φ4, φ5, J over the finite-cost grasps among the first 10, and the ∞ count,
     of the detector's order and the re-ranked order of ``rankings`` (scored by the same ranker); ``extra``:

@@ -3,7 +3,7 @@
     python -m results.rank --map outputs/<id>/map.parquet --grasps grasps.csv --out ranked.csv
            [--planner P --objective O --region R] [--chi X --psi Y --tolerance M --alpha A --beta B --delta D]
            [--angle-tolerance DEG|auto|off] [--goal-check auto|on|off] [--checker exact|filtered] [--phi1-max M]
-           [--match auto|sequential|joint] [--untrusted demote|keep|drop]
+           [--match auto|sequential|joint] [--untrusted demote|keep|drop] [--estimate branch|kernel|nearest]
            [--from-bin X,Y,Z,YAW] [--x-ref X,Y,Z] [--no-quadrants]
 
 Grasp file (CSV or Parquet, one grasp per row): ``dx dy dz`` (point, m, robot base frame), ``vx vy vz`` (outward
@@ -16,10 +16,13 @@ and yaw (same size as the map's bin); they are moved into the map's bin by Eq 8.
 would (IK branches in the limits, collision at the goal); ``reachable`` is then that verdict and the map gives the
 path cost. ``--checker`` (default exact): the goal check's collision checker; the exact filter (``filtered``, the
 library's default) saves ~2 ms per 400 grasps but takes ~1 s to build, which a one-shot command never wins back.
+``--estimate`` (default branch): the path cost at a grasp (binpick_core/ranking/estimate.py): kernel-weighted
+test grasps around it per IK branch of its pose (``kernel``: without the branches), or the thesis's matched test
+grasp's (``nearest``: none when it is unreachable). ``cost_sd`` is the estimate's uncertainty.
 ``--angle-tolerance`` (default auto: the map's orientation spacing): φ2 beyond it → untrusted.
 
 Output (same formats): one row per grasp, by quadrant and new rank: ``quadrant, new_rank, detector_rank, cost
-(J', inf = unreachable or no map cost), reachable, map_reachable, goal (ok | no_ik | goal_in_collision |
+(J', inf = unreachable or no map cost), cost_sd, reachable, map_reachable, goal (ok | no_ik | goal_in_collision |
 unchecked), trusted, outside_region, beyond_tolerance, matched_grasp_id, phi1 [m], phi2 [rad], phi3, phi4, phi5,
 match_cost`` and the input columns. A one-line summary goes to stderr.
 Bad input: one line ``error: ...`` naming the field or row, exit code 2, nothing written.
@@ -32,6 +35,7 @@ import math
 import sys
 
 from binpick_core import BinpickError
+from binpick_core.ranking.ranker import ESTIMATES
 from results.cli import run_checked
 
 
@@ -81,6 +85,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--delta", type=float, default=None, help="weight of φ5 (default: the map's)")
     p.add_argument("--match", default="auto", choices=["auto", "sequential", "joint"])
     p.add_argument("--untrusted", default="demote", choices=["demote", "keep", "drop"])
+    p.add_argument("--estimate", default=None, choices=ESTIMATES,
+                   help="the path cost at a grasp (default: RankSettings.estimate, branch)")
     p.add_argument("--from-bin", default=None, metavar="X,Y,Z,YAW",
                    help="bin placement (inner-bottom centre, base frame; yaw rad) the grasps were detected in")
     p.add_argument("--x-ref", default="1,0,0", metavar="X,Y,Z", help="frame completion reference axis (base +x)")
@@ -102,7 +108,8 @@ def run(args) -> dict:
                             tolerance=args.tolerance, phi1_max=args.phi1_max, match=args.match,
                             untrusted=args.untrusted, angle_tolerance=_angle(args.angle_tolerance),
                             goal_check=args.goal_check, checker=args.checker,
-                            x_ref=tuple(_vec(args.x_ref, 3, "x-ref")))
+                            x_ref=tuple(_vec(args.x_ref, 3, "x-ref")),
+                            **({"estimate": args.estimate} if args.estimate else {}))
     grasps = read_grasps(args.grasps)
     b = rmap.bin_spec()
     if args.from_bin:

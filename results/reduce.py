@@ -157,7 +157,7 @@ def reduce_sweep(spec: SweepSpec, figures: bool = True, allow_partial: bool | No
     root = root or spec.root
     storage = Storage(root)
     attempts, info = read_attempts(root, allow_partial, spec, warn_extra_files)
-    attempts = attempts.select([c for c in attempts.column_names if c not in ("path", "goal")])
+    attempts = attempts.select([c for c in attempts.column_names if c != "path"])  # (goals: the map's rep_goal)
     m = build_map(attempts, to_dict(spec.settings.weights))
     meta = {"sweep_id": spec.sweep_id, "cell_hash": spec.cell_spec().content_hash(),
             "weights": json.dumps(spec.raw["weights"]), "versions": json.dumps(package_versions()),

@@ -1,20 +1,32 @@
-"""How well a map predicts the reachability of held-out grasp poses: map-only vs map + goal check.
+"""How well a map predicts held-out grasp poses: reachability (map-only vs map + goal check) and cost.
 
     python -m results.validate --map outputs/<id>/map.parquet [--n 1000] [--time-limit 5] [--workers 2]
-           [--seed 0] [--out validation.json] [--planner P --objective O --region R]
+           [--seed 0] [--out validation.json] [--fresh] [--planner P --objective O --region R]
 
 Held-out poses: positions uniform in the mapped region (the bin's test-grasp grid cells, at the grid's height),
 approach directions uniform over the solid angle of the map's tilt cone (``orientations.tilt_deg``), spin uniform.
-Ground truth: each pose planned once with the map's planner and objective, the sweep's planning settings and a
-generous ``--time-limit`` (reachable = ``success`` with a certified path, whatever the map's sweep used).
-Predictions: ``map-only`` (the matched test grasp's reachability, :class:`Ranker` with ``goal_check='off'``)
-and ``map + goal check`` (the default Ranker: the pose's own IK branches collision-checked). Printed and written (JSON): accuracy, precision, recall and the confusion
-matrix of both, overall and by the distance φ1 to the matched test grasp. Bad input: one line, exit 2.
+Ground truth: each pose planned **twice**, with two independent seeds, with the map's planner and objective, the
+sweep's planning settings and a generous ``--time-limit`` (reachable = the first plan's ``success`` with a
+certified path, whatever the map's sweep used). The plans are cached next to the output (``--fresh``: replan).
+
+Reachability: ``map-only`` (the matched test grasp's reachability, :class:`Ranker` with ``goal_check='off'``)
+and ``map + goal check`` (the default Ranker: the pose's own IK branches collision-checked): accuracy, precision,
+recall, the confusion matrix, overall and by the distance φ1 to the matched test grasp, accuracies with 95%
+Wilson intervals.
+
+Cost: the planned cost at a pose is J = α·φ3 + β·φ4 + δ·φ5 of the plan's path length, planning effort and
+execution time on the map's own scale (``ReachabilityMap.phi_of``). On the poses both plans reached, each cost
+estimate (``RankSettings.estimate``) is compared with the first plan's J: Spearman ρ and the pairwise
+concordance, with 95% bootstrap intervals over poses; the **test–retest ceiling** is the same agreement between
+the two plans themselves (no estimate from a map can order one plan's cost better than a second plan at the
+same pose does, on average). Reachable poses the estimate gives no finite cost are counted.
+Printed and written (JSON). Bad input: one line, exit 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -56,14 +68,48 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="JSON output (default: <map folder>/validation_<n>.json)")
+    p.add_argument("--fresh", action="store_true", help="replan instead of reusing the cached plans")
     return p
+
+
+def plan_poses(rmap, raw: dict, T, seeds: dict, workers: int) -> dict:
+    """{name: one plan per pose with seeds[name][i], in pose order}: every set on one pool of ``workers`` Ray
+    actors (their start, building the cell and its filter, is paid once)."""
+    from results.evaluate import PlanPool
+    tasks = [(name, i) for name in seeds for i in range(len(T))]
+    chunks = [[(j, T[i], seeds[name][i]) for j, (name, i) in enumerate(tasks[k:k + 10], k)]
+              for k in range(0, len(tasks), 10)]
+    t0, recs = time.time(), [None] * len(tasks)
+    pool = PlanPool(raw, rmap.planner, rmap.objective, workers)
+    try:
+        for k, batch in enumerate(pool.imap_unordered("plan_batch", chunks)):
+            for j, r in batch:
+                recs[j] = r
+            if (k + 1) % 10 == 0:
+                print(f"  {sum(r is not None for r in recs)}/{len(tasks)} plans, {time.time() - t0:.0f} s",
+                      file=sys.stderr)
+    finally:
+        pool.close()
+    return {name: recs[k * len(T):(k + 1) * len(T)] for k, name in enumerate(seeds)}
+
+
+def planned_cost(rmap, recs) -> np.ndarray:
+    """J of each plan on the map's scale (+inf when it failed)."""
+    g = lambda k: np.array([np.nan if r[k] is None else r[k] for r in recs], float)  # noqa: E731
+    ok = np.array([r["outcome"] == "success" for r in recs])
+    phi = rmap.phi_of(g("path_length"), g(rmap.phi4_source()), g("execution_time"))
+    w = rmap.weights
+    J = w["alpha"] * phi[:, 0] + w["beta"] * phi[:, 1] + w["delta"] * phi[:, 2]
+    return np.where(ok, J, np.inf)
 
 
 def run(args) -> dict:
     from binpick_core import checked_number
     from binpick_core.reachability.map import load_map
-    from binpick_core.ranking.ranker import Ranker
-    from results.evaluate import PlanPool, binary_metrics, derived_seed
+    from binpick_core.ranking.ranker import ESTIMATES, Ranker
+    from results.evaluate import binary_metrics, cached_json, derived_seed
+    from results.evaluation_stats import proportion_ci, rank_agreement
+    from tasks.provenance import planning_code_hash
 
     checked_number(args.n, "--n", integer=True, minimum=1)
     checked_number(args.time_limit, "--time-limit", above=0)
@@ -75,20 +121,19 @@ def run(args) -> dict:
     T = held_out_poses(rmap, args.n, derived_seed(args.seed, "held-out"))
     raw = dict(raw, sweep={**(raw.get("sweep") or {}), "time_limit": args.time_limit},
                planning={**(raw.get("planning") or {}), "certify": True})  # ground truth: certified paths only
-    seeds = [derived_seed(args.seed, "held-out", i) for i in range(len(T))]
-    chunks = [[(i, T[i], seeds[i]) for i in range(k, min(k + 10, len(T)))] for k in range(0, len(T), 10)]
+    seeds = {"test": [derived_seed(args.seed, "held-out", i) for i in range(len(T))],
+             "retest": [derived_seed(args.seed, "held-out", i, "retest") for i in range(len(T))]}
+    out = args.out or os.path.join(os.path.dirname(os.path.abspath(
+        args.map if args.map.endswith(".parquet") else os.path.join(args.map, "map.parquet"))),
+        f"validation_{len(T)}.json")
+    key = hashlib.sha256(json.dumps([raw.get("cell"), raw.get("planning"), raw.get("sweep"), rmap.planner,
+                                     rmap.objective, args.seed, args.n, planning_code_hash()],
+                                    sort_keys=True, default=str).encode()).hexdigest()[:12]
     t0 = time.time()
-    recs = [None] * len(T)
-    pool = PlanPool(raw, rmap.planner, rmap.objective, args.workers)
-    try:
-        for k, batch in enumerate(pool.imap_unordered("plan_batch", chunks)):
-            for i, r in batch:
-                recs[i] = r
-            if (k + 1) % 10 == 0:
-                print(f"  {sum(r is not None for r in recs)}/{len(T)} poses planned, {time.time() - t0:.0f} s",
-                      file=sys.stderr)
-    finally:
-        pool.close()
+    plans = cached_json(os.path.join(os.path.dirname(out), f"validation_plans_{key}.json"),
+                        lambda: plan_poses(rmap, raw, T, seeds, args.workers),
+                        args.fresh, "held-out plans")
+    recs = plans["test"]
     truth = np.array([r["outcome"] == "success" for r in recs])
     with_goal = Ranker(rmap)
     if with_goal.goal_check is None:
@@ -98,23 +143,40 @@ def run(args) -> dict:
     t_goal = time.perf_counter() - t1
     s_map = Ranker(rmap, goal_check="off").score_poses(T)
     res = {"map": os.path.abspath(args.map), "planner": rmap.planner, "objective": rmap.objective,
-           "n": len(T), "time_limit": args.time_limit, "seed": args.seed, "plan_wall_s": time.time() - t0,
+           "n": len(T), "time_limit": args.time_limit, "seed": args.seed, "plans_key": key,
+           "plan_wall_s": time.time() - t0, "plans": {k: len(v) for k, v in plans.items()},
            "outcomes": {o: int(sum(r["outcome"] == o for r in recs)) for o in sorted({r["outcome"] for r in recs})},
            "goal_check_ms_per_pose": 1e3 * t_goal / len(T)}
     phi1 = s_map.phi1
     for name, s in (("map_only", s_map), ("map_goal", s_goal)):
         pred = s.reachable
         res[name] = {"all": binary_metrics(pred, truth)}
+        m = res[name]["all"]
+        m["accuracy_ci95"] = proportion_ci(m["tp"] + m["tn"], m["n"])
         for lo, hi in PHI1_BINS:
             sel = (phi1 >= lo) & (phi1 < hi)
             res[name][f"phi1 {lo * 100:g}-{hi * 100:g} cm"] = binary_metrics(pred[sel], truth[sel])
+    free = s_goal.goal == "ok"  # what the map's verdict adds where the goal check alone says reachable
+    res["free_goal"] = {"n": int(free.sum()), "reachable": int((free & truth).sum()),
+                        "map_goal_accuracy_on_free": binary_metrics((s_goal.reachable & s_map.reachable)[free],
+                                                                    truth[free])}
     # why the map-only errors happen: the ground-truth outcome of each
     fp = s_map.reachable & ~truth
     res["map_only_false_positive_outcomes"] = {o: int(sum(r["outcome"] == o for r, f in zip(recs, fp) if f))
                                                for o in sorted({r["outcome"] for r in recs})}
-    out = args.out or os.path.join(os.path.dirname(os.path.abspath(
-        args.map if args.map.endswith(".parquet") else os.path.join(args.map, "map.parquet"))),
-        f"validation_{len(T)}.json")
+    # cost: each estimate vs the first plan's J, and the second plan's J vs the first (the ceiling)
+    J = {k: planned_cost(rmap, v) for k, v in plans.items()}
+    both = np.isfinite(J["test"]) & np.isfinite(J["retest"])
+    res["cost"] = {"poses_both_reached": int(both.sum()),
+                   "ceiling_retest": rank_agreement(J["retest"][both], J["test"][both],
+                                                    seed=derived_seed(args.seed, "bootstrap"))}
+    for est in ESTIMATES:
+        t1 = time.perf_counter()
+        sc = Ranker(rmap, goal_checker=with_goal.goal_check, estimate=est).score_poses(T)
+        ms = 1e3 * (time.perf_counter() - t1) / len(T)
+        res["cost"][est] = {**rank_agreement(sc.cost[both], J["test"][both], seed=derived_seed(args.seed, "bootstrap")),
+                            "reachable_without_cost": int((truth & ~np.isfinite(sc.cost)).sum()),
+                            "accuracy": binary_metrics(sc.reachable, truth)["accuracy"], "ms_per_pose": ms}
     from binpick_core.files import write_text_atomic
     write_text_atomic(out, json.dumps(res, indent=1, default=float))
     res["out"] = out
@@ -132,6 +194,24 @@ def table(res: dict) -> str:
                          + (f"   (n={m['n']})" if part != "all" else ""))
     lines.append(f"  map-only false positives by planned outcome: {res['map_only_false_positive_outcomes']}")
     lines.append(f"  goal check: {res['goal_check_ms_per_pose']:.3f} ms a pose (scoring with it, incl. the match)")
+    for name in ("map_only", "map_goal"):
+        lo, hi = res[name]["all"]["accuracy_ci95"]
+        lines.append(f"  accuracy {name}: {res[name]['all']['accuracy']:.3f} [{lo:.3f}, {hi:.3f}] (95% Wilson)")
+    f = res["free_goal"]
+    lines.append(f"  free goals: {f['n']}, of which reachable {f['reachable']}; map + goal check on them: "
+                 f"accuracy {f['map_goal_accuracy_on_free']['accuracy']:.3f}")
+    c = res["cost"]
+    lines.append(f"  cost vs the planned J, {c['poses_both_reached']} poses reached by both plans "
+                 f"(Spearman ρ [95% CI], pairwise concordance [95% CI]):")
+    for name, m in c.items():
+        if isinstance(m, dict):
+            extra = ("" if name == "ceiling_retest" else
+                     f"   reachable without a cost {m['reachable_without_cost']}, accuracy {m['accuracy']:.3f}, "
+                     f"{m['ms_per_pose'] * 1e3:.1f} µs a pose")
+            lines.append(f"    {name:<16} ρ {m['spearman']:+.3f} [{m['spearman_ci95'][0]:+.3f}, "
+                         f"{m['spearman_ci95'][1]:+.3f}]   concordance {m['concordance']:.3f} "
+                         f"[{m['concordance_ci95'][0]:.3f}, {m['concordance_ci95'][1]:.3f}]{extra}")
+    lines.append(f"  wall time: {res['plan_wall_s']:.0f} s planning ({sum(res['plans'].values())} plans)")
     return "\n".join(lines)
 
 

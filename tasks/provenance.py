@@ -25,6 +25,7 @@ RECORDED_PACKAGES = ("ompl", "pin", "coal", "numpy", "pyarrow", "ray", "hydra-co
 # binpick_core modules that rank with a map but never plan: not part of the evaluation's planned-attempt key
 # (ranking.py's former content now also lives in grasp_io.py and goal_check.py)
 RANKING_MODULES = ("binpick_core/reachability/map.py", "binpick_core/ranking/ranker.py", "binpick_core/ranking/grasp_io.py",
+                   "binpick_core/ranking/estimate.py",
                    "binpick_core/ranking/goal_check.py", "binpick_core/ranking/detector.py")
 
 

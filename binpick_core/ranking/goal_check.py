@@ -61,32 +61,38 @@ class GoalCheck:
         return GoalCheck(build_cell(CellSpec.from_dict(cfg)), checker)
 
     def __call__(self, T) -> np.ndarray:
+        return self.check(T)[0]
+
+    def check(self, T) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(verdicts, branches, bounds): each pose's verdict, and its IK branches inside the joint limits (the
+        planner's candidate goals, nearest the scan configuration first), pose i's in
+        ``branches[bounds[i]:bounds[i + 1]]``; which of them collide is decided only as far as the verdict needs."""
         T = np.asarray(T, float).reshape(-1, 4, 4)
         out = np.empty(len(T), object)
-        if not len(T):
-            return out
         cell, ik = self.cell, self.ik
         if ik._ur is None:  # numeric IK: pose by pose, as the planner does
-            for i, t in enumerate(T):
-                out[i] = self._verdict(ik.solve(t, ref=self._ref, check_collision=False).branches)
-            return out
-        # analytic IK pose by pose (the solver has no batch call), then the planner's wrapping in one batch
-        mod, A_inv = ik._ur
-        tips = A_inv @ T @ ik._tcp_inv.homogeneous
-        sols, owner = [], []
-        for i, t in enumerate(tips):
-            s = mod.inverse_kinematics(t)
-            sols += s
-            owner += [i] * len(s)
-        owner = np.asarray(owner, np.int64)
-        W, ok = _wrap_into_limits(np.array(sols).reshape(-1, cell.nq), cell.lower, cell.upper, self._ref)
-        pose = owner[ok]  # (rows with a NaN fail the limit test: IKSolver leaves them out)
-        by = np.lexsort((np.linalg.norm(W - self._ref, axis=1), pose))  # per pose, nearest the scan first
-        W, pose = W[by], pose[by]
-        bounds = np.searchsorted(pose, np.arange(len(T) + 1))
+            per = [np.asarray(ik.solve(t, ref=self._ref, check_collision=False).branches, float).reshape(-1, cell.nq)
+                   for t in T]
+            W = np.concatenate(per) if per else np.zeros((0, cell.nq))
+            bounds = np.r_[0, np.cumsum([len(b) for b in per])].astype(np.int64)
+        else:
+            # analytic IK pose by pose (the solver has no batch call), then the planner's wrapping in one batch
+            mod, A_inv = ik._ur
+            tips = A_inv @ T @ ik._tcp_inv.homogeneous
+            sols, owner = [], []
+            for i, t in enumerate(tips):
+                s = mod.inverse_kinematics(t)
+                sols += s
+                owner += [i] * len(s)
+            owner = np.asarray(owner, np.int64)
+            W, ok = _wrap_into_limits(np.array(sols).reshape(-1, cell.nq), cell.lower, cell.upper, self._ref)
+            pose = owner[ok]  # (rows with a NaN fail the limit test: IKSolver leaves them out)
+            by = np.lexsort((np.linalg.norm(W - self._ref, axis=1), pose))  # per pose, nearest the scan first
+            W, pose = W[by], pose[by]
+            bounds = np.searchsorted(pose, np.arange(len(T) + 1))
         for i in range(len(T)):
             out[i] = self._verdict(W[bounds[i]:bounds[i + 1]])
-        return out
+        return out, W, bounds
 
     def _verdict(self, branches) -> str:
         if not len(branches):

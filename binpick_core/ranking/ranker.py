@@ -42,9 +42,12 @@ from ..files import write_atomic
 from .goal_check import GOAL_OK, GOAL_UNCHECKED, GoalCheck  # noqa: F401  (GoalCheck: imported from here in docs)
 from .grasp_io import (_X_REF, QUADRANTS, Grasps, bin_transform, read_grasps,  # noqa: F401  (the last three:
                        transform_grasps)                                        # imported from here in docs)
-from ..reachability.map import ReachabilityMap, quat_angle
+from ..reachability.map import ReachabilityMap, matrix_to_quat, quat_angle
 
 # ---- ranking ----------------------------------------------------------------------------------------------
+ESTIMATES = ("nearest", "kernel", "branch")  # a grasp's path cost from the map (RankSettings.estimate, estimate.py)
+
+
 @dataclass(frozen=True)
 class RankSettings:
     """Weights and trust rules. ``alpha``/``beta``/``delta`` None → the map's weights (1 when absent)."""
@@ -62,6 +65,13 @@ class RankSettings:
     untrusted: str = "demote"  # demote | keep | drop
     candidates: int = 16  # test points considered by the joint match
     x_ref: tuple = _X_REF  # frame completion reference axis
+    estimate: str = "branch"  # the path cost at a grasp (binpick_core/ranking/estimate.py): branch (kernel
+    # neighbours per IK branch of the grasp's pose; needs the goal check, else kernel) | kernel | nearest (the thesis's)
+    kernel_position: float | None = None  # m: the kernel's h_pos; None → the map's grid step
+    kernel_angle: float | None = None  # rad: the kernel's h_ang; None → the map's orientation spacing
+    neighbours: int = 9  # test points whose test grasps the kernel weighs
+    samples: int = 32  # the heaviest repetitions kept per estimate
+    branch_radius: float = 1.0  # rad: a repetition's goal farther from every branch of the pose is left out
 
     def __post_init__(self):
         for f in ("chi", "psi", "alpha", "beta", "delta"):  # the project's one rule for numbers (no booleans)
@@ -85,6 +95,14 @@ class RankSettings:
         if self.untrusted not in ("demote", "keep", "drop"):
             raise BinpickError(f"ranking.untrusted: {self.untrusted!r} is not one of demote, keep, drop")
         checked_number(self.candidates, "ranking.candidates", integer=True, minimum=1)
+        for f in ("kernel_position", "kernel_angle"):
+            if getattr(self, f) is not None:
+                checked_number(getattr(self, f), f"ranking.{f}", above=0)
+        checked_number(self.neighbours, "ranking.neighbours", integer=True, minimum=1)
+        checked_number(self.samples, "ranking.samples", integer=True, minimum=1)
+        checked_number(self.branch_radius, "ranking.branch_radius", above=0)
+        if self.estimate not in ESTIMATES:
+            raise BinpickError(f"ranking.estimate: {self.estimate!r} is not one of {', '.join(ESTIMATES)}")
         xr = np.asarray(self.x_ref, float)
         if xr.shape != (3,) or not np.all(np.isfinite(xr)) or np.linalg.norm(xr) < 1e-9:
             raise BinpickError(f"ranking.x_ref: must be a non-zero 3-vector, got {self.x_ref!r}")
@@ -111,7 +129,8 @@ class Scores:
     phi4: np.ndarray
     phi5: np.ndarray
     reachable: np.ndarray  # predicted: the goal check's verdict when on, else the matched test grasp's
-    cost: np.ndarray  # J' (+inf when unreachable or the matched test grasp has no path cost)
+    cost: np.ndarray  # J' (+inf when unreachable, or, estimate=nearest, the matched test grasp has no path cost)
+    cost_sd: np.ndarray  # the path cost's uncertainty (estimate.py; nearest: the spread is unknown, NaN)
     match_cost: np.ndarray  # χ·φ1/φ1_max + ψ·φ2/π
     outside_region: np.ndarray
     beyond_tolerance: np.ndarray  # φ1 > tolerance (or φ2 > angle_tolerance)
@@ -123,7 +142,7 @@ class Scores:
         return ~(self.outside_region | self.beyond_tolerance)
 
 
-COLUMNS = ("quadrant", "new_rank", "detector_rank", "cost", "reachable", "map_reachable", "goal", "trusted",
+COLUMNS = ("quadrant", "new_rank", "detector_rank", "cost", "cost_sd", "reachable", "map_reachable", "goal", "trusted",
            "outside_region",
            "beyond_tolerance", "matched_grasp_id", "phi1", "phi2", "phi3", "phi4", "phi5", "match_cost",
            "dx", "dy", "dz", "vx", "vy", "vz")
@@ -146,7 +165,8 @@ class Ranking:
         s, g = self.scores, self.grasps
         n = len(self.order)
         out = {"quadrant": (g.quadrant if g.quadrant is not None else np.full(n, "", object)),
-               "new_rank": self.new_rank, "detector_rank": g.rank, "cost": s.cost, "reachable": s.reachable,
+               "new_rank": self.new_rank, "detector_rank": g.rank, "cost": s.cost, "cost_sd": s.cost_sd,
+               "reachable": s.reachable,
                "map_reachable": s.map_reachable, "goal": s.goal,
                "trusted": s.trusted, "outside_region": s.outside_region, "beyond_tolerance": s.beyond_tolerance,
                "matched_grasp_id": s.grasp_id, "phi1": s.phi1, "phi2": s.phi2, "phi3": s.phi3, "phi4": s.phi4,
@@ -215,6 +235,13 @@ class Ranker:
         elif goal_checker is None and (s.goal_check == "on" or rmap.config.get("cell")):
             goal_checker = GoalCheck.for_map(rmap, s.checker)
         self.goal_check = goal_checker
+        self.estimator = None
+        if s.estimate != "nearest":
+            from .estimate import CostEstimator
+            h_pos = s.kernel_position or rmap.grid_spacing() or s.tolerance
+            h_ang = s.kernel_angle or orientation_spacing(rmap) or math.pi / 6
+            self.estimator = CostEstimator(rmap, h_pos, h_ang, s.neighbours, s.samples, s.branch_radius,
+                                           start=goal_checker._ref if goal_checker is not None else None)
 
     def score_poses(self, T) -> Scores:
         """Match and cost for (n, 4, 4) TCP poses, in input order."""
@@ -228,15 +255,23 @@ class Ranker:
         beyond = m.phi1 > s.tolerance
         if s.angle_tolerance is not None:
             beyond |= m.phi2 > s.angle_tolerance
+        branches = bounds = None
         if self.goal_check is not None:
-            goal = self.goal_check(T)
+            goal, branches, bounds = self.goal_check.check(T)
             reach = goal == GOAL_OK
         else:
             goal, reach = np.full(len(T), GOAL_UNCHECKED, object), map_reach
+        if self.estimator is None:  # the thesis: the matched test grasp's cost, none when it is unreachable
+            path, sd, has = J - match_cost, np.full(len(T), np.nan), map_reach
+        else:
+            use = s.estimate == "branch"
+            e = self.estimator(T[:, :3, 3], matrix_to_quat(T[:, :3, :3]), branches if use else None,
+                               bounds if use else None)
+            path, sd, has = e.cost, e.sd, np.ones(len(T), bool)
         return Scores(grasp_id=m.grasp_id, row=m.row, phi1=m.phi1, phi2=m.phi2, phi3=phi[:, 0], phi4=phi[:, 1],
-                      phi5=phi[:, 2], reachable=reach, cost=np.where(reach & map_reach, J, np.inf),
-                      match_cost=match_cost, outside_region=~m.inside, beyond_tolerance=beyond,
-                      map_reachable=map_reach, goal=goal)
+                      phi5=phi[:, 2], reachable=reach, cost=np.where(reach & has, match_cost + path, np.inf),
+                      cost_sd=np.where(reach & has, sd, np.nan), match_cost=match_cost,
+                      outside_region=~m.inside, beyond_tolerance=beyond, map_reachable=map_reach, goal=goal)
 
     def score(self, grasps: Grasps) -> Scores:
         return self.score_poses(grasps.poses(self.settings.x_ref))

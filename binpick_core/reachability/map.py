@@ -201,6 +201,32 @@ class ReachabilityMap:
             w = {}
         return {k: float(w.get(k, 1.0)) for k in ("alpha", "beta", "delta")}
 
+    def phi4_source(self) -> str:
+        """The planning effort φ4 normalises: ``n_checks`` (``weights.phi4: checks``) or ``planning_time``."""
+        from .reduce import PHI4_MODES
+        try:
+            mode = (json.loads(self.meta.get("weights", "{}")) or {}).get("phi4", "time")
+        except json.JSONDecodeError:
+            mode = "time"
+        return PHI4_MODES.get(mode, "planning_time")
+
+    def phi_of(self, path_length, effort, execution_time) -> np.ndarray:
+        """(n, 3) φ3, φ4, φ5 of planned metrics on this map's scale: Eq 8.5 with the map's own log-min and
+        log-max over its reachable test grasps (not clipped: a plan cheaper than every test grasp is < 0)."""
+        raw = np.column_stack([np.asarray(v, float) for v in (path_length, effort, execution_time)])
+        out = np.empty_like(raw)
+        for k, col in enumerate(("path_length", self.phi4_source(), "execution_time")):
+            if col not in self.columns:
+                raise BinpickError(f"map: no {col} column to put planned costs on the map's scale")
+            v = np.asarray(self.columns[col], float)[self.reachable]
+            lv = np.log(v[v > 0])
+            lo, hi = (lv.min(), lv.max()) if lv.size else (0.0, 0.0)
+            span = hi - lo if hi - lo > 1e-12 * max(1.0, abs(hi)) else np.inf  # all equal: φ = 0 (Eq 8.5 here)
+            x = np.where(raw[:, k] > 0, raw[:, k], np.exp(lo))  # non-positive: the best, as Eq 8.5 in the reducer
+            with np.errstate(invalid="ignore"):
+                out[:, k] = (np.log(x) - lo) / span
+        return out
+
     def bin_spec(self):
         """The bin this map's region covers (from the map's config), or None for non-bin regions/no config."""
         from ..cell.build import BinSpec

@@ -25,6 +25,7 @@ METRICS = ["path_length", "planning_time", "execution_time", "min_clearance", "w
 EFFORT = "n_checks"  # optional attempt column (older shards and hand-built tables may lack it)
 PHI = {"phi3": "path_length", "phi4": "planning_time", "phi5": "execution_time"}
 PHI4_MODES = {"time": "planning_time", "checks": EFFORT}  # weights["phi4"] -> the column φ4 normalizes
+REP_METRICS = ("path_length", "planning_time", EFFORT, "execution_time", "goal")  # kept per successful repetition
 
 
 def log_minmax(v: np.ndarray) -> np.ndarray:
@@ -61,6 +62,30 @@ def saturate(attempts: pa.Table) -> pa.Table:
     means = ok.group_by(g, use_threads=False).aggregate([(m, "mean") for m in _metrics(t)])
     means = means.rename_columns([n.removesuffix("_mean") for n in means.column_names])
     return base.join(means, g, join_type="left outer")
+
+
+def repetition_lists(attempts: pa.Table, sat: pa.Table) -> dict:
+    """``rep_<metric>``: per row of ``sat``, the successful repetitions' values in repetition order (None when
+    none succeeded); the goal is the IK branch the path ended in. For cost estimates that tell repetitions (and
+    the branches they ended in) apart (binpick_core/ranking/estimate.py)."""
+    have = [m for m in REP_METRICS if m in attempts.column_names]
+    order = [c for c in KEYS + ["grasp_id", "rep", "seed"] if c in attempts.column_names]
+    ok = attempts.filter(pc.equal(attempts["outcome"], "success")).sort_by([(c, "ascending") for c in order])
+    key = lambda t, i: tuple(c[i] for c in t)  # noqa: E731
+    ok_keys = [ok[c].to_pylist() for c in KEYS + ["grasp_id"]]
+    vals = {m: ok[m].to_pylist() for m in have}
+    lists = {}
+    for i in range(ok.num_rows):
+        d = lists.setdefault(key(ok_keys, i), {m: [] for m in have})
+        for m in have:
+            d[m].append(vals[m][i])
+    sat_keys = [sat[c].to_pylist() for c in KEYS + ["grasp_id"]]
+    out = {}
+    for m in have:
+        col = np.empty(sat.num_rows, object)
+        col[:] = [lists.get(key(sat_keys, i), {}).get(m) for i in range(sat.num_rows)]
+        out[f"rep_{m}"] = col
+    return out
 
 
 def _metrics(t) -> list[str]:
@@ -125,7 +150,11 @@ def build_map(attempts: pa.Table, weights: dict) -> pa.Table:
         cols[c] = cols[c].astype(np.int64)
     for m in _metrics(sat):
         cols[m] = pc.fill_null(sat[m].cast(pa.float64()), np.nan).to_numpy(zero_copy_only=False)
-    cols = normalize_and_cost(merge_overlaps(cols), weights)
+    reps = repetition_lists(attempts, sat)
+    cols = normalize_and_cost(merge_overlaps({**cols, **reps}), weights)
     order = np.lexsort((cols["grasp_id"], cols["region"], cols["objective"], cols["planner"]))
     names = MAP_ORDER + ([EFFORT] if EFFORT in cols else [])
-    return with_field_metadata(pa.table({c: np.asarray(cols[c])[order] for c in names}))
+    types = {"rep_goal": pa.list_(pa.list_(pa.float64())), f"rep_{EFFORT}": pa.list_(pa.int64())}
+    out = {c: np.asarray(cols[c])[order] for c in names}
+    out.update({c: pa.array(list(cols[c][order]), type=types.get(c, pa.list_(pa.float64()))) for c in reps})
+    return with_field_metadata(pa.table(out))

@@ -112,10 +112,10 @@ def test_position_wins_over_orientation_in_the_thesis_match():
     m = ReachabilityMap.from_table(hand_map([[0, 0, 0], [0.1, 0, 0]], [DOWN, rot_x(1.0) @ DOWN], [True] * 4, phi,
                                             index=[[0, 0, 0], [1, 0, 0]]))
     T = np.array([pose([0.04, 0, 0], rot_x(0.9) @ DOWN)])
-    s = Ranker(m).score_poses(T)
+    s = Ranker(m, estimate="nearest").score_poses(T)
     assert s.grasp_id.tolist() == [1] and s.phi2[0] == pytest.approx(0.1)
     # joint: both points hold the same rotations, so φ2 ties and φ1 decides: still A
-    s = Ranker(m, chi=1.0, psi=1.0, tolerance=0.2).score_poses(T)
+    s = Ranker(m, estimate="nearest", chi=1.0, psi=1.0, tolerance=0.2).score_poses(T)
     assert s.grasp_id.tolist() == [1]
 
 
@@ -127,15 +127,15 @@ def test_joint_match_trades_distance_against_rotation():
     keep = pa.array([True, False, False, True])  # A: o0 only; B: o1 only (grasp ids 0 and 3)
     m = ReachabilityMap.from_table(rows.filter(keep))
     T = np.array([pose([0.04, 0, 0], rot_x(1.0) @ DOWN)])
-    assert Ranker(m).score_poses(T).grasp_id.tolist() == [0]
-    s = Ranker(m, chi=1.0, psi=1.0, tolerance=0.1).score_poses(T)
+    assert Ranker(m, estimate="nearest").score_poses(T).grasp_id.tolist() == [0]
+    s = Ranker(m, estimate="nearest", chi=1.0, psi=1.0, tolerance=0.1).score_poses(T)
     assert s.grasp_id.tolist() == [3]
     # hand-computed J' = χ·φ1/φ1_max + ψ·φ2/π + α·φ3 + β·φ4 + δ·φ5 = 0.06/0.1 + 0 + 0.6
     assert s.cost[0] == pytest.approx(0.6 + 0.6) and s.match_cost[0] == pytest.approx(0.6)
     # a small ψ does not pay for the extra 2 cm: A again (0.4 + 1/π·0.1 < 0.6)
-    assert Ranker(m, chi=1.0, psi=0.1, tolerance=0.1).score_poses(T).grasp_id.tolist() == [0]
+    assert Ranker(m, estimate="nearest", chi=1.0, psi=0.1, tolerance=0.1).score_poses(T).grasp_id.tolist() == [0]
     # explicit sequential match with χ, ψ: the thesis's match, with the extended cost
-    s = Ranker(m, chi=1.0, psi=1.0, tolerance=0.1, match="sequential").score_poses(T)
+    s = Ranker(m, estimate="nearest", chi=1.0, psi=1.0, tolerance=0.1, match="sequential").score_poses(T)
     assert s.grasp_id.tolist() == [0] and s.cost[0] == pytest.approx(0.4 + 1.0 / np.pi + 0.3)
 
 
@@ -154,18 +154,18 @@ def test_costs_ties_keep_detector_order_and_unreachable_last():
     R = [rot_y(0.5) @ DOWN, rot_x(0.5) @ DOWN, rot_x(0.5) @ DOWN, rot_x(0.5) @ DOWN, DOWN]
     # grasp 0 → A o2 (unreachable), 1 → B o1 (0.1), 2 → A o1 (0.3), 3 → B o1 (0.1, tie with 1), 4 → A o0 (0.6)
     v = -np.array([r[:, 2] for r in R])  # outward normal = −(tool z)
-    s = Ranker(m).score_poses(np.array([pose(p, r) for p, r in zip(d, R)]))
+    s = Ranker(m, estimate="nearest").score_poses(np.array([pose(p, r) for p, r in zip(d, R)]))
     assert s.grasp_id.tolist() == [2, 4, 1, 4, 0]
     assert s.reachable.tolist() == [False, True, True, True, True]
     assert s.cost[0] == INF and s.cost[1] == pytest.approx(0.1) and s.cost[4] == pytest.approx(0.6)
     g = Grasps.from_arrays(d, v, rank=[1, 2, 3, 4, 5])
-    r = Ranker(m).rank(g, scores=s)  # scored from the exact poses above
+    r = Ranker(m, estimate="nearest").rank(g, scores=s)  # scored from the exact poses above
     assert r.order.tolist() == [1, 3, 2, 4, 0]  # ties 1, 3 in detector order; ∞ last
     assert r.new_rank.tolist() == [1, 2, 3, 4, 5]
     assert r.grasps.rank.tolist() == [2, 4, 3, 5, 1]
     # two unreachable grasps stay in detector order at the end
-    s2 = Ranker(m).score_poses(np.array([pose(d[0], R[0]), pose(d[1], R[1]), pose(d[0], R[0])]))
-    r2 = Ranker(m).rank(Grasps.from_arrays(d[:3], v[:3], rank=[3, 1, 2]), scores=s2)
+    s2 = Ranker(m, estimate="nearest").score_poses(np.array([pose(d[0], R[0]), pose(d[1], R[1]), pose(d[0], R[0])]))
+    r2 = Ranker(m, estimate="nearest").rank(Grasps.from_arrays(d[:3], v[:3], rank=[3, 1, 2]), scores=s2)
     assert r2.order.tolist() == [1, 2, 0]
 
 
@@ -192,10 +192,10 @@ def test_thesis_costs_are_the_maps_costs_and_the_order_is_algorithm_7(rng):
     d = local + np.asarray(b.center)
     v = np.column_stack([rng.normal(0, 0.3, k), rng.normal(0, 0.3, k), np.ones(k)])
     g = Grasps.from_arrays(d, v)
-    r = Ranker(m, untrusted="keep").rank(g)
+    r = Ranker(m, estimate="nearest", untrusted="keep").rank(g)
     T = g.poses()
     ref = match_scan(m, T[:, :3, 3], T[:, :3, :3])
-    assert np.array_equal(Ranker(m).score(g).grasp_id, ref.grasp_id)  # the index = the scan over all grasps
+    assert np.array_equal(Ranker(m, estimate="nearest").score(g).grasp_id, ref.grasp_id)  # the index = the scan over all grasps
     J = t["cost"].to_numpy()[ref.row]
     expect = sorted(range(k), key=lambda i: (J[i], i))  # Algorithm 7: sort on J, ∞ last (stable)
     assert r.order.tolist() == expect
@@ -237,7 +237,7 @@ def test_flags_outside_region_and_beyond_tolerance():
                   [0.1, 0.12, 0.0]])   # fine
     v = np.tile([0, 0, 1.0], (4, 1))
     g = Grasps.from_arrays(P, v, rank=[1, 2, 3, 4])
-    r = Ranker(m, tolerance=0.1)
+    r = Ranker(m, estimate="nearest", tolerance=0.1)
     s = r.score(g)
     assert s.outside_region.tolist() == [False, True, False, False]
     assert s.beyond_tolerance.tolist() == [False, False, True, False]
@@ -245,11 +245,11 @@ def test_flags_outside_region_and_beyond_tolerance():
     assert s.reachable.all() and s.grasp_id.tolist() == [0, 3, 0, 3]
     out = r.rank(g)  # demote (default): trusted by cost first, then the untrusted by cost
     assert out.order.tolist() == [0, 3, 2, 1]
-    assert Ranker(m, tolerance=0.1, untrusted="keep").rank(g).order.tolist() == [0, 2, 1, 3]
-    dr = Ranker(m, tolerance=0.1, untrusted="drop").rank(g)
+    assert Ranker(m, estimate="nearest", tolerance=0.1, untrusted="keep").rank(g).order.tolist() == [0, 2, 1, 3]
+    dr = Ranker(m, estimate="nearest", tolerance=0.1, untrusted="drop").rank(g)
     assert dr.order.tolist() == [0, 3] and sorted(dr.dropped.tolist()) == [1, 2]
     # the optional angle tolerance
-    s = Ranker(m, tolerance=1.0, angle_tolerance=0.1).score_poses(np.array([pose(P[0], rot_x(0.2) @ DOWN)]))
+    s = Ranker(m, estimate="nearest", tolerance=1.0, angle_tolerance=0.1).score_poses(np.array([pose(P[0], rot_x(0.2) @ DOWN)]))
     assert s.beyond_tolerance.tolist() == [True]
 
 
@@ -275,7 +275,7 @@ def test_hand_built_map_without_grid_columns_has_no_region_and_only_the_toleranc
     t = t.drop(["ix", "iy", "iz"])
     m = ReachabilityMap.from_table(t)
     assert not m.has_region
-    s = Ranker(m, tolerance=0.05).score_poses(np.array([pose([5.0, 0, 0], DOWN), pose([0.31, 0.1, 0], DOWN)]))
+    s = Ranker(m, estimate="nearest", tolerance=0.05).score_poses(np.array([pose([5.0, 0, 0], DOWN), pose([0.31, 0.1, 0], DOWN)]))
     assert s.outside_region.tolist() == [False, False] and s.beyond_tolerance.tolist() == [True, False]
     assert s.reachable.tolist() == [False, False]
     assert s.grasp_id.tolist() == [1, 1]
@@ -291,9 +291,9 @@ def test_weights_and_map_groups():
         ReachabilityMap.from_table(t, planner="C")
     m = ReachabilityMap.from_table(t, planner="A")
     T = np.array([pose([0, 0, 0], DOWN)])
-    assert Ranker(m).score_poses(T).cost[0] == pytest.approx(2 * 0.1 + 0.2)  # the map's weights
-    assert Ranker(m, alpha=1.0, delta=1.0).score_poses(T).cost[0] == pytest.approx(0.7)
-    assert Ranker(ReachabilityMap.from_table(t, planner="B")).score_poses(T).cost[0] == INF
+    assert Ranker(m, estimate="nearest").score_poses(T).cost[0] == pytest.approx(2 * 0.1 + 0.2)  # the map's weights
+    assert Ranker(m, estimate="nearest", alpha=1.0, delta=1.0).score_poses(T).cost[0] == pytest.approx(0.7)
+    assert Ranker(ReachabilityMap.from_table(t, planner="B"), estimate="nearest").score_poses(T).cost[0] == INF
     with pytest.raises(BinpickError, match="ranking.chi"):
         RankSettings(chi=-1)
     with pytest.raises(BinpickError, match="ranking.untrusted"):
@@ -458,7 +458,8 @@ def test_cli_reranks_csv_and_parquet(tmp_path, capsys):
             ["NW", 1, *(c + [-0.06, 0.1, 0.035]), 0, 0, 1],
             ["SW", 1, *(c + [-0.06, -0.1, 0.035]), 0, 0, 1]]
     g = write_csv(tmp_path / "g.csv", rows)
-    assert rank_main(["--map", mp, "--grasps", g, "--out", str(tmp_path / "o.csv"), "--goal-check", "off"]) == 0
+    assert rank_main(["--map", mp, "--grasps", g, "--out", str(tmp_path / "o.csv"), "--goal-check", "off",
+                      "--estimate", "nearest"]) == 0
     assert "re-ranked 6 of 6 grasps" in capsys.readouterr().err
     with open(tmp_path / "o.csv") as f:
         out = list(csv.DictReader(f))
@@ -468,7 +469,7 @@ def test_cli_reranks_csv_and_parquet(tmp_path, capsys):
     # the goal check (default: the map carries its cell): the grasps' own poses, straight down in the bin, are
     # free goals of the default cell but the one 5 mm from the +x wall (the gripper foot hits it): unreachable,
     # last; the other SE one keeps no map cost (its test grasp is unreachable)
-    assert rank_main(["--map", mp, "--grasps", g, "--out", str(tmp_path / "o2.csv")]) == 0
+    assert rank_main(["--map", mp, "--grasps", g, "--out", str(tmp_path / "o2.csv"), "--estimate", "nearest"]) == 0
     assert "goal check on" in capsys.readouterr().err
     with open(tmp_path / "o2.csv") as f:
         out2 = list(csv.DictReader(f))
@@ -484,7 +485,7 @@ def test_cli_reranks_csv_and_parquet(tmp_path, capsys):
     # --from-bin: grasps detected in a bin 10 cm further along −x move by +10 cm
     moved = [[r[0], r[1], r[2] - 0.1, r[3], r[4], *r[5:]] for r in rows]
     g2 = write_csv(tmp_path / "g2.csv", moved)
-    assert rank_main(["--map", mp, "--grasps", g2, "--out", str(tmp_path / "o2.csv"),
+    assert rank_main(["--map", mp, "--grasps", g2, "--out", str(tmp_path / "o2.csv"), "--estimate", "nearest",
                       "--from-bin", f"{c[0] - 0.1},{c[1]},{c[2]},0"]) == 0
     with open(tmp_path / "o2.csv") as f:
         out2 = list(csv.DictReader(f))
@@ -517,7 +518,7 @@ def test_one_call_rank_and_load_map(tmp_path):
     m = load_map(tmp_path)  # the sweep folder works too
     assert len(m) == 4 and m.bin_spec() is not None
     g = Grasps.from_arrays([np.asarray(BinSpec().center) + [0.06, 0.08, 0.035]], [[0, 0, 1.0]], ["NE"])
-    r = rank(load_map(mp), g, chi=0.5)
+    r = rank(load_map(mp), g, chi=0.5, estimate="nearest")
     assert len(r) == 1 and r.scores.grasp_id.tolist() == [3] and r.to_table().num_rows == 1
 
 
@@ -600,9 +601,9 @@ def test_goal_check_makes_a_colliding_grasp_unreachable_whatever_its_neighbour_s
     m, gs = _grid_map(cell_cfg={})
     c = np.asarray(cell.spec.bin.center)
     g = Grasps.from_arrays([c + [0.0, 0.0, 0.035], c + [0.127, 0.0, 0.035]], [[0, 0, 1.0]] * 2, rank=[1, 2])
-    off = Ranker(m, goal_check="off").rank(g)
+    off = Ranker(m, estimate="nearest", goal_check="off").rank(g)
     assert off.scores.reachable.all()  # the map alone vouches for both
-    r = Ranker(m, goal_checker=GoalCheck(cell)).rank(g)
+    r = Ranker(m, estimate="nearest", goal_checker=GoalCheck(cell)).rank(g)
     assert r.scores.goal.tolist() == ["ok", "goal_in_collision"]
     assert r.scores.reachable.tolist() == [True, False] and r.scores.map_reachable.tolist() == [True, True]
     assert np.isinf(r.scores.cost[1])
@@ -621,7 +622,7 @@ def test_angle_tolerance_defaults_to_the_orientation_spacing_and_outside_grasps_
     np.fill_diagonal(ang, np.inf)
     assert spacing == pytest.approx(ang.min(1).max(), abs=1e-9)  # by hand: the set's own nearest-neighbour angles
     assert 0.1 < spacing < math.radians(45)
-    r = Ranker(m)
+    r = Ranker(m, estimate="nearest")
     assert r.settings.angle_tolerance == pytest.approx(spacing)
     c = np.asarray(BinSpec().center)
     g = Grasps.from_arrays([c + [0, 0, 0.035], c + [0.05, 0, 0.035], c + [0.47, 0, 0.035], c + [0, 0.05, 0.035]],
@@ -631,7 +632,7 @@ def test_angle_tolerance_defaults_to_the_orientation_spacing_and_outside_grasps_
     assert s.outside_region.tolist() == [False, False, True, False]
     out = r.rank(g, by_quadrant=False)
     assert out.order.tolist()[-1] == 2 and out.order.tolist()[-2] == 1
-    assert Ranker(m, angle_tolerance=None).score(g).beyond_tolerance.tolist() == [False, False, True, False]
+    assert Ranker(m, estimate="nearest", angle_tolerance=None).score(g).beyond_tolerance.tolist() == [False, False, True, False]
 
 
 def test_cli_out_that_cannot_be_written_is_one_line(tmp_path, capsys):

@@ -35,6 +35,20 @@ def test_or_over_repetitions_and_means_over_successes_only(tmp_path):
     assert m[2]["ik_exists"] is False and m[0]["ik_exists"] is True
 
 
+def test_the_successful_repetitions_are_kept_in_repetition_order_with_their_goals(tmp_path):
+    def ok(g, rep, length):
+        r = row(g, "success", length=length, ptime=0.1 * (rep + 1), etime=2 * length)
+        return {**r, "goal": [float(rep), 0.0, 0.0, 0.0, 0.0, float(g)]}
+    write_shards(tmp_path, {0: [ok(0, 0, 2.0), row(1, "not_found")], 1: [row(0, "not_found"), row(1, "no_ik")],
+                            2: [ok(0, 2, 4.0), row(1, "not_found")]})
+    m = as_dict(build_map(load_attempts(str(tmp_path), exclude=("path",)), W))
+    assert m[0]["rep_path_length"] == [2.0, 4.0] and m[0]["rep_execution_time"] == [4.0, 8.0]
+    assert m[0]["rep_planning_time"] == pytest.approx([0.1, 0.3]) and m[0]["rep_n_checks"] == [7, 7]
+    assert m[0]["rep_goal"] == [[0.0, 0, 0, 0, 0, 0], [2.0, 0, 0, 0, 0, 0]]
+    assert m[0]["path_length"] == pytest.approx(np.mean(m[0]["rep_path_length"]))  # the mean is of these
+    assert m[1]["rep_path_length"] is None and m[1]["rep_goal"] is None  # no success: no repetitions
+
+
 def test_map_does_not_depend_on_the_order_the_attempts_come_in(tmp_path):
     """The same attempts in any row order (shards read in another order, by another node) give the same map, bit
     for bit: 0.1 + 0.2 + 0.3 and 0.3 + 0.2 + 0.1 differ in the last bit, so the means must add in a fixed order."""
