@@ -3,7 +3,7 @@
     python -m results.evaluate --map outputs/<id>/map.parquet [--compare-maps other/map.parquet ...]
            [--out DIR] [--scenes 40] [--gt-scenes 40] [--validation 1000] [--max-tries 10] [--workers 2]
            [--seed 0] [--fresh] [--no-plan] [--goal-check off|on]
-           [--chi --psi --tolerance --alpha --beta --delta --untrusted]
+           [--estimate nearest|branch|kernel] [--chi --psi --tolerance --alpha --beta --delta --untrusted]
 
 The re-ranking of every stage is the **map alone** (the thesis's Algorithm 7; ``--goal-check off``, the default);
 ``--goal-check on`` re-ranks with the map + the goal check (each grasp's own pose IK- and collision-checked, as
@@ -48,7 +48,7 @@ from binpick_core.ranking.detector import detect, make_scene
 from binpick_core.files import write_text_atomic
 from binpick_core.reachability.grasps import DOWN
 from binpick_core.reachability.map import load_map
-from binpick_core.ranking.ranker import QUADRANTS, Ranker, RankSettings
+from binpick_core.ranking.ranker import ESTIMATES, QUADRANTS, Ranker, RankSettings
 from results.cli import run_checked
 from results.evaluation_planning import PlanPool, cached_json, log
 from results.evaluation_report import plot_fig810, plot_gt, plot_scene, plot_validation, summary_md, write_html
@@ -124,6 +124,9 @@ def parser():
     p.add_argument("--tolerance", type=float, default=0.05)
     p.add_argument("--alpha", type=float), p.add_argument("--beta", type=float), p.add_argument("--delta", type=float)
     p.add_argument("--untrusted", default="demote", choices=["demote", "keep", "drop"])
+    p.add_argument("--estimate", default="nearest", choices=list(ESTIMATES),
+                   help="the path cost at a grasp: nearest (the thesis's matched test grasp, default here: the "
+                        "thesis figures) | branch | kernel (binpick_core/ranking/estimate.py)")
     p.add_argument("--goal-check", default="off", choices=["off", "on"],
                    help="the ranker of the figures and the ground truth: off = the map alone (the thesis's, "
                         "default), on = map + the goal check; the other is a labelled extra column")
@@ -181,7 +184,8 @@ def open_evaluation(args) -> Evaluation:
         raise BinpickError("map: the evaluation needs a bin region map")
     spec = SweepSpec.from_record(raw)
     settings = RankSettings(chi=args.chi, psi=args.psi, alpha=args.alpha, beta=args.beta, delta=args.delta,
-                            tolerance=args.tolerance, untrusted=args.untrusted, goal_check=args.goal_check)
+                            tolerance=args.tolerance, untrusted=args.untrusted, goal_check=args.goal_check,
+                            estimate=args.estimate)
     other = "on" if args.goal_check == "off" else "off"
     alt = Ranker(rmap, RankSettings(**{**asdict(settings), "goal_check": other})) if raw.get("cell") else None
     map_dir = os.path.dirname(os.path.abspath(args.map if args.map.endswith(".parquet")
@@ -219,7 +223,7 @@ def rank_scenes(ev: Evaluation) -> None:
                                 g.d[:, 2] - b.center[2] for g in dets[:args.scenes]]), [5, 50, 95]).round(4).tolist()}
     log(f"Fig 8.10 on {args.scenes} scenes done; per scene {np.mean(unreach):.0f} of 400 unreachable, "
          f"{np.mean(flagged):.0f} untrusted")
-    by = f"re-ranked by the {ev.labels['reranked']}"
+    by = f"re-ranked by the {ev.labels['reranked']}, {args.estimate} cost estimate"
     plot_fig810(ev.res["fig810"]["scene0"], ev.figure("fig810_scene0"), f"Fig 8.10 (synthetic scene 0; {by})")
     plot_fig810(ev.res["fig810"]["all"], ev.figure("fig810_all"),
                 f"Fig 8.10 pooled over {args.scenes} synthetic scenes ({by})")

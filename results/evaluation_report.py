@@ -29,6 +29,9 @@ def plot_fig810(stats: dict, path: str, title: str):
                 val = v[part] if math.isfinite(v[part]) else 0.0
                 ax.bar(x, val, bottom=bottom, color=colors[part], width=0.6, label=labels[part] if x == 0 else None)
                 bottom += val
+            if math.isfinite(v["cost"]):  # the ranker's own J' (the φ stack's sum for the thesis's estimate)
+                ax.plot([x - 0.3, x + 0.3], [v["cost"]] * 2, color="black", lw=2,
+                        label="J′ (the ranker's estimate)" if x == 0 else None)
             if v["n_inf"]:
                 ax.bar(x, top * 0.12, bottom=bottom, color="#999999", width=0.6, hatch="//")
                 ax.text(x, bottom + top * 0.13, f"∞ × {v['n_inf']}", ha="center", fontsize=9)

@@ -9,10 +9,12 @@ Ground truth: each pose planned **twice**, with two independent seeds, with the 
 sweep's planning settings and a generous ``--time-limit`` (reachable = the first plan's ``success`` with a
 certified path, whatever the map's sweep used). The plans are cached next to the output (``--fresh``: replan).
 
-Reachability: ``map-only`` (the matched test grasp's reachability, :class:`Ranker` with ``goal_check='off'``)
-and ``map + goal check`` (the default Ranker: the pose's own IK branches collision-checked): accuracy, precision,
-recall, the confusion matrix, overall and by the distance φ1 to the matched test grasp, accuracies with 95%
-Wilson intervals.
+Reachability: ``map-only`` (the matched test grasp's reachability, :class:`Ranker` with ``goal_check='off'``),
+``goal check only`` (the pose's own IK branches collision-checked) and ``map + goal check`` (the default Ranker:
+a free goal is unreachable where the free-goal test grasps around it mostly failed, ``RankSettings.path_threshold``):
+accuracy, precision, recall, the confusion matrix, overall and by the distance φ1 to the matched test grasp,
+accuracies with 95% Wilson intervals, and the gain of map + goal check over the goal check alone with a 95%
+paired bootstrap interval over poses.
 
 Cost: the planned cost at a pose is J = α·φ3 + β·φ4 + δ·φ5 of the plan's path length, planning effort and
 execution time on the map's own scale (``ReachabilityMap.phi_of``). On the poses both plans reached, each cost
@@ -148,14 +150,20 @@ def run(args) -> dict:
            "outcomes": {o: int(sum(r["outcome"] == o for r in recs)) for o in sorted({r["outcome"] for r in recs})},
            "goal_check_ms_per_pose": 1e3 * t_goal / len(T)}
     phi1 = s_map.phi1
-    for name, s in (("map_only", s_map), ("map_goal", s_goal)):
-        pred = s.reachable
+    preds = {"map_only": s_map.reachable, "goal_only": s_goal.goal == "ok", "map_goal": s_goal.reachable}
+    for name, pred in preds.items():
         res[name] = {"all": binary_metrics(pred, truth)}
         m = res[name]["all"]
         m["accuracy_ci95"] = proportion_ci(m["tp"] + m["tn"], m["n"])
         for lo, hi in PHI1_BINS:
             sel = (phi1 >= lo) & (phi1 < hi)
             res[name][f"phi1 {lo * 100:g}-{hi * 100:g} cm"] = binary_metrics(pred[sel], truth[sel])
+    hit = {k: (v == truth).astype(float) for k, v in preds.items()}  # what the map's verdict adds to the goal check
+    rng = np.random.default_rng(derived_seed(args.seed, "bootstrap", "gain"))
+    boot = [rng.integers(0, len(T), len(T)) for _ in range(2000)]
+    d = hit["map_goal"] - hit["goal_only"]
+    res["gain_over_goal_check"] = {"accuracy": float(d.mean()), "ci95": [float(x) for x in np.percentile(
+        [d[i].mean() for i in boot], [2.5, 97.5])], "n": len(T)}
     free = s_goal.goal == "ok"  # what the map's verdict adds where the goal check alone says reachable
     res["free_goal"] = {"n": int(free.sum()), "reachable": int((free & truth).sum()),
                         "map_goal_accuracy_on_free": binary_metrics((s_goal.reachable & s_map.reachable)[free],
@@ -187,16 +195,19 @@ def table(res: dict) -> str:
     lines = [f"validation: {res['n']} held-out poses, {res['planner']}/{res['objective']}, "
              f"{res['time_limit']:g} s per attempt; outcomes {res['outcomes']}",
              f"  {'':<36}{'accuracy':>9}{'precision':>10}{'recall':>8}{'TP':>6}{'FP':>6}{'FN':>6}{'TN':>6}"]
-    for name, lab in (("map_only", "map only"), ("map_goal", "map + goal check")):
+    for name, lab in (("map_only", "map only"), ("goal_only", "goal check only"), ("map_goal", "map + goal check")):
         for part, m in res[name].items():
             lines.append(f"  {lab + ('' if part == 'all' else ', ' + part):<36}{m['accuracy']:>9.3f}"
                          f"{m['precision']:>10.3f}{m['recall']:>8.3f}{m['tp']:>6}{m['fp']:>6}{m['fn']:>6}{m['tn']:>6}"
                          + (f"   (n={m['n']})" if part != "all" else ""))
     lines.append(f"  map-only false positives by planned outcome: {res['map_only_false_positive_outcomes']}")
     lines.append(f"  goal check: {res['goal_check_ms_per_pose']:.3f} ms a pose (scoring with it, incl. the match)")
-    for name in ("map_only", "map_goal"):
+    for name in ("map_only", "goal_only", "map_goal"):
         lo, hi = res[name]["all"]["accuracy_ci95"]
         lines.append(f"  accuracy {name}: {res[name]['all']['accuracy']:.3f} [{lo:.3f}, {hi:.3f}] (95% Wilson)")
+    g = res["gain_over_goal_check"]
+    lines.append(f"  gain of map + goal check over the goal check alone: {g['accuracy']:+.3f} "
+                 f"[{g['ci95'][0]:+.3f}, {g['ci95'][1]:+.3f}] (95% paired bootstrap over poses)")
     f = res["free_goal"]
     lines.append(f"  free goals: {f['n']}, of which reachable {f['reachable']}; map + goal check on them: "
                  f"accuracy {f['map_goal_accuracy_on_free']['accuracy']:.3f}")

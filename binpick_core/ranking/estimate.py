@@ -5,8 +5,9 @@
 * ``kernel``: a kernel-weighted average over the test grasps around the pose. The candidates are the
   orientations of the ``neighbours`` test points nearest the pose; each repetition that succeeded (the map's
   ``rep_*`` columns; the test grasp's mean when the map has none) weighs
-  ``w = exp(−½·[(φ1/h_pos)² + (φ2/h_ang)²])`` (a Gaussian in position × approach angle; h_pos = the map's grid
-  step, h_ang = its orientation spacing unless set), and only the ``samples`` heaviest count.
+  ``w = exp(−½·[(φ1/h_pos)² + (φ2/h_ang)²])`` (a Gaussian in position × rotation angle; h_pos = the map's grid
+  step, h_ang = its orientation spacing unless set); the repetitions of the heaviest test grasps count, about
+  ``samples`` of them.
 * ``branch`` (default): the kernel, with each repetition put in the IK branch of the pose nearest the goal
   configuration its path ended in (the goal check's branches; a repetition farther than ``branch_radius``
   from every branch of the pose ended in a branch the pose does not have and is left out), and its cost moved
@@ -14,6 +15,11 @@
   goal, so ``J + slope·(log D_pose − log D_rep)``, with ``slope`` fitted once over the map's repetitions
   (least squares of J on log D). The planner ends in whichever free branch it reaches; the estimate is the
   expected cost over the branches the neighbours ended in.
+
+The map's own verdict where the goal is free (``p_path``): the kernel-weighted success rate (successes over
+repetitions) of the test grasps around whose goal was free; a test grasp whose goal collided says nothing about a
+pose whose goal does not. With the goal check, a pose is called unreachable when it is below
+``RankSettings.path_threshold``.
 
 Every estimate has an uncertainty: the weighted standard deviation of its repetitions' (moved) costs. A pose
 with no successful repetition around it gets the median cost of the map's reachable test grasps and their
@@ -26,7 +32,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import quat_angle
 from ..reachability.map import ReachabilityMap
 
 REP_COLUMNS = ("rep_path_length", "rep_planning_time", "rep_n_checks", "rep_execution_time", "rep_goal")
@@ -37,6 +42,7 @@ class Estimate:
     cost: np.ndarray  # J' estimate (+inf: nearest, unreachable test grasp)
     sd: np.ndarray  # its uncertainty (weighted standard deviation of the repetitions' costs)
     n_eff: np.ndarray  # effective number of repetitions behind it ((Σw)²/Σw²; 0: the prior)
+    p_path: np.ndarray  # kernel-weighted success rate of the free-goal test grasps around (NaN: none around)
 
 
 class CostEstimator:
@@ -68,12 +74,18 @@ class CostEstimator:
         self.row_samples = np.full((len(rmap), max(1, counts.max(initial=0))), -1, np.int64)  # samples of each row
         first = np.r_[0, np.cumsum(counts)[:-1]]
         self.row_samples[row, np.arange(len(row)) - first[row]] = np.arange(len(row))
+        cols_ = rmap.columns
+        self.success_rate = (np.asarray(cols_["success_count"], float) / np.asarray(cols_["repetitions"], float)
+                             if "success_count" in cols_ and "repetitions" in cols_ else rmap.reachable.astype(float))
+        self.goal_free = (np.asarray(cols_["ik_collision_free"], bool) if "ik_collision_free" in cols_
+                          else np.ones(len(rmap), bool))
         reach = rmap.cost[np.isfinite(rmap.cost)]
         self.prior = (float(np.median(reach)), float(np.std(reach))) if len(reach) else (0.0, 0.0)
         self.slope, self.start = 0.0, None
         if goal is not None and start is not None and len(J) > 2:
             self.start = np.asarray(start, float)
             lg = np.log(np.maximum(np.linalg.norm(self.sample_goal - self.start, axis=1), 1e-9))
+            self.sample_logd = lg
             if np.ptp(lg) > 0:
                 self.slope = float(np.polyfit(lg, self.sample_cost, 1)[0])
 
@@ -86,17 +98,24 @@ class CostEstimator:
         k = min(self.neighbours, rmap.n_points)
         _, pts = rmap.tree.query(p, k=k)
         rows = rmap.point_rows[pts.reshape(n, k)].reshape(n, -1)  # (n, k·m), −1 padding
-        ok = rows >= 0
         r0 = np.maximum(rows, 0)
-        d1 = np.linalg.norm(rmap.xyz[r0] - p[:, None, :], axis=2)
-        d2 = np.nan_to_num(quat_angle(q[:, None, :], rmap.quat[r0]), nan=np.pi)
-        lw = np.where(ok, -0.5 * ((d1 / self.h_pos) ** 2 + (d2 / self.h_ang) ** 2), -np.inf)
-        smp = self.row_samples[r0]  # (n, k·m, reps)
+        d1 = ((rmap.xyz[r0] - p[:, None, :]) ** 2).sum(2)
+        dot = np.abs(np.einsum("nd,nrd->nr", q, rmap.quat[r0]))
+        d2 = 2.0 * np.arccos(np.minimum(dot, 1.0))  # the rotation angle (to ~1e-8 rad: enough for a weight)
+        lw = -0.5 * (d1 / self.h_pos ** 2 + (d2 / self.h_ang) ** 2)
+        # the path's odds where the goal is free: over the test grasps whose goal was free, their success rate
+        free = (rows >= 0) & self.goal_free[r0]
+        wf = np.where(free, np.exp(lw - lw.max(1, keepdims=True)), 0.0)
+        with np.errstate(invalid="ignore"):
+            p_path = (wf * self.success_rate[r0]).sum(1) / wf.sum(1)
+        lw = np.where((rows >= 0) & (self.row_samples[r0, 0] >= 0), lw, -np.inf)  # those with a success
+        reps = self.row_samples.shape[1]
+        top = min(-(-self.samples // reps), lw.shape[1])  # the heaviest test grasps, then their repetitions
+        pick = np.argpartition(-lw, top - 1, axis=1)[:, :top]
+        lw, r0 = np.take_along_axis(lw, pick, 1), np.take_along_axis(r0, pick, 1)
+        smp = self.row_samples[r0]  # (n, top, reps)
         lw = np.where(smp >= 0, lw[..., None], -np.inf).reshape(n, -1)
         smp = smp.reshape(n, -1)
-        top = min(self.samples, lw.shape[1])
-        pick = np.argpartition(-lw, top - 1, axis=1)[:, :top]  # the heaviest samples
-        lw, smp = np.take_along_axis(lw, pick, 1), np.take_along_axis(smp, pick, 1)
         valid = np.isfinite(lw)
         s0 = np.maximum(smp, 0)
         J = self.sample_cost[s0]
@@ -109,7 +128,7 @@ class CostEstimator:
         var = (w * np.where(valid, J - mean[:, None], 0.0) ** 2).sum(1) / np.where(has, sw, 1.0)
         sd = np.where(has, np.sqrt(var), self.prior[1])
         n_eff = np.where(has, sw ** 2 / np.maximum((w ** 2).sum(1), 1e-300), 0.0)
-        return Estimate(mean, sd, n_eff)
+        return Estimate(mean, sd, n_eff, p_path)
 
     def _moved_to_branches(self, J, valid, s0, branches, bounds):
         """Each repetition to the pose's nearest branch (left out beyond ``branch_radius``), its cost moved to it."""
@@ -119,14 +138,16 @@ class CostEstimator:
         W = np.full((n, B, branches.shape[1] if len(branches) else self.sample_goal.shape[1]), np.nan)
         slot = np.arange(len(branches)) - np.repeat(bounds[:-1], nb)
         W[np.repeat(np.arange(n), nb), slot] = branches
+        has = ~np.isnan(W[..., 0])
+        W0 = np.where(has[..., None], W, 0.0)
         G = self.sample_goal[s0]  # (n, S, nq)
-        dist = np.linalg.norm(G[:, :, None, :] - W[:, None, :, :], axis=3)  # (n, S, B)
-        dist = np.where(np.isnan(dist), np.inf, dist)
-        b = dist.argmin(2)
-        valid = valid & (np.take_along_axis(dist, b[..., None], 2)[..., 0] <= self.branch_radius)
+        d2 = (G * G).sum(2)[..., None] + (W0 * W0).sum(2)[:, None, :] - 2.0 * np.einsum("nsd,nbd->nsb", G, W0)
+        d2 = np.where(has[:, None, :], d2, np.inf)  # (n, S, B) squared distances
+        b = d2.argmin(2)
+        valid = valid & (np.take_along_axis(d2, b[..., None], 2)[..., 0] <= self.branch_radius ** 2)
         if self.start is not None and self.slope:
-            Wb = np.take_along_axis(W, b[..., None].repeat(W.shape[2], 2), 1)  # (n, S, nq)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                move = np.log(np.linalg.norm(Wb - self.start, axis=2)) - np.log(np.linalg.norm(G - self.start, axis=2))
+            # log D_pose − log D_rep, D = the distance from the scan configuration (the goals' own, cached)
+            DW = np.log(np.maximum(np.linalg.norm(W0 - self.start, axis=2), 1e-9))  # (n, B)
+            move = np.take_along_axis(DW, b, 1) - self.sample_logd[s0]
             J = J + self.slope * np.where(valid, move, 0.0)
         return J, valid

@@ -72,6 +72,8 @@ class RankSettings:
     neighbours: int = 9  # test points whose test grasps the kernel weighs
     samples: int = 32  # the heaviest repetitions kept per estimate
     branch_radius: float = 1.0  # rad: a repetition's goal farther from every branch of the pose is left out
+    path_threshold: float = 0.5  # with the goal check: a free goal is unreachable when the free-goal test grasps
+    # around it succeeded less often than this (estimate.py's p_path; 0: the goal check alone decides)
 
     def __post_init__(self):
         for f in ("chi", "psi", "alpha", "beta", "delta"):  # the project's one rule for numbers (no booleans)
@@ -101,6 +103,7 @@ class RankSettings:
         checked_number(self.neighbours, "ranking.neighbours", integer=True, minimum=1)
         checked_number(self.samples, "ranking.samples", integer=True, minimum=1)
         checked_number(self.branch_radius, "ranking.branch_radius", above=0)
+        checked_number(self.path_threshold, "ranking.path_threshold", minimum=0)
         if self.estimate not in ESTIMATES:
             raise BinpickError(f"ranking.estimate: {self.estimate!r} is not one of {', '.join(ESTIMATES)}")
         xr = np.asarray(self.x_ref, float)
@@ -236,7 +239,7 @@ class Ranker:
             goal_checker = GoalCheck.for_map(rmap, s.checker)
         self.goal_check = goal_checker
         self.estimator = None
-        if s.estimate != "nearest":
+        if s.estimate != "nearest" or (goal_checker is not None and s.path_threshold > 0):
             from .estimate import CostEstimator
             h_pos = s.kernel_position or rmap.grid_spacing() or s.tolerance
             h_ang = s.kernel_angle or orientation_spacing(rmap) or math.pi / 6
@@ -261,12 +264,16 @@ class Ranker:
             reach = goal == GOAL_OK
         else:
             goal, reach = np.full(len(T), GOAL_UNCHECKED, object), map_reach
-        if self.estimator is None:  # the thesis: the matched test grasp's cost, none when it is unreachable
-            path, sd, has = J - match_cost, np.full(len(T), np.nan), map_reach
-        else:
+        e = None
+        if self.estimator is not None:
             use = s.estimate == "branch"
             e = self.estimator(T[:, :3, 3], matrix_to_quat(T[:, :3, :3]), branches if use else None,
                                bounds if use else None)
+            if self.goal_check is not None and s.path_threshold > 0:  # the map's verdict where the goal is free
+                reach = reach & ~(e.p_path < s.path_threshold)
+        if s.estimate == "nearest":  # the thesis: the matched test grasp's cost, none when it is unreachable
+            path, sd, has = J - match_cost, np.full(len(T), np.nan), map_reach
+        else:
             path, sd, has = e.cost, e.sd, np.ones(len(T), bool)
         return Scores(grasp_id=m.grasp_id, row=m.row, phi1=m.phi1, phi2=m.phi2, phi3=phi[:, 0], phi4=phi[:, 1],
                       phi5=phi[:, 2], reachable=reach, cost=np.where(reach & has, match_cost + path, np.inf),

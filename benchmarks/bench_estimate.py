@@ -1,0 +1,76 @@
+"""Re-ranking 400 detector grasps with the goal check, per cost estimate (RankSettings.estimate), side by side.
+
+    python benchmarks/bench_estimate.py --map outputs/<id>/map.parquet [--repeat 30] [--seed 0]
+
+The map is a real sweep's (its cell, its repetitions' goals: the ``branch`` estimate needs them; ``python -m
+sweep`` makes the default one); the grasps are the synthetic detector's 4 × 100 for scene ``--seed``, with the
+camera at the map's scan configuration. Steady state: median wall and CPU of ``Ranker(map, estimate=e).rank`` for
+``nearest`` (the thesis), ``kernel`` and ``branch``, all with the same goal check (the exact filter), interleaved
+in one loop so every variant sees the same load (target ≤ 20 ms CPU; PASS/MISS). Building each estimator is timed
+once. The orders must keep the goal check's verdicts (exit code 1 otherwise).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+TARGET_MS = 20.0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--map", required=True)
+    ap.add_argument("--repeat", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    from binpick_core.ranking.detector import detect, make_scene
+    from binpick_core.ranking.goal_check import GoalCheck
+    from binpick_core.ranking.ranker import ESTIMATES, Ranker
+    from binpick_core.reachability.map import load_map
+    from results.evaluate import camera_position
+
+    rmap = load_map(a.map)
+    gc = GoalCheck.for_map(rmap, "filtered")
+    g = detect(make_scene(a.seed, bin_spec=rmap.bin_spec()), camera=camera_position(gc.cell))
+    build, rankers = {}, {}
+    for e in ESTIMATES:
+        c0 = time.process_time()
+        rankers[e] = Ranker(rmap, goal_checker=gc, estimate=e)
+        build[e] = 1e3 * (time.process_time() - c0)
+    runs = {e: rankers[e].rank for e in ESTIMATES}
+    times = {k: ([], []) for k in runs}
+    for f in runs.values():
+        f(g)  # warm-up (the filter proves its certificate cells on the first states it meets)
+    for _ in range(a.repeat):
+        for k, f in runs.items():
+            w0, c0 = time.perf_counter(), time.process_time()
+            f(g)
+            times[k][0].append(time.perf_counter() - w0), times[k][1].append(time.process_time() - c0)
+    med = {k: (1e3 * float(np.median(w)), 1e3 * float(np.median(c))) for k, (w, c) in times.items()}
+    out = {e: rankers[e].rank(g) for e in ESTIMATES}
+    verdicts = {e: out[e].scores.reachable[np.argsort(out[e].order)] for e in ESTIMATES}
+    same = all(np.array_equal(verdicts["nearest"], v) for v in verdicts.values())
+    nocost = {e: int((out[e].scores.reachable & ~np.isfinite(out[e].scores.cost)).sum()) for e in ESTIMATES}
+    print(f"bench_estimate: {len(g)} grasps vs {a.map} ({len(rmap)} test grasps), goal check (filtered) on its "
+          f"cell, {a.repeat} interleaved repeats, pid {os.getpid()}, load {os.getloadavg()[0]:.1f}")
+    print(f"  {'estimate':<10}{'rank ms wall':>14}{'CPU':>9}   {'build ms CPU':>12}   reachable without a cost")
+    for e in ESTIMATES:
+        w, c = med[e]
+        print(f"  {e:<10}{w:14.2f}{c:9.2f}   {build[e]:12.1f}   {nocost[e]:>4}   "
+              f"{'PASS' if c <= TARGET_MS else 'MISS'} (target ≤ {TARGET_MS:g} ms CPU)")
+    print(f"  goal verdicts {'identical' if same else 'DIFFER'} across the estimates; "
+          f"{int(verdicts['nearest'].sum())} of {len(g)} reachable")
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

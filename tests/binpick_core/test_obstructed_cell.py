@@ -1,0 +1,48 @@
+"""The shipped obstructed cell (conf/cell/sintef_ur5_obstructed.yaml): the Kinect's arm over the bin's near edge
+separates goals from the scan configuration. Checked on straight-down grasps over the bin: the scan configuration
+is free, and some grasps have collision-free goals (the planner's goal test passes) whose every straight joint-space
+motion from the scan configuration hits the Kinect arm, while in the thesis cell the same motions are free."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from binpick_core.cell.build import CellSpec, build_cell
+from binpick_core.collision.checker import CollisionChecker
+from binpick_core.planning.ik import IKSolver
+from binpick_core.reachability.grasps import DOWN
+from sweep_helpers import compose
+
+pytestmark = pytest.mark.slow  # builds two cells (ACM sampling)
+
+
+def _cell(name, tmp_path_factory):
+    return build_cell(CellSpec.from_dict(compose([f"cell={name}"])["cell"]), cache_dir=tmp_path_factory.mktemp("acm"))
+
+
+def test_the_kinect_arm_stands_between_free_goals_and_the_scan_configuration(tmp_path_factory):
+    obstructed, thesis = _cell("sintef_ur5_obstructed", tmp_path_factory), _cell("sintef_ur5", tmp_path_factory)
+    ck, ck0 = CollisionChecker(obstructed), CollisionChecker(thesis)
+    start = obstructed.scan()
+    assert not ck.in_collision(start) and np.allclose(start, thesis.scan())
+    b = obstructed.spec.bin
+    ik = IKSolver(obstructed, ck)
+    blocked = free_goals = 0
+    for x in np.linspace(-0.10, 0.10, 5):
+        for y in np.linspace(-0.15, 0.15, 7):
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = DOWN, np.asarray(b.center) + [x, y, 0.035]
+            valid = ik.solve(T, ref=start).valid
+            if not valid:
+                continue
+            free_goals += 1
+            hits = [ck.motion_in_collision(start, q, 200) for q in valid]
+            if all(hits):
+                blocked += 1
+                q = valid[0]
+                s = [start + t * (q - start) for t in np.linspace(0, 1, 201)]
+                first = next(p for p in s if ck.in_collision(p))
+                assert any("kinect_arm" in pair for pair in ck.colliding_pairs(first))
+                assert not ck0.motion_in_collision(start, q, 200)  # the thesis cell: the same motion is free
+    assert free_goals >= 10 and blocked >= 3
