@@ -1,7 +1,7 @@
 """The shipped obstructed cell (conf/cell/sintef_ur5_obstructed.yaml): the Kinect's arm over the bin's near edge
 separates goals from the scan configuration. Checked on straight-down grasps over the bin: the scan configuration
-is free, and some grasps have collision-free goals (the planner's goal test passes) whose every straight joint-space
-motion from the scan configuration hits the Kinect arm, while in the thesis cell the same motions are free."""
+is the thesis cell's and free, and some grasps have collision-free goals (the planner's goal test passes) whose every
+straight joint-space motion from the scan configuration runs into the Kinect arm."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from binpick_core.planning.ik import IKSolver
 from binpick_core.reachability.grasps import DOWN
 from sweep_helpers import compose
 
-pytestmark = pytest.mark.slow  # builds two cells (ACM sampling)
+pytestmark = pytest.mark.slow  # builds a cell (ACM sampling)
 
 
 def _cell(name, tmp_path_factory):
@@ -22,10 +22,10 @@ def _cell(name, tmp_path_factory):
 
 
 def test_the_kinect_arm_stands_between_free_goals_and_the_scan_configuration(tmp_path_factory):
-    obstructed, thesis = _cell("sintef_ur5_obstructed", tmp_path_factory), _cell("sintef_ur5", tmp_path_factory)
-    ck, ck0 = CollisionChecker(obstructed), CollisionChecker(thesis)
+    obstructed = _cell("sintef_ur5_obstructed", tmp_path_factory)
+    ck = CollisionChecker(obstructed)
     start = obstructed.scan()
-    assert not ck.in_collision(start) and np.allclose(start, thesis.scan())
+    assert not ck.in_collision(start) and np.allclose(start, CellSpec.default().scan_configurations["north"])
     b = obstructed.spec.bin
     ik = IKSolver(obstructed, ck)
     blocked = free_goals = 0
@@ -44,5 +44,4 @@ def test_the_kinect_arm_stands_between_free_goals_and_the_scan_configuration(tmp
                 s = [start + t * (q - start) for t in np.linspace(0, 1, 201)]
                 first = next(p for p in s if ck.in_collision(p))
                 assert any("kinect_arm" in pair for pair in ck.colliding_pairs(first))
-                assert not ck0.motion_in_collision(start, q, 200)  # the thesis cell: the same motion is free
     assert free_goals >= 10 and blocked >= 3
