@@ -452,10 +452,11 @@ class PathPlanner:
         """OMPL stops once ``att`` has made ``checks`` more state-validity checks; a wall-clock safety net at
         ``wall_s`` flags the attempt (``wall_capped``) if it is what fires. Evaluated by the planner between its
         iterations, on its own thread: no timer thread, so the stopping point is a function of the seed."""
-        limit, deadline = att.n_checks + checks, time.monotonic() + wall_s
+        count = self.checks_so_far  # the Python counters and the compiled check's C counter
+        limit, deadline = count() + checks, time.monotonic() + wall_s
 
         def done() -> bool:
-            if att.n_checks >= limit:
+            if count() >= limit:
                 return True
             if time.monotonic() > deadline:  # the safety net only: reported, see the module doc
                 att.wall_capped = True
