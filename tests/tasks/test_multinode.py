@@ -100,6 +100,8 @@ def test_chunks_run_on_both_nodes_and_the_map_equals_the_serial_one(two_node_clu
     assert not any(f.endswith(".arrow") for _, _, fs in os.walk(tmp_path / "nodes") for f in fs)
     assert_same_map(pq.read_table(out["map"]), serial_map(tmp_path, extra))
     assert len(list((tmp_path / "node_cache").glob("acm_*.srdf"))) == 1  # the shipped matrix (test_faults)
+    cell_hash = spec.cell_spec().content_hash()
+    assert (tmp_path / "node_cache" / "cells" / cell_hash / "my_ur5.urdf").is_file()  # built from its copies
 
 
 def _pin_node(node, cpu: int) -> None:
@@ -128,5 +130,3 @@ def test_a_slowed_node_gives_the_serial_map(two_node_cluster, tmp_path, monkeypa
         out = run_sweep(spec, progress=False)
     assert len(set(load_attempts(spec.root).column("node").to_pylist())) == 2  # both nodes planned
     assert_same_map(pq.read_table(out["map"]), serial_map(tmp_path, SMALL))
-    cell_hash = spec.cell_spec().content_hash()
-    assert (tmp_path / "node_cache" / "cells" / cell_hash / "my_ur5.urdf").is_file()  # built from its copies
