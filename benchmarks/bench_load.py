@@ -4,7 +4,8 @@
                                     [--out benchmarks/results/bench_load.txt]
 
 For each sweep preset and budget, ``python -m sweep sweep=<preset> planning.budget=<budget>`` runs twice from this
-checkout, into separate output roots: once on the machine as it is (its load average is printed), once with a
+checkout, into separate output roots (``--work``; a root that already holds the finished sweep is read back, so delete
+``--work`` for fresh runs): once on the machine as it is (its load average is printed), once with a
 bounded busy loop (a CPU hog, ``bench_budget.hog``) running on every core beside it. The two runs' shards and maps
 are compared with ``benchmarks/equivalence.py``'s column-by-column comparison: every column but the measured times.
 Under ``budget: checks`` they must be identical; under ``budget: time`` the number of differing attempts is what a
@@ -14,6 +15,7 @@ wall-clock limit costs in reproducibility.
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import os
 import subprocess
@@ -31,12 +33,12 @@ from equivalence import SORT_KEYS, compare_maps, compare_shards, compare_tables,
 
 
 def sweep(preset: str, budget: str, root: Path, hogs: int) -> tuple[str, float, float]:
-    """Run the sweep; (its folder, wall time [s], load average at the start)."""
+    """Run the sweep (a finished one in ``root`` is resumed, i.e. read back); (its folder, its planning wall time
+    [s] from run.json, load average at the start)."""
     load = os.getloadavg()[0]
     procs = [mp.Process(target=hog, args=(3600.0,)) for _ in range(hogs)]
     for p in procs:
         p.start()
-    t0 = time.time()
     try:
         subprocess.run([sys.executable, "-m", "sweep", f"sweep={preset}", f"planning.budget={budget}",
                         f"output_root={root}", "report=false"], cwd=ROOT, check=True,
@@ -45,8 +47,8 @@ def sweep(preset: str, budget: str, root: Path, hogs: int) -> tuple[str, float, 
         for p in procs:
             p.terminate()
             p.join()
-    wall = time.time() - t0
-    (folder,) = [d for d in root.iterdir() if d.is_dir() and (d / "map.parquet").is_file()]
+    folder = root / (root / "LATEST").read_text().strip()
+    wall = json.loads((folder / "run.json").read_text())["total_wall_time_s"]
     return str(folder), wall, load
 
 
@@ -65,10 +67,9 @@ def main(argv=None) -> None:
             runs = []
             for label, hogs in (("as found", 0), (f"+{cores} hogs", cores)):
                 root = Path(args.work) / f"{preset}-{budget}-{hogs}"
-                subprocess.run(["rm", "-rf", str(root)], check=True)
                 runs.append((label, *sweep(preset, budget, root, hogs)))
             (la, fa, wa, ga), (lb, fb, wb, gb) = runs
-            limit = float(__import__("json").loads(pq.read_schema(os.path.join(fa, "map.parquet"))
+            limit = float(json.loads(pq.read_schema(os.path.join(fa, "map.parquet"))
                                                    .metadata[b"config"])["sweep"]["time_limit"])
             verdict, bound = compare_shards(read_shards(fa), read_shards(fb), limit, (budget, budget))
             maps = [pq.read_table(os.path.join(f, "map.parquet")) for f in (fa, fb)]
