@@ -151,8 +151,8 @@ class PlanSettings:
                                    "time_limit × the planner's reference pace: the same seed gives the same "
                                    "outcome on any machine and under any load) or ``time`` (OMPL's wall clock, "
                                    "the thesis's; outcomes vary with load)", choices=BUDGETS)
-    max_checks: int = option(0, "budget=checks: state-validity checks per solve and per simplification; 0: "
-                                "time_limit × the planner's reference pace (``CHECK_RATES``)", minimum=0)
+    max_checks: int = option(0, "budget=checks: state-validity checks per solve; 0: time_limit × the planner's "
+                                "reference pace (``CHECK_RATES``)", minimum=0)
     wall_cap: float = option(10.0, "budget=checks: a wall-clock safety net at this many × time_limit per solve "
                                    "(simplify_time_cap per simplification, which converges by itself); an "
                                    "attempt it stops is flagged ``wall_capped`` and counted in the sweep's "
