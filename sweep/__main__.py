@@ -10,16 +10,22 @@ from __future__ import annotations
 import io
 import os
 import shlex
+import signal
 import sys
 import threading
 
 
 def main() -> int:
-    from sweep.signals import install_sigterm, terminated
+    from sweep.signals import Terminated, install_sigterm, signalled, terminated
     install_sigterm()  # first: a SIGTERM while the libraries load is the same one line and exit 143
     try:
         code = _main(terminated)
-    except KeyboardInterrupt as e:  # a signal outside the sweep (loading, composing, shutting down): nothing started
+    except BaseException as e:  # a signal outside the sweep (loading, composing, shutting down): nothing started
+        if isinstance(e, SystemExit) and e.code == signal.SIGTERM:  # Ray's own SIGTERM handler: sys.exit(15)
+            e = Terminated()
+        if not (isinstance(e, KeyboardInterrupt) or signalled()) or isinstance(e, SystemExit):
+            raise
+        # (Python may wrap it: a KeyboardInterrupt inside a class body's __set_name__ becomes a RuntimeError)
         print(f"\n{_interrupted_line(terminated(e), None)}", file=sys.stderr)
         code = 143 if terminated(e) else 130
     if any(t.name == "storage-check" and t.is_alive() for t in threading.enumerate()):
@@ -37,6 +43,7 @@ def _interrupted_line(term: bool, spec) -> str:
 
 
 def _main(terminated) -> int:
+    from sweep.signals import signalled
     import hydra
     from omegaconf import DictConfig
 
@@ -64,13 +71,13 @@ def _main(terminated) -> int:
     @hydra.main(version_base="1.3", config_path="pkg://conf", config_name="config")
     def _run(cfg: DictConfig) -> None:
         release()
-        from hydra.core.hydra_config import HydraConfig
-
-        from tasks.config import to_plain
-        from sweep.run import run_sweep
-        from tasks.spec import SweepSpec
         spec = None
         try:
+            from hydra.core.hydra_config import HydraConfig
+
+            from tasks.config import to_plain
+            from sweep.run import run_sweep
+            from tasks.spec import SweepSpec
             raw = to_plain(cfg)
             raw["_command"] = "`" + " ".join(["python -m sweep", *map(shlex.quote, HydraConfig.get().overrides.task)]) + "`"
             spec = SweepSpec.from_dict(raw)
@@ -80,13 +87,17 @@ def _main(terminated) -> int:
             print(f"error: {e}", file=sys.stderr)
             status["code"] = 2
             return
-        except KeyboardInterrupt as e:  # shards are atomic: what finished is kept, a rerun computes the rest
+        except BaseException as e:
             _debug()
-            print(f"\n{_interrupted_line(terminated(e), spec)}", file=sys.stderr)
-            status["code"] = 143 if terminated(e) else 130
-            return
-        except OSError as e:  # storage the checks could not foresee (e.g. the disk filled while reducing)
-            _debug()
+            if isinstance(e, KeyboardInterrupt) or (signalled() and not isinstance(e, SystemExit)):
+                # shards are atomic: what finished is kept, a rerun computes the rest (a signal may reach us
+                # wrapped, e.g. as the RuntimeError of a class body's __set_name__ during an import)
+                print(f"\n{_interrupted_line(terminated(e), spec)}", file=sys.stderr)
+                status["code"] = 143 if terminated(e) else 130
+                return
+            if not isinstance(e, OSError):
+                raise
+            # storage the checks could not foresee (e.g. the disk filled while reducing)
             where = spec.root.partition("?")[0] if spec else "the output root"
             print(f"error: {e.strerror or e} ({getattr(e, 'filename', None) or where}); complete shards are kept "
                   f"in {where}; rerun the same command to resume", file=sys.stderr)
@@ -100,6 +111,8 @@ def _main(terminated) -> int:
     except SystemExit as e:
         if sys.stderr is held and e.code not in (0, None):
             sys.stderr = real_stderr
+            if signalled():  # Hydra reported the interruption as its own failure
+                raise KeyboardInterrupt from None
             text = held.getvalue().split("Config search path:")[0]
             if "Traceback (most recent call last)" in text:  # Hydra's own failure: its last exception, not its stack
                 text = _last_exception(text)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import signal
 import socket
 import sys
 import threading
@@ -21,7 +22,7 @@ from pathlib import Path
 from binpick_core import BinpickError
 from binpick_core.files import Storage, is_deterministic_os_error
 from binpick_core.typed import to_dict
-from sweep.signals import install_sigterm, interrupt_if_signalled, signals_installed
+from sweep.signals import install_sigterm, interrupt_if_signalled, raise_signal_exception, signals_installed
 from tasks.shards import SHARD_DIR, run_chunk, scan_shards, store_shard, summary
 from tasks.shipment import Shipment
 from tasks.size import check_cpus, check_size, sweep_size
@@ -103,14 +104,18 @@ def _init_ray(ray_cfg: dict):
         else:
             # "local": a Ray of our own even when another one runs on this machine (ray.init() would join it)
             ray.init(address="local", num_cpus=ray_cfg.get("num_cpus") or os.cpu_count(), **kwargs)
+        if signals_installed():  # ray.init installed its own SIGTERM handler (sys.exit(15)): ours again
+            install_sigterm()
+    except SystemExit as e:  # Ray's handler, for a SIGTERM that came while ray.init ran
+        if signals_installed() and e.code in (signal.SIGTERM, signal.SIGINT):
+            raise_signal_exception(e.code)
+        raise
     except BinpickError:
         raise
     except Exception as e:  # ConnectionError, RuntimeError, ...: no cluster there
         raise BinpickError(f"ray.address: cannot connect to {address or 'a local Ray'}"
                            f"{f' (ray.connect_timeout={timeout:g} s)' if address else ''}: "
                            f"{(str(e).strip() or type(e).__name__).splitlines()[0][:120]}") from None
-    if signals_installed():
-        install_sigterm()
     return ray
 
 

@@ -22,14 +22,15 @@ def install_sigterm() -> None:
     replaces the handlers: call again after it)."""
     if threading.current_thread() is not threading.main_thread():
         return
-
-    def handler(signum, frame):
-        _SIGNALS["received"] = signum
-        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, raise_signal_exception)
+    signal.signal(signal.SIGINT, raise_signal_exception)
     _SIGNALS["installed"] = True
+
+
+def raise_signal_exception(signum, frame=None):
+    """The handler: remember the signal, raise :class:`Terminated` (SIGTERM) or ``KeyboardInterrupt``."""
+    _SIGNALS["received"] = signum
+    raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
 
 def terminated(e: BaseException) -> bool:
@@ -43,6 +44,11 @@ def interrupt_if_signalled() -> None:
     raises is the interruption, not a failed chunk."""
     if _SIGNALS["received"] is not None:
         raise (Terminated if _SIGNALS["received"] == signal.SIGTERM else KeyboardInterrupt)() from None
+
+
+def signalled() -> bool:
+    """Whether SIGINT or SIGTERM arrived (whatever became of the exception it raised)."""
+    return _SIGNALS["received"] is not None
 
 
 def signals_installed() -> bool:

@@ -249,7 +249,7 @@ def test_ctrl_c_and_sigterm_twenty_times_end_in_their_line(tmp_path, warm_cache)
     for i in range(20):
         sig, code, word = ((signal.SIGINT, 130, "interrupted:") if i % 2 == 0
                            else (signal.SIGTERM, 143, "terminated (SIGTERM):"))
-        p = subprocess.Popen([sys.executable, "-m", "sweep", "sweep=tiny", "report=false", "ray.num_cpus=1",
+        p = subprocess.Popen([sys.executable, "-X", "faulthandler", "-m", "sweep", "sweep=tiny", "report=false", "ray.num_cpus=1",
                               f"output_root={tmp_path / str(i)}", *SMALL], cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True,
                              env={**os.environ, "PYTHONPATH": ROOT, "BINPICK_CACHE": str(warm_cache)})
@@ -258,8 +258,9 @@ def test_ctrl_c_and_sigterm_twenty_times_end_in_their_line(tmp_path, warm_cache)
         try:
             out, err = p.communicate(timeout=60)
         except subprocess.TimeoutExpired:
-            p.kill()
-            raise AssertionError(f"run {i}: no exit within 60 s of {sig.name}")
+            p.send_signal(signal.SIGABRT)  # faulthandler prints every thread's stack
+            out, err = p.communicate(timeout=30)
+            raise AssertionError(f"run {i}: no exit within 60 s of {sig.name}: {err[-6000:]}") from None
         err = "\n".join(l for l in err.splitlines() if "leaked" not in l and "nanobind" not in l)
         if p.returncode == 0:  # finished before the signal: nothing to check
             continue
