@@ -81,13 +81,14 @@ class CostEstimator:
                           else np.ones(len(rmap), bool))
         reach = rmap.cost[np.isfinite(rmap.cost)]
         self.prior = (float(np.median(reach)), float(np.std(reach))) if len(reach) else (0.0, 0.0)
-        self.slope, self.start = 0.0, None
+        self.slope, self.intercept, self.fit_sd, self.start = 0.0, 0.0, 0.0, None
         if goal is not None and start is not None and len(J) > 2:
             self.start = np.asarray(start, float)
             lg = np.log(np.maximum(np.linalg.norm(self.sample_goal - self.start, axis=1), 1e-9))
             self.sample_logd = lg
             if np.ptp(lg) > 0:
-                self.slope = float(np.polyfit(lg, self.sample_cost, 1)[0])
+                self.slope, self.intercept = (float(c) for c in np.polyfit(lg, self.sample_cost, 1))
+                self.fit_sd = float(np.std(self.sample_cost - self.intercept - self.slope * lg))
 
     def __call__(self, positions, quats, branches=None, bounds=None) -> Estimate:
         """Estimates at poses (positions (n, 3), unit quaternions (n, 4)); ``branches``/``bounds`` as
@@ -118,15 +119,19 @@ class CostEstimator:
         smp = smp.reshape(n, -1)
         valid = np.isfinite(lw)
         s0 = np.maximum(smp, 0)
-        J = self.sample_cost[s0]
+        J, logd = self.sample_cost[s0], None
         if branches is not None and self.sample_goal is not None:
-            J, valid = self._moved_to_branches(J, valid, s0, branches, bounds)
-        w = np.where(valid, np.exp(lw - np.max(np.where(valid, lw, -np.inf), 1, initial=-1e300, keepdims=True)), 0.0)
+            J, valid, logd = self._moved_to_branches(J, valid, s0, branches, bounds)
+        top_lw = np.max(np.where(valid, lw, -np.inf), 1, keepdims=True)
+        w = np.where(valid, np.exp(np.where(valid, lw - np.where(np.isfinite(top_lw), top_lw, 0.0), -np.inf)), 0.0)
         sw = w.sum(1)
         has = sw > 0
         mean = np.where(has, (w * np.where(valid, J, 0.0)).sum(1) / np.where(has, sw, 1.0), self.prior[0])
         var = (w * np.where(valid, J - mean[:, None], 0.0) ** 2).sum(1) / np.where(has, sw, 1.0)
         sd = np.where(has, np.sqrt(var), self.prior[1])
+        if logd is not None:  # no repetition in the pose's one branch around: the fit J(log D) at its D
+            mean = np.where(has, mean, self.intercept + self.slope * logd)
+            sd = np.where(has, sd, self.fit_sd)
         n_eff = np.where(has, sw ** 2 / np.maximum((w ** 2).sum(1), 1e-300), 0.0)
         return Estimate(mean, sd, n_eff, p_path)
 
@@ -138,7 +143,7 @@ class CostEstimator:
         W = np.full((n, B, branches.shape[1] if len(branches) else self.sample_goal.shape[1]), np.nan)
         slot = np.arange(len(branches)) - np.repeat(bounds[:-1], nb)
         W[np.repeat(np.arange(n), nb), slot] = branches
-        has = ~np.isnan(W[..., 0])
+        has, logd = ~np.isnan(W[..., 0]), None
         W0 = np.where(has[..., None], W, 0.0)
         G = self.sample_goal[s0]  # (n, S, nq)
         d2 = (G * G).sum(2)[..., None] + (W0 * W0).sum(2)[:, None, :] - 2.0 * np.einsum("nsd,nbd->nsb", G, W0)
@@ -150,4 +155,6 @@ class CostEstimator:
             DW = np.log(np.maximum(np.linalg.norm(W0 - self.start, axis=2), 1e-9))  # (n, B)
             move = np.take_along_axis(DW, b, 1) - self.sample_logd[s0]
             J = J + self.slope * np.where(valid, move, 0.0)
-        return J, valid
+            if B == 1:
+                logd = np.where(has[:, 0], DW[:, 0], np.nan)
+        return J, valid, logd

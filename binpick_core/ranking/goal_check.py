@@ -63,10 +63,13 @@ class GoalCheck:
     def __call__(self, T) -> np.ndarray:
         return self.check(T)[0]
 
-    def check(self, T) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(verdicts, branches, bounds): each pose's verdict, and its IK branches inside the joint limits (the
-        planner's candidate goals, nearest the scan configuration first), pose i's in
-        ``branches[bounds[i]:bounds[i + 1]]``; which of them collide is decided only as far as the verdict needs."""
+    def check(self, T, planner_order: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(verdicts, branches, bounds, goal): each pose's verdict; its IK branches inside the joint limits (the
+        planner's candidate goals), pose i's in ``branches[bounds[i]:bounds[i + 1]]``, nearest the scan
+        configuration first (the order most often decided by the first check) or, ``planner_order``, in the order
+        the planner adds them as goal states; and ``goal[i]``, the index in ``branches`` of the first
+        collision-free one in that order (−1: none). With the planner's order that is the branch its path ends in
+        almost always (96 % of 547 held-out poses, docs/ranking.md): the goal tree grows from it first."""
         T = np.asarray(T, float).reshape(-1, 4, 4)
         out = np.empty(len(T), object)
         cell, ik = self.cell, self.ik
@@ -87,24 +90,29 @@ class GoalCheck:
             owner = np.asarray(owner, np.int64)
             W, ok = _wrap_into_limits(np.array(sols).reshape(-1, cell.nq), cell.lower, cell.upper, self._ref)
             pose = owner[ok]  # (rows with a NaN fail the limit test: IKSolver leaves them out)
-            by = np.lexsort((np.linalg.norm(W - self._ref, axis=1), pose))  # per pose, nearest the scan first
+            by = (np.argsort(pose, kind="stable") if planner_order  # per pose: the solver's order, as IKSolver
+                  else np.lexsort((np.linalg.norm(W - self._ref, axis=1), pose)))  # per pose, nearest the scan first
             W, pose = W[by], pose[by]
             bounds = np.searchsorted(pose, np.arange(len(T) + 1))
+        goal = np.full(len(T), -1, np.int64)
         for i in range(len(T)):
-            out[i] = self._verdict(W[bounds[i]:bounds[i + 1]])
-        return out, W, bounds
+            out[i], k = self._verdict(W[bounds[i]:bounds[i + 1]])
+            goal[i] = bounds[i] + k if k >= 0 else -1
+        return out, W, bounds, goal
 
-    def _verdict(self, branches) -> str:
+    def _verdict(self, branches) -> tuple[str, int]:
+        """(verdict, index of the first free branch or −1)."""
         if not len(branches):
-            return "no_ik"
+            return "no_ik", -1
         ck = self.checker
         if not ck.in_collision(branches[0]):
-            return GOAL_OK
+            return GOAL_OK, 0
         if len(branches) > 1 and self._tool_hits_scene(branches[0]):
-            return "goal_in_collision"  # the same in every branch
-        if any(not ck.in_collision(q) for q in branches[1:]):  # (stops at the first free one)
-            return GOAL_OK
-        return "goal_in_collision"
+            return "goal_in_collision", -1  # the same in every branch
+        for k in range(1, len(branches)):  # (stops at the first free one)
+            if not ck.in_collision(branches[k]):
+                return GOAL_OK, k
+        return "goal_in_collision", -1
 
     def _tool_hits_scene(self, q) -> bool:
         """Whether a tool–environment pair collides at q, exactly: coal (hulls, then meshes where they touch)

@@ -259,9 +259,10 @@ class Ranker:
         if s.angle_tolerance is not None:
             beyond |= m.phi2 > s.angle_tolerance
         branches = bounds = None
-        if self.goal_check is not None:
-            goal, branches, bounds = self.goal_check.check(T)
+        if self.goal_check is not None:  # (branch: the planner's first free goal is the branch its path ends in)
+            goal, W, _, first = self.goal_check.check(T, planner_order=s.estimate == "branch")
             reach = goal == GOAL_OK
+            branches, bounds = W[first[first >= 0]], np.r_[0, np.cumsum(first >= 0)]
         else:
             goal, reach = np.full(len(T), GOAL_UNCHECKED, object), map_reach
         e = None
