@@ -98,3 +98,20 @@ def test_the_checker_setting_reaches_the_goal_check(cell, monkeypatch):
     assert asked == ["filtered", "exact"]
     with pytest.raises(BinpickError, match="ranking.checker: 'fast' is not one of filtered, exact"):
         RankSettings(checker="fast")
+
+
+def test_planner_order_finds_the_planners_first_goal_state(cell):
+    """check(planner_order=True)'s branch is the planner's first goal state: IKSolver.solve's first valid branch
+    (the order PathPlanner adds its goal states in); the verdicts are the same in either order."""
+    gc, ik = GoalCheck(cell, "exact"), IKSolver(cell, CollisionChecker(cell))
+    T = detect(make_scene(5)).poses()[::4]
+    v, W, b, goal = gc.check(T, planner_order=True)
+    assert np.array_equal(v, gc.check(T)[0])
+    first_differs = 0
+    for i, t in enumerate(T):
+        valid = ik.solve(t, ref=cell.scan()).valid
+        assert (goal[i] >= 0) == bool(valid)
+        if valid:
+            assert np.allclose(W[goal[i]], valid[0], atol=1e-9)
+            first_differs += not np.allclose(valid[0], gc.check(t[None])[1][gc.check(t[None])[3][0]], atol=1e-9)
+    assert first_differs > 0  # the planner's order is not the nearest-first order the verdict uses
