@@ -5,8 +5,10 @@
 The map is a real sweep's (its cell, its repetitions' goals: the ``branch`` estimate needs them; ``python -m
 sweep`` makes the default one); the grasps are the synthetic detector's 4 × 100 for scene ``--seed``, with the
 camera at the map's scan configuration. Steady state: median wall and CPU of ``Ranker(map, estimate=e).rank`` for
-``nearest`` (the thesis), ``kernel`` and ``branch``, all with the same goal check (the exact filter), interleaved
-in one loop so every variant sees the same load (target ≤ 20 ms CPU; PASS/MISS). Building each estimator is timed
+the goal check alone with the thesis's estimate (the ranking before issue 26), and ``nearest`` (the thesis's
+estimate with the map's verdict on free goals), ``kernel`` and ``branch``, all with the same goal check (the exact
+filter), interleaved in one loop so every variant sees the same load (target ≤ 20 ms CPU; PASS/MISS; on a loaded
+machine CPU times inflate too: the ratio to *before* is the measure). Building each estimator is timed
 once. The orders must keep the goal check's verdicts (exit code 1 otherwise).
 """
 
@@ -42,11 +44,13 @@ def main(argv=None) -> int:
     gc = GoalCheck.for_map(rmap, "filtered")
     g = detect(make_scene(a.seed, bin_spec=rmap.bin_spec()), camera=camera_position(gc.cell))
     build, rankers = {}, {}
-    for e in ESTIMATES:
+    variants = {"goal check alone (before)": {"estimate": "nearest", "path_threshold": 0.0},
+                **{e: {"estimate": e} for e in ESTIMATES}}
+    for e, kw in variants.items():
         c0 = time.process_time()
-        rankers[e] = Ranker(rmap, goal_checker=gc, estimate=e)
+        rankers[e] = Ranker(rmap, goal_checker=gc, **kw)
         build[e] = 1e3 * (time.process_time() - c0)
-    runs = {e: rankers[e].rank for e in ESTIMATES}
+    runs = {e: rankers[e].rank for e in variants}
     times = {k: ([], []) for k in runs}
     for f in runs.values():
         f(g)  # warm-up (the filter proves its certificate cells on the first states it meets)
@@ -56,16 +60,18 @@ def main(argv=None) -> int:
             f(g)
             times[k][0].append(time.perf_counter() - w0), times[k][1].append(time.process_time() - c0)
     med = {k: (1e3 * float(np.median(w)), 1e3 * float(np.median(c))) for k, (w, c) in times.items()}
-    out = {e: rankers[e].rank(g) for e in ESTIMATES}
-    verdicts = {e: out[e].scores.reachable[np.argsort(out[e].order)] for e in ESTIMATES}
+    out = {e: rankers[e].rank(g) for e in variants}
+    verdicts = {e: out[e].scores.reachable[np.argsort(out[e].order)] for e in variants}
     same = all(np.array_equal(verdicts["nearest"], v) for v in verdicts.values())
-    nocost = {e: int((out[e].scores.reachable & ~np.isfinite(out[e].scores.cost)).sum()) for e in ESTIMATES}
+    nocost = {e: int((out[e].scores.reachable & ~np.isfinite(out[e].scores.cost)).sum()) for e in variants}
+    base = med["goal check alone (before)"][1]
     print(f"bench_estimate: {len(g)} grasps vs {a.map} ({len(rmap)} test grasps), goal check (filtered) on its "
           f"cell, {a.repeat} interleaved repeats, pid {os.getpid()}, load {os.getloadavg()[0]:.1f}")
-    print(f"  {'estimate':<10}{'rank ms wall':>14}{'CPU':>9}   {'build ms CPU':>12}   reachable without a cost")
-    for e in ESTIMATES:
+    print(f"  {'ranking':<28}{'rank ms wall':>14}{'CPU':>9}{'/ before':>9}   {'build ms CPU':>12}   "
+          "reachable without a cost")
+    for e in variants:
         w, c = med[e]
-        print(f"  {e:<10}{w:14.2f}{c:9.2f}   {build[e]:12.1f}   {nocost[e]:>4}   "
+        print(f"  {e:<28}{w:14.2f}{c:9.2f}{c / base:9.2f}   {build[e]:12.1f}   {nocost[e]:>4}   "
               f"{'PASS' if c <= TARGET_MS else 'MISS'} (target ≤ {TARGET_MS:g} ms CPU)")
     print(f"  goal verdicts {'identical' if same else 'DIFFER'} across the estimates; "
           f"{int(verdicts['nearest'].sum())} of {len(g)} reachable")

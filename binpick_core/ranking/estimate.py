@@ -48,8 +48,9 @@ class Estimate:
 class CostEstimator:
     """The kernel and branch estimates over one map (module doc). Built once per map (~ms)."""
 
-    def __init__(self, rmap: ReachabilityMap, h_pos: float, h_ang: float, neighbours: int = 9, samples: int = 32,
-                 branch_radius: float = 1.0, start=None):
+    def __init__(self, rmap: ReachabilityMap, h_pos: float, h_ang: float, neighbours: int, samples: int,
+                 branch_radius: float, start=None):
+        """The settings as :class:`~binpick_core.ranking.ranker.RankSettings` (their one home) names them."""
         self.map, self.h_pos, self.h_ang = rmap, float(h_pos), float(h_ang)
         self.neighbours, self.samples, self.branch_radius = int(neighbours), int(samples), float(branch_radius)
         w = rmap.weights
@@ -97,10 +98,11 @@ class CostEstimator:
         p, q = np.asarray(positions, float).reshape(-1, 3), np.asarray(quats, float).reshape(-1, 4)
         n = len(p)
         k = min(self.neighbours, rmap.n_points)
-        _, pts = rmap.tree.query(p, k=k)
+        dist, pts = rmap.tree.query(p, k=k)
+        m = rmap.point_rows.shape[1]
         rows = rmap.point_rows[pts.reshape(n, k)].reshape(n, -1)  # (n, k·m), −1 padding
         r0 = np.maximum(rows, 0)
-        d1 = ((rmap.xyz[r0] - p[:, None, :]) ** 2).sum(2)
+        d1 = np.repeat(dist.reshape(n, k) ** 2, m, axis=1)  # a test grasp's φ1² is its point's
         dot = np.abs(np.einsum("nd,nrd->nr", q, rmap.quat[r0]))
         d2 = 2.0 * np.arccos(np.minimum(dot, 1.0))  # the rotation angle (to ~1e-8 rad: enough for a weight)
         lw = -0.5 * (d1 / self.h_pos ** 2 + (d2 / self.h_ang) ** 2)

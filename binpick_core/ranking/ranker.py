@@ -69,7 +69,7 @@ class RankSettings:
     # neighbours per IK branch of the grasp's pose; needs the goal check, else kernel) | kernel | nearest (the thesis's)
     kernel_position: float | None = None  # m: the kernel's h_pos; None → the map's grid step
     kernel_angle: float | None = None  # rad: the kernel's h_ang; None → the map's orientation spacing
-    neighbours: int = 9  # test points whose test grasps the kernel weighs
+    neighbours: int = 4  # test points whose test grasps the kernel weighs (9: rho +0.008, twice the time)
     samples: int = 32  # the heaviest repetitions kept per estimate
     branch_radius: float = 1.0  # rad: a repetition's goal farther from every branch of the pose is left out
     path_threshold: float = 0.5  # with the goal check: a free goal is unreachable when the free-goal test grasps

@@ -25,8 +25,14 @@ def two_points(reachable=(True, True), reps=None):
                                                index=[[0, 0, 0], [1, 0, 0]], extra=reps))
 
 
+def estimator(m, h_pos, h_ang, **kw):
+    d = RankSettings()
+    kw = {"neighbours": d.neighbours, "samples": d.samples, "branch_radius": d.branch_radius, **kw}
+    return CostEstimator(m, h_pos, h_ang, **kw)
+
+
 def estimate(m, p, R=DOWN, h_pos=0.05, h_ang=0.3, **kw):
-    e = CostEstimator(m, h_pos, h_ang, **kw)
+    e = estimator(m, h_pos, h_ang, **kw)
     return e(np.atleast_2d(p), matrix_to_quat(np.asarray(R)[None]))
 
 
@@ -64,17 +70,22 @@ def test_repetitions_come_from_the_rep_columns_and_the_branch_filter_leaves_out_
     wb = math.exp(-0.5 * 10 ** 2)
     assert on_a.cost[0] == pytest.approx((J(1.0) + J(4.0) + wb * J(2.0)) / (2 + wb))
     # the pose has one branch, near goal_a: the repetition that ended at goal_b (3 rad away) is left out
-    est = CostEstimator(m, 0.01, 0.3, branch_radius=1.0)
+    est = estimator(m, 0.01, 0.3, branch_radius=1.0)
     e = est(np.zeros((1, 3)), matrix_to_quat(DOWN[None]), np.array([goal_a], float), np.array([0, 1]))
     assert e.cost[0] == pytest.approx((J(1.0) + wb * J(2.0)) / (1 + wb))
     # the move to the pose's branch: J + slope·(log D_pose − log D_rep), D from the scan configuration
     start = np.array([0.0, 0, 0, 0, 0, -1.0])
-    est = CostEstimator(m, 0.01, 0.3, branch_radius=1.0, start=start)
+    est = estimator(m, 0.01, 0.3, branch_radius=1.0, start=start)
     branch = np.array([[0.0, 0, 0, 0, 0, 0.5]])  # D = 1.5 at the pose; the repetitions' goal_a has D = 1
     e = est(np.zeros((1, 3)), matrix_to_quat(DOWN[None]), branch, np.array([0, 1]))
     moved = lambda j: j + est.slope * math.log(1.5)  # noqa: E731
     assert est.slope != 0
     assert e.cost[0] == pytest.approx((moved(J(1.0)) + wb * moved(J(2.0))) / (1 + wb))
+    # a branch no repetition around ended near (beyond branch_radius of both goals): the fit J(log D) at its D
+    lone = np.array([[0.0, 0, 0, 0, 3.0, 0]])
+    e = est(np.zeros((1, 3)), matrix_to_quat(DOWN[None]), lone, np.array([0, 1]))
+    D = np.linalg.norm(lone[0] - start)
+    assert e.n_eff[0] == 0 and e.cost[0] == pytest.approx(est.intercept + est.slope * math.log(D))
 
 
 def test_the_ranker_gives_every_reachable_pose_a_cost_and_keeps_the_thesis_estimate():
