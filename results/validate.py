@@ -14,7 +14,8 @@ Reachability: ``map-only`` (the matched test grasp's reachability, :class:`Ranke
 a free goal is unreachable where the free-goal test grasps around it mostly failed, ``RankSettings.path_threshold``):
 accuracy, precision, recall, the confusion matrix, overall and by the distance φ1 to the matched test grasp,
 accuracies with 95% Wilson intervals, and the gain of map + goal check over the goal check alone with a 95%
-paired bootstrap interval over poses.
+paired bootstrap interval over poses; the ceiling of any verdict is the second plan's outcome as the verdict on
+the first (planning within a time limit is partly luck).
 
 Cost: the planned cost at a pose is J = α·φ3 + β·φ4 + δ·φ5 of the plan's path length, planning effort and
 execution time on the map's own scale (``ReachabilityMap.phi_of``). On the poses both plans reached, each cost
@@ -164,6 +165,10 @@ def run(args) -> dict:
     d = hit["map_goal"] - hit["goal_only"]
     res["gain_over_goal_check"] = {"accuracy": float(d.mean()), "ci95": [float(x) for x in np.percentile(
         [d[i].mean() for i in boot], [2.5, 97.5])], "n": len(T)}
+    retest = np.array([r["outcome"] == "success" for r in plans["retest"]])  # the ceiling of any verdict
+    k = int((retest == truth).sum())
+    res["ceiling_retest_reachability"] = {"accuracy": k / len(T), "ci95": proportion_ci(k, len(T)),
+                                          "on_free_goals": float((retest == truth)[s_goal.goal == "ok"].mean())}
     free = s_goal.goal == "ok"  # what the map's verdict adds where the goal check alone says reachable
     res["free_goal"] = {"n": int(free.sum()), "reachable": int((free & truth).sum()),
                         "map_goal_accuracy_on_free": binary_metrics((s_goal.reachable & s_map.reachable)[free],
@@ -208,6 +213,9 @@ def table(res: dict) -> str:
     g = res["gain_over_goal_check"]
     lines.append(f"  gain of map + goal check over the goal check alone: {g['accuracy']:+.3f} "
                  f"[{g['ci95'][0]:+.3f}, {g['ci95'][1]:+.3f}] (95% paired bootstrap over poses)")
+    c = res["ceiling_retest_reachability"]
+    lines.append(f"  ceiling: the second plan as the verdict on the first: accuracy {c['accuracy']:.3f} "
+                 f"[{c['ci95'][0]:.3f}, {c['ci95'][1]:.3f}], on the free goals {c['on_free_goals']:.3f}")
     f = res["free_goal"]
     lines.append(f"  free goals: {f['n']}, of which reachable {f['reachable']}; map + goal check on them: "
                  f"accuracy {f['map_goal_accuracy_on_free']['accuracy']:.3f}")
