@@ -171,8 +171,7 @@ def run(args) -> dict:
                                           "on_free_goals": float((retest == truth)[s_goal.goal == "ok"].mean())}
     free = s_goal.goal == "ok"  # what the map's verdict adds where the goal check alone says reachable
     res["free_goal"] = {"n": int(free.sum()), "reachable": int((free & truth).sum()),
-                        "map_goal_accuracy_on_free": binary_metrics((s_goal.reachable & s_map.reachable)[free],
-                                                                    truth[free])}
+                        "map_only_accuracy_on_free": binary_metrics(s_map.reachable[free], truth[free])}
     # why the map-only errors happen: the ground-truth outcome of each
     fp = s_map.reachable & ~truth
     res["map_only_false_positive_outcomes"] = {o: int(sum(r["outcome"] == o for r, f in zip(recs, fp) if f))
@@ -207,18 +206,17 @@ def table(res: dict) -> str:
                          + (f"   (n={m['n']})" if part != "all" else ""))
     lines.append(f"  map-only false positives by planned outcome: {res['map_only_false_positive_outcomes']}")
     lines.append(f"  goal check: {res['goal_check_ms_per_pose']:.3f} ms a pose (scoring with it, incl. the match)")
+    iv = lambda x, ci, f="{:.3f}": f"{f.format(x)} [{f.format(ci[0])}, {f.format(ci[1])}]"  # noqa: E731
     for name in ("map_only", "goal_only", "map_goal"):
-        lo, hi = res[name]["all"]["accuracy_ci95"]
-        lines.append(f"  accuracy {name}: {res[name]['all']['accuracy']:.3f} [{lo:.3f}, {hi:.3f}] (95% Wilson)")
-    g = res["gain_over_goal_check"]
-    lines.append(f"  gain of map + goal check over the goal check alone: {g['accuracy']:+.3f} "
-                 f"[{g['ci95'][0]:+.3f}, {g['ci95'][1]:+.3f}] (95% paired bootstrap over poses)")
-    c = res["ceiling_retest_reachability"]
-    lines.append(f"  ceiling: the second plan as the verdict on the first: accuracy {c['accuracy']:.3f} "
-                 f"[{c['ci95'][0]:.3f}, {c['ci95'][1]:.3f}], on the free goals {c['on_free_goals']:.3f}")
-    f = res["free_goal"]
-    lines.append(f"  free goals: {f['n']}, of which reachable {f['reachable']}; map + goal check on them: "
-                 f"accuracy {f['map_goal_accuracy_on_free']['accuracy']:.3f}")
+        m = res[name]["all"]
+        lines.append(f"  accuracy {name}: {iv(m['accuracy'], m['accuracy_ci95'])} (95% Wilson)")
+    g, c, f = res["gain_over_goal_check"], res["ceiling_retest_reachability"], res["free_goal"]
+    lines += [f"  gain of map + goal check over the goal check alone: {iv(g['accuracy'], g['ci95'], '{:+.3f}')} "
+              "(95% paired bootstrap over poses)",
+              f"  ceiling: the second plan as the verdict on the first: accuracy {iv(c['accuracy'], c['ci95'])}, "
+              f"on the free goals {c['on_free_goals']:.3f}",
+              f"  free goals: {f['n']}, of which reachable {f['reachable']}; the map alone on them: accuracy "
+              f"{f['map_only_accuracy_on_free']['accuracy']:.3f}"]
     c = res["cost"]
     lines.append(f"  cost vs the planned J, {c['poses_both_reached']} poses reached by both plans "
                  f"(Spearman ρ [95% CI], pairwise concordance [95% CI]):")
@@ -227,9 +225,8 @@ def table(res: dict) -> str:
             extra = ("" if name == "ceiling_retest" else
                      f"   reachable without a cost {m['reachable_without_cost']}, accuracy {m['accuracy']:.3f}, "
                      f"{m['ms_per_pose'] * 1e3:.1f} µs a pose")
-            lines.append(f"    {name:<16} ρ {m['spearman']:+.3f} [{m['spearman_ci95'][0]:+.3f}, "
-                         f"{m['spearman_ci95'][1]:+.3f}]   concordance {m['concordance']:.3f} "
-                         f"[{m['concordance_ci95'][0]:.3f}, {m['concordance_ci95'][1]:.3f}]{extra}")
+            lines.append(f"    {name:<16} ρ {iv(m['spearman'], m['spearman_ci95'], '{:+.3f}')}   concordance "
+                         f"{iv(m['concordance'], m['concordance_ci95'])}{extra}")
     lines.append(f"  wall time: {res['plan_wall_s']:.0f} s planning ({sum(res['plans'].values())} plans)")
     return "\n".join(lines)
 

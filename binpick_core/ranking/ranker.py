@@ -5,7 +5,10 @@ Cost (Eq 8.9 and the §9.2 proposal, normalised as the issue states):
     J' = χ·φ1/φ1_max + ψ·φ2/π + α·φ3 + β·φ4 + δ·φ5        (+inf when the matched test grasp is unreachable)
 
 with φ3, φ4, φ5 the map's log-min-max normalised path length, planning time and execution time of the matched
-test grasp. χ = ψ = 0 (the default) gives Eq 8.9 and the thesis's sequential match exactly.
+test grasp. χ = ψ = 0 and ``estimate='nearest'`` give Eq 8.9 and the thesis's sequential match exactly. The
+default ``estimate='branch'`` replaces α·φ3 + β·φ4 + δ·φ5 by the estimate of what the planner will pay at the
+grasp's own pose (binpick_core/ranking/estimate.py: the repetitions around it in the IK branch its path will
+end in), with an uncertainty (``cost_sd``); every reachable grasp gets one.
 
 Trust: a grasp is *untrusted* when its point lies outside the mapped region, φ1 > ``tolerance`` or φ2 >
 ``angle_tolerance`` (default ``auto``: the map's orientation spacing, the largest angle between a test orientation
@@ -20,9 +23,9 @@ Goal check (``goal_check``, default ``auto``: on when the map carries its cell):
 checked as the planner would — every IK branch inside the joint limits, each collision-checked at the goal
 (:class:`GoalCheck`). A grasp whose pose has no collision-free branch is unreachable whatever its matched test
 grasp says (``goal`` = ``no_ik`` / ``goal_in_collision``). With the goal check, ``reachable`` is the goal
-check's verdict: held-out poses whose goal is free were found reachable by planning (docs/certification.md), and
-the map supplies the path cost J' of the matched test grasp (``map_reachable``); a free goal whose matched test
-grasp is unreachable has no map cost and is ranked after those with one.
+check's verdict, and the map's where the goal is free: a free goal is unreachable when the free-goal test grasps
+around it mostly failed (``path_threshold``, estimate.py's ``p_path``). With ``estimate='nearest'`` a free goal
+whose matched test grasp is unreachable (``map_reachable``) has no map cost and is ranked after those with one.
 
 The grasps themselves (the (d, v) convention, frame completion, quadrants, the bin transform, grasp files):
 binpick_core/ranking/grasp_io.py, importable from here as before.
