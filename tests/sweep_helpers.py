@@ -25,7 +25,8 @@ def shard_files(root: str) -> list[str]:
 # A tiny sweep, smaller still: 1 x 3 bin points x 9 orientations, 2 repetitions, 18 chunks of 3 attempts.
 SMALL = ["sweep.region_overrides.bin.counts=[1,3]", "sweep.region_overrides.bin.orientations.spins_deg=[0]",
          "sweep.chunk_size=3"]
-TIMING = ("planning_time",)  # measured, differs run to run; everything else (cost in weights.phi4=checks) must not
+TIMING = ("planning_time", "rep_planning_time")  # measured, differ run to run; everything else (cost in
+# weights.phi4=checks) must not
 
 
 def assert_same_map(a, b, skip=TIMING):
@@ -34,6 +35,9 @@ def assert_same_map(a, b, skip=TIMING):
     assert a.column_names == b.column_names and a.num_rows == b.num_rows
     for c in a.column_names:
         if c in skip:
+            continue
+        if pa.types.is_list(a.schema.field(c).type):  # the repetitions' lists
+            assert a[c].to_pylist() == b[c].to_pylist(), c
             continue
         x, y = a[c].to_numpy(zero_copy_only=False), b[c].to_numpy(zero_copy_only=False)
         same = np.array_equal(x, y, equal_nan=True) if x.dtype.kind == "f" else np.array_equal(x, y)
