@@ -51,6 +51,11 @@ class GoalCheck:
                                    for a, b in self.checker.pairs], bool)
         self._tool_pairs = np.flatnonzero(self._tool_env).tolist()
 
+    @property
+    def start(self) -> np.ndarray:
+        """The scan configuration the planner starts from (branches are ordered and measured from it)."""
+        return self._ref
+
     @staticmethod
     def for_map(rmap: ReachabilityMap, checker: str = "filtered") -> "GoalCheck":
         """The goal check of the cell a map was made with (from the map's config)."""

@@ -247,7 +247,7 @@ class Ranker:
             h_pos = s.kernel_position or rmap.grid_spacing() or s.tolerance
             h_ang = s.kernel_angle or orientation_spacing(rmap) or math.pi / 6
             self.estimator = CostEstimator(rmap, h_pos, h_ang, s.neighbours, s.samples, s.branch_radius,
-                                           start=goal_checker._ref if goal_checker is not None else None)
+                                           start=getattr(goal_checker, "start", None))
 
     def score_poses(self, T) -> Scores:
         """Match and cost for (n, 4, 4) TCP poses, in input order."""
