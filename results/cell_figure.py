@@ -143,20 +143,21 @@ def _shade(rgb, normals, ambient=0.42):
 
 
 def _inside(p, M, geom, eps=1e-6):
-    """Is world point p inside or on the surface of a box/cylinder placed at M?"""
+    """Are world points p (n × 3) inside or on the surface of a box/cylinder placed at M? (n booleans)"""
     import coal
-    x = M[:3, :3].T @ (p - M[:3, 3])
+    x = (np.asarray(p, float).reshape(-1, 3) - M[:3, 3]) @ M[:3, :3]
     if isinstance(geom, coal.Box):
-        return bool(np.all(np.abs(x) <= np.asarray(geom.halfSide) + eps))
+        return np.all(np.abs(x) <= np.asarray(geom.halfSide) + eps, axis=1)
     if isinstance(geom, coal.Cylinder):
-        return bool(np.hypot(x[0], x[1]) <= geom.radius + eps and abs(x[2]) <= geom.halfLength + eps)
-    return False
+        return (np.hypot(x[:, 0], x[:, 1]) <= geom.radius + eps) & (np.abs(x[:, 2]) <= geom.halfLength + eps)
+    return np.zeros(len(x), bool)
 
 
 def _normals(faces):
     if not len(faces):  # every face hidden inside another body
         return np.zeros((0, 3))
-    n = np.array([np.cross(f[1] - f[0], f[2] - f[0]) for f in faces])
+    P = np.array([f[:3] for f in faces], float)  # each face's first three corners, all faces at once
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-15)
 
 
@@ -182,8 +183,13 @@ def scene_faces(cell, q, alpha_scale=1.0, include_static=True, cache=None, palet
             continue
         M = gdata.oMg[i].homogeneous
         faces = [f @ M[:3, :3].T + M[:3, 3] for f in local]
-        if static:  # faces where two fixed solids touch (bin floor on the table, ...) are hidden: drop them
-            faces = [f for f in faces if not any(j != i and _inside(f.mean(axis=0), Mj, gj) for j, Mj, gj in solids)]
+        if static and faces:  # faces where two fixed solids touch (bin floor on the table, ...) are hidden: drop them
+            centres = np.array([f.mean(axis=0) for f in faces])
+            hidden = np.zeros(len(faces), bool)
+            for j, Mj, gj in solids:
+                if j != i:
+                    hidden |= _inside(centres, Mj, gj)
+            faces = [f for f, h in zip(faces, hidden) if not h]
         link = cell.geom_links[i]
         robot_link = not static and link not in tool and link != "ee_link"
         hexc, alpha = _color_of(link, robot_link, palette)
