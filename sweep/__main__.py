@@ -11,6 +11,9 @@ import io
 import os
 import shlex
 import sys
+import time
+
+STARTED = time.time()  # the command's own clock: what the user waits for, start-up and report included
 
 
 def main() -> int:
@@ -102,6 +105,8 @@ def _print_result(out: dict) -> None:
           f"({len(out['computed'])} chunks computed)"
           + (f"; {out['total_wall_time']:.1f} s over the sweep's {out['invocations']} invocations (run.json)"
              if out["invocations"] > 1 else ""))
+    print(f"command {time.time() - STARTED:.1f} s in all, start-up included"
+          + (f" (report {out['report_time']:.1f} s)" if out.get("report_time") is not None else ""))
 
 
 def _hydra_snapshot(cfg) -> dict:

@@ -441,7 +441,9 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
         out.update(total_wall_time=log.total, invocations=len(log.earlier) + 1)
         if spec.settings.report and storage.local:
             from results.report import build_report
+            t_report = time.time()
             out["report"] = build_report(spec.root)
+            out["report_time"] = time.time() - t_report
         return out
     finally:
         lock.release()
