@@ -38,9 +38,10 @@ def test_a_box_through_the_base_is_one_line_naming_it_and_the_link(cell, tmp_pat
 def test_the_surface_the_robot_stands_on_may_touch_its_base_not_cut_into_it(cell, tmp_path):
     assert "pedestal" in cell.geom_links  # the thesis pedestal (top at z = -0.1 mm; the base mesh dips 3 mm)
     floor = {"name": "floor", "type": "plane"}
-    assert "floor" in build_cell(thesis_with(obstacles=[floor]), tmp_path).geom_links  # flush at z = 0
+    no_bin = {**CellSpec.default().to_dict()["bin"], "enabled": False}  # the thesis bin stands below z = 0
+    assert "floor" in build_cell(thesis_with(obstacles=[floor], bin=no_bin), tmp_path).geom_links  # flush at z = 0
     with pytest.raises(BinpickError, match=r"^cell: floor overlaps the robot's fixed base_link by 13\.0 mm"):
-        build_cell(thesis_with(obstacles=[{**floor, "xyz": [0.0, 0.0, 0.01]}]), tmp_path)  # 10 mm + 3 mm dip
+        build_cell(thesis_with(obstacles=[{**floor, "xyz": [0.0, 0.0, 0.01]}], bin=no_bin), tmp_path)  # + 3 mm dip
 
 
 def test_the_reach_bound_of_the_ur5_is_its_link_offsets_and_holds(cell):
