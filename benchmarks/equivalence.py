@@ -149,7 +149,7 @@ def fixed_grasps(path: str) -> str:
 
 # ---- comparison --------------------------------------------------------------------------------------------
 def _deterministic(names) -> list[str]:
-    return [n for n in names if not any(t in n for t in TIMING)]
+    return [n for n in names if n == "wall_capped" or not any(t in n for t in TIMING)]  # (a flag, not a time)
 
 
 def _same(a, b) -> bool:
