@@ -90,7 +90,7 @@ def row(gid, outcome, length=1.0, ptime=0.1, etime=1.0, xyz=None, oid=0, box=0, 
             "planning_time": ptime if ok else 5.0, "simplify_time": 0.0, "path_length": length if ok else nan,
             "waypoints": 10 if ok else 0, "execution_time": etime if ok else nan, "min_clearance": 0.01,
             "seed": 1, "goal": None, "path": None, "repaired": False, "attempt_time": 0.01, "message": "", "node": "n",
-            "n_checks": 100 * gid + 7 if ok else 0}
+            "n_checks": 100 * gid + 7 if ok else 0, "wall_capped": False}
 
 
 def write_shards(root, reps: dict, planner="P", objective="O", region="R"):
