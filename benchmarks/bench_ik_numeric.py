@@ -21,7 +21,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from binpick_core.cell.build import build_cell  # noqa: E402
-from binpick_core.planning.ik import IKSolver, _wrap_into_limits  # noqa: E402
+from binpick_core.planning.ik import IKSolver, wrap_into_limits  # noqa: E402
 
 
 def main() -> int:
@@ -44,7 +44,7 @@ def main() -> int:
             T_tip = T @ numeric._tcp_inv.homogeneous
             N = numeric.numeric_all(T_tip, cell.scan(), restarts=seeds)
             t += time.process_time() - t0
-            Wn = _wrap_into_limits(np.array(N), cell.lower, cell.upper, cell.scan())[0] if N else np.zeros((0, 6))
+            Wn = wrap_into_limits(np.array(N), cell.lower, cell.upper, cell.scan())[0] if N else np.zeros((0, 6))
             found += sum(any(np.abs(a - n).max() < 1e-6 for n in Wn) for a in A)
         print(f"{seeds:>8} {found:>5}/{total:<6} {100 * found / total:>7.1f}% {1000 * t / len(poses):>8.1f}")
     return 0

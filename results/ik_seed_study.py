@@ -34,11 +34,11 @@ METHODS = {"scan": "scan config. as seed", "first": "first solution as seed",
 
 
 def _numeric(ik, T_tip, seed, lower, upper):
-    from binpick_core.planning.ik import _wrap_into_limits
+    from binpick_core.planning.ik import wrap_into_limits
     q = ik.numeric(T_tip, seed)
     if q is None:
         return None
-    w, _ = _wrap_into_limits(q, lower, upper, np.asarray(seed, float))
+    w, _ = wrap_into_limits(q, lower, upper, np.asarray(seed, float))
     return w[0] if len(w) else None
 
 

@@ -115,7 +115,7 @@ def candidate_pairs(cell) -> list[tuple[int, int]]:
             and not (i in cell.static_geoms and j in cell.static_geoms)]
 
 
-def _robot_geoms(cell) -> set[int]:
+def robot_geoms(cell) -> set[int]:
     return set(range(len(cell.geom_links))) - set(cell.environment)
 
 
@@ -137,7 +137,7 @@ def compute_acm(cell, samples: int | None = None, seed: int | None = None) -> Al
     samples = samples or cell.spec.acm_samples
     seed = cell.spec.acm_seed if seed is None else seed
     pairs = candidate_pairs(cell)
-    robot = _robot_geoms(cell)
+    robot = robot_geoms(cell)
     acm = AllowedCollisionMatrix()
     if cell.spec.srdf:
         if not os.path.isfile(cell.spec.srdf):
@@ -211,7 +211,7 @@ def _field_of(cell, name: str) -> str:
 def check_environment_pairs(cell, always, samples=None) -> None:
     """A robot link that collides with an obstacle or the bin in *every* sampled configuration is a broken cell
     (the obstacle cuts through the robot), not a pair to allow: refuse it, naming the pair."""
-    robot_links = {cell.geom_links[i] for i in _robot_geoms(cell)}
+    robot_links = {cell.geom_links[i] for i in robot_geoms(cell)}
     for pair in always:
         a, b = sorted(pair, key=lambda n: n in robot_links)  # (environment, robot link)
         raise BinpickError(f"cell: {a} collides with the robot's {b} in every one of {samples or 'the'} sampled "
@@ -312,7 +312,7 @@ def load_or_compute_acm(cell, cache_dir=None) -> AllowedCollisionMatrix:
     if path.is_file():
         acm, _why = read_cached_acm(path, cell)
         if acm is not None:  # (an older cache may allow such pairs)
-            robot = {cell.geom_links[i] for i in _robot_geoms(cell)}
+            robot = {cell.geom_links[i] for i in robot_geoms(cell)}
             check_environment_pairs(cell, [p for p, why in acm.disabled.items()
                                            if why == "Always" and len(p & robot) == 1])
             return acm
@@ -326,7 +326,7 @@ def collision_report(cell) -> str:
     pairs that are checked but left out of the clearance."""
     acm = cell.acm
     pairs = active_pairs(cell)
-    robot = _robot_geoms(cell)
+    robot = robot_geoms(cell)
     n_env = sum((i in robot) != (j in robot) for i, j in pairs)
     lines = [f"collision report: cell {cell.spec.name} ({cell.hash})",
              f"  active pairs: {len(pairs)} ({n_env} robot-environment, {len(pairs) - n_env} self)"]

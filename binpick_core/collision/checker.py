@@ -15,7 +15,7 @@ import warnings
 
 import numpy as np
 
-from .acm import _robot_geoms
+from .acm import robot_geoms
 
 
 class CollisionChecker:
@@ -94,7 +94,7 @@ class CollisionChecker:
         """Robot–obstacle pairs, each robot geometry's bounding sphere (in its own frame) and each obstacle's
         world AABB, for the pruning in :meth:`clearance`."""
         gos = cell.mesh_model.geometryObjects
-        robot = _robot_geoms(cell)
+        robot = robot_geoms(cell)
         env = [(k, (a if a in robot else b), (b if a in robot else a)) for k, (a, b) in enumerate(self.pairs)
                if (a in robot) != (b in robot)]
         moving = sorted({r for _, r, _ in env})

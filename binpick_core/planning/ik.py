@@ -32,7 +32,7 @@ class IKResult:
         return None
 
 
-def _wrap_into_limits(Q, lower, upper, ref):
+def wrap_into_limits(Q, lower, upper, ref):
     """Shift every joint of every row of Q (n × nq) by a multiple of 2π into [lower, upper], choosing the
     value nearest to ``ref``. Returns the wrapped rows that fit and their row indices."""
     Q = np.atleast_2d(np.asarray(Q, float))
@@ -55,15 +55,15 @@ class IKSolver:
         self.checker = checker
         self.data = cell.model.createData()
         self._tcp_inv = cell.tcp.inverse()
-        self._ur = None
+        self.ur_model = None  # (ur-analytic-ik module, base correction) when the analytic IK fits this arm
         method = method or cell.spec.robot.ik
         self.planned = list(cell.planned) if cell.planned else list(range(cell.nq))
         if method in ("auto", "analytic"):
-            self._ur = self._match_ur_model()
-            if self._ur is None and method == "analytic":
+            self.ur_model = self._match_ur_model()
+            if self.ur_model is None and method == "analytic":
                 raise BinpickError("cell.robot.ik: 'analytic' needs a UR arm whose FK matches ur-analytic-ik; "
                                    "use 'numeric' for this robot")
-        self.method = "analytic" if self._ur else "numeric"
+        self.method = "analytic" if self.ur_model else "numeric"
 
     # -- frames -------------------------------------------------------------------------------------------
     def _frame(self, name):
@@ -107,10 +107,10 @@ class IKSolver:
             raise BinpickError(f"grasp pose: expected a finite 4×4 matrix, got shape {T_tcp.shape}")
         ref = self.cell.scan() if ref is None else np.asarray(ref, float)
         T_tip = T_tcp @ self._tcp_inv.homogeneous
-        raw = self._analytic(T_tip) if self._ur else self.numeric_all(T_tip, ref)
+        raw = self._analytic(T_tip) if self.ur_model else self.numeric_all(T_tip, ref)
         branches = []
         if len(raw):
-            wrapped, _ = _wrap_into_limits(np.array(raw), self.cell.lower, self.cell.upper, ref)
+            wrapped, _ = wrap_into_limits(np.array(raw), self.cell.lower, self.cell.upper, ref)
             for w in wrapped:
                 if not any(np.abs(w - b).max() < 1e-9 for b in branches):
                     branches.append(w)
@@ -119,7 +119,7 @@ class IKSolver:
         return IKResult(tuple(branches), tuple(valid))
 
     def _analytic(self, T_tip):
-        mod, A_inv = self._ur
+        mod, A_inv = self.ur_model
         sols = mod.inverse_kinematics(np.ascontiguousarray(A_inv @ T_tip))
         return [s for s in sols if np.all(np.isfinite(s))]
 

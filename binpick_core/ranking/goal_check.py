@@ -8,8 +8,8 @@ import numpy as np
 from .. import BinpickError
 from ..cell.build import CellSpec, build_cell
 from ..collision.checker import CollisionChecker
-from ..collision.acm import _robot_geoms
-from ..planning.ik import IKSolver, _wrap_into_limits
+from ..collision.acm import robot_geoms
+from ..planning.ik import IKSolver, wrap_into_limits
 from ..reachability.map import ReachabilityMap
 
 GOAL_OK, GOAL_UNCHECKED = "ok", "unchecked"
@@ -45,7 +45,7 @@ class GoalCheck:
         self.checker = make(cell)
         self.ik = IKSolver(cell, self.checker)
         self._ref = cell.scan()
-        gos, last, robot = cell.mesh_model.geometryObjects, cell.model.njoints - 1, _robot_geoms(cell)
+        gos, last, robot = cell.mesh_model.geometryObjects, cell.model.njoints - 1, robot_geoms(cell)
         tool = {g for g in range(len(gos)) if gos[g].parentJoint == last}
         self._tool_env = np.array([(a in tool and b not in robot) or (b in tool and a not in robot)
                                    for a, b in self.checker.pairs], bool)
@@ -78,14 +78,14 @@ class GoalCheck:
         T = np.asarray(T, float).reshape(-1, 4, 4)
         out = np.empty(len(T), object)
         cell, ik = self.cell, self.ik
-        if ik._ur is None:  # numeric IK: pose by pose, as the planner does
+        if ik.ur_model is None:  # numeric IK: pose by pose, as the planner does
             per = [np.asarray(ik.solve(t, ref=self._ref, check_collision=False).branches, float).reshape(-1, cell.nq)
                    for t in T]
             W = np.concatenate(per) if per else np.zeros((0, cell.nq))
             bounds = np.r_[0, np.cumsum([len(b) for b in per])].astype(np.int64)
         else:
             # analytic IK pose by pose (the solver has no batch call), then the planner's wrapping in one batch
-            mod, A_inv = ik._ur
+            mod, A_inv = ik.ur_model
             tips = A_inv @ T @ ik._tcp_inv.homogeneous
             sols, owner = [], []
             for i, t in enumerate(tips):
@@ -93,7 +93,7 @@ class GoalCheck:
                 sols += s
                 owner += [i] * len(s)
             owner = np.asarray(owner, np.int64)
-            W, ok = _wrap_into_limits(np.array(sols).reshape(-1, cell.nq), cell.lower, cell.upper, self._ref)
+            W, ok = wrap_into_limits(np.array(sols).reshape(-1, cell.nq), cell.lower, cell.upper, self._ref)
             pose = owner[ok]  # (rows with a NaN fail the limit test: IKSolver leaves them out)
             by = (np.argsort(pose, kind="stable") if planner_order  # per pose: the solver's order, as IKSolver
                   else np.lexsort((np.linalg.norm(W - self._ref, axis=1), pose)))  # per pose, nearest the scan first

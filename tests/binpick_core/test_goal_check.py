@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from binpick_core.collision.checker import CollisionChecker
-from binpick_core.collision.acm import _robot_geoms
+from binpick_core.collision.acm import robot_geoms
 from binpick_core.ranking.detector import detect, make_scene
 from binpick_core.ranking.goal_check import GoalCheck
 from binpick_core.reachability.grasps import DOWN, rot_x, rot_y, rot_z
@@ -55,7 +55,7 @@ def test_goal_check_equals_the_planner_on_random_poses_through_every_path(cell, 
     assert np.array_equal(got, planner_verdicts(cell, T))
 
     ik, ck = IKSolver(cell), CollisionChecker(cell)
-    last, robot = cell.model.njoints - 1, _robot_geoms(cell)
+    last, robot = cell.model.njoints - 1, robot_geoms(cell)
     gos = cell.mesh_model.geometryObjects
     tool = {cell.geom_links[g] for g in range(len(gos)) if gos[g].parentJoint == last}
     env = {cell.geom_links[g] for g in range(len(gos)) if g not in robot}
