@@ -277,8 +277,10 @@ def _axis(cell, j):
     w = _joint_axis(model, j)
     if w is None:
         q = model.joints[j].idx_q
-        if model.joints[j].nq == 1 and cell.lower[q] == cell.upper[q]:
-            return np.zeros(3)  # a locked joint (the Panda's fingers) never moves: Δq = 0, no rate
+        # a locked joint (the Panda's fingers) never moves: Δq = 0, no rate. A mimic joint (nq 0) shares its
+        # primary's idx_q: locked with it
+        if model.joints[j].nq <= 1 and cell.lower[q] == cell.upper[q]:
+            return np.zeros(3)
         raise BinpickError(f"planning.certify: joint {model.names[j]} is not revolute; the certificate bounds "
                            f"revolute motion only (set planning.certify=false for this robot)")
     return w
