@@ -9,8 +9,8 @@ triangulation of the same file).
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import os
-import sysconfig
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -22,12 +22,14 @@ PROJECT_ROOT = str(Path(__file__).resolve().parents[2])
 
 
 def robot_data_share() -> str | None:
-    """The ``share`` folder of the example-robot-data wheel (package root for ``package://`` URIs), or None."""
-    for base in (sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]):
-        p = Path(base) / "cmeel.prefix" / "share"
-        if (p / "example-robot-data").is_dir():
-            return str(p)
-    return None
+    """The ``share`` folder of the example-robot-data wheel (package root for ``package://`` URIs), or None.
+    Found through the installed distribution, wherever on the path it is (not only in this interpreter's own
+    site-packages)."""
+    try:
+        p = Path(importlib.metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share"))
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    return str(p) if (p / "example-robot-data").is_dir() else None
 
 
 def package_roots(package_dirs=()) -> list[str]:
