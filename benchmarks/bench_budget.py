@@ -9,7 +9,8 @@ the grasp id, the default settings otherwise.
 1. **Pace** per planner (objective ``length``): state-validity checks per CPU second of attempts whose only work
    is the solve (simplification, repair, certificate and clearance off, so that ``n_checks`` is the solve's alone);
    and the largest solve effort seen, beside the budget it is compared with (``time_limit`` 5 s × the pace in
-   ``CHECK_RATES``). The pace depends on the machine and its load; the budget does not: it is a number of checks.
+   ``PlannerSpec.check_rate``). The pace depends on the machine and its load; the budget does not: it is a
+   number of checks.
 2. **Cost of the budget check**: ``budget: time`` and ``budget: checks`` planners run the same attempts
    interleaved in one process (CPU time per attempt); identical = same outcome, waypoints, ``n_checks``,
    ``repaired`` and ``min_clearance``.
@@ -38,7 +39,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_repair import same  # noqa: E402
 from bench_thesis_bin import sample_grasps  # noqa: E402
-from binpick_core.planning.planner import CHECK_RATES, PathPlanner, PlanSettings, check_budget  # noqa: E402
+from binpick_core.planning.planner import PLANNERS as SPECS, PathPlanner, PlanSettings, check_budget  # noqa: E402
 
 PLANNERS = ("RRTConnect", "LBKPIECE1", "SBL")
 
@@ -85,7 +86,7 @@ def pace(cell, gs, ids, say) -> None:
     say("\n1. pace: checks per CPU second of an attempt whose only work is the solve (no simplification, repair,")
     say("   certificate or clearance; IK is ~1 % of it), and the budget at time_limit 5 s")
     say(f"{'planner':12s} {'solves':>6s} {'checks':>9s} {'CPU s':>8s} {'checks/s':>9s} {'max solve':>9s} "
-        f"{'budget':>9s} {'CHECK_RATES':>11s}")
+        f"{'budget':>9s} {'check_rate':>11s}")
     solve_only = PlanSettings(budget="time", simplify=False, repair_check_mm=0.0, certify=False,
                               dense_check_mm=1e6, path_clearance=False)
     for planner in PLANNERS:
@@ -99,7 +100,7 @@ def pace(cell, gs, ids, say) -> None:
                 n, solves, biggest = n + a.n_checks, solves + 1, max(biggest, a.n_checks)
         budget = check_budget(planner, PlanSettings(time_limit=5.0))
         say(f"{planner:12s} {solves:6d} {n:9d} {t:8.3f} {n / max(t, 1e-9):9.0f} {biggest:9d} {budget:9d} "
-            f"{CHECK_RATES[planner]:11d}")
+            f"{SPECS[planner].check_rate:11d}")
 
 
 

@@ -247,11 +247,6 @@ class FilteredChecker(CollisionChecker):
             i += 1
 
 
-# Planners that call checkMotion(s1, s2, lastValid): the ompl 2.0.1 bindings forward that call to a Python
-# validator's two-argument checkMotion and never fill lastValid, which changes these planners (docs/performance.md).
-USES_LAST_VALID = frozenset({"KPIECE1", "LBKPIECE1", "BKPIECE1"})
-
-
 def motion_validator(si, checker: FilteredChecker, count=None):
     """A Python MotionValidator making one :meth:`FilteredChecker.motion_in_collision` call per motion, with the
     same verdicts as OMPL's DiscreteMotionValidator (same states, same order). ``count(n)`` is told the number of

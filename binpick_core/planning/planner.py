@@ -10,8 +10,8 @@ path fails its check, even after the repair) and ``error`` (with the message).
 
 What ends a solve (``budget``): ``checks`` (default) stops OMPL after a number of state-validity checks, counted
 where the checks happen, so an attempt's outcome is a function of its seed alone, on any machine and under any
-load; the number is the work the thesis's wall-clock limit allowed on the reference machine (``CHECK_RATES`` ×
-``time_limit``, docs/determinism.md). The repair's re-plan has the same budget; the simplifier converges by itself.
+load; the number is the work the thesis's wall-clock limit allowed on the reference machine (the planner's
+``PlannerSpec.check_rate`` × ``time_limit``, docs/determinism.md). The repair's re-plan has the same budget; the simplifier converges by itself.
 Wall-clock safety nets (``wall_cap`` × ``time_limit`` per solve, ``simplify_time_cap`` per simplification) stop
 work that would never end; an attempt one stopped is flagged ``wall_capped`` and counted in the sweep's summary,
 never silently decisive. ``time``: OMPL's own wall-clock limit, the thesis's (outcomes vary with the machine's
@@ -37,7 +37,7 @@ import numpy as np
 from .. import BinpickError
 from ..collision.compiled_check import compiled_check, joint_space
 from ..collision.path_certificate import PathCertifier
-from ..collision.exact_filter import (CHECKERS, USES_LAST_VALID, FilteredChecker, make_checker,  # planning.checker
+from ..collision.exact_filter import (CHECKERS, FilteredChecker, make_checker,  # planning.checker
                            motion_validator)
 from .ik import IKSolver
 from ..collision.sweep_bounds import first_collision, joint_sweep_radii, min_clearance
@@ -53,48 +53,52 @@ def _og():
     return og
 
 
-def _projected(cls, joints=(0, 1)):
-    """KPIECE-family planners: project on (shoulder_pan, shoulder_lift) as the thesis's MoveIt config."""
-    def make(si):
-        from ompl import base as ob
-        p = cls(si)
-        p.setProjectionEvaluator(ob.RealVectorOrthogonalProjectionEvaluator(si.getStateSpace(), list(joints)))
-        return p
-    return make
+@dataclass(frozen=True)
+class PlannerSpec:
+    """What binpick knows of one planner (``planner=<name>``), in one place."""
+    factory: object = None  # ``si -> planner``; None: the IK-only map (no planner)
+    projection: bool = False  # takes the cell's projection joints (``robot.projection``): KPIECE family, SBL
+    last_valid: bool = False  # calls checkMotion(s1, s2, lastValid) (see below)
+    unsupported: str | None = None  # why it is refused, if it is
+    check_rate: int = 24_000  # reference pace [checks per CPU second of solve] (see below)
 
 
 def _plain(name):
     return lambda si: getattr(_og(), name)(si)
 
 
-PLANNERS = {
-    "RRTConnect": _plain("RRTConnect"),
-    "RRT": _plain("RRT"),
-    "RRTstar": _plain("RRTstar"),
-    "InformedRRTstar": _plain("InformedRRTstar"),
-    "BITstar": _plain("BITstar"),
-    "FMT": _plain("FMT"),
-    "KPIECE1": lambda si: _projected(_og().KPIECE1)(si),
-    "BKPIECE1": lambda si: _projected(_og().BKPIECE1)(si),
-    "LBKPIECE1": lambda si: _projected(_og().LBKPIECE1)(si),
-    "SBL": lambda si: __import__("binpick_core.planning.sbl", fromlist=["SBL"]).SBL(si),  # ours: not in the bindings
-    "PRM": _plain("PRM"),
-    "PRMstar": _plain("PRMstar"),
-}
+def _sbl(si):  # ours: not in the bindings
+    from .sbl import SBL
+    return SBL(si)
+
+
 # PRM/PRM* grow their roadmap in a second C++ thread. With our Python validity checker they never return from
 # solve() on this cell (observed: no answer 60 s after a 2 s time limit; a 2-D toy problem does return), most
 # likely the two threads contending for the GIL. Refuse them with that reason instead of hanging a sweep.
 _PRM_WHY = ("hangs in solve() with a Python validity checker in the ompl 2.0.1 bindings (it grows its roadmap in a "
             "second C++ thread); use another planner")
-UNSUPPORTED = {"PRM": _PRM_WHY, "PRMstar": _PRM_WHY}
-
-
-# Reference pace [state-validity checks per CPU second of solve] of each planner on the thesis cell, measured with
-# the default checker on a 2-core machine of the project's kind (benchmarks/bench_budget.py, docs/determinism.md).
-# Under ``budget: checks`` a solve may make ``time_limit`` × this many checks: the work the wall-clock limit
-# allowed there. Planners not listed get DEFAULT_CHECK_RATE.
-CHECK_RATES = {"RRTConnect": 26_000, "LBKPIECE1": 24_000, "SBL": 22_000}
-DEFAULT_CHECK_RATE = 24_000
+# last_valid: the ompl 2.0.1 bindings forward checkMotion(s1, s2, lastValid) to a Python validator's two-argument
+# checkMotion and never fill lastValid, which changes these planners (docs/performance.md): they plan on OMPL's
+# own motion validator.
+# check_rate: measured with the default checker on the thesis cell on a 2-core machine of the project's kind
+# (benchmarks/bench_budget.py, docs/determinism.md). Under ``budget: checks`` a solve may make ``time_limit`` ×
+# this many checks: the work the wall-clock limit allowed there. Unmeasured planners get the field's default.
+IK_ONLY = "IK"  # pseudo-planner: the thesis's IK map (Alg. 2); success iff a collision-free IK branch exists
+PLANNERS = {
+    "RRTConnect": PlannerSpec(_plain("RRTConnect"), check_rate=26_000),
+    "RRT": PlannerSpec(_plain("RRT")),
+    "RRTstar": PlannerSpec(_plain("RRTstar")),
+    "InformedRRTstar": PlannerSpec(_plain("InformedRRTstar")),
+    "BITstar": PlannerSpec(_plain("BITstar")),
+    "FMT": PlannerSpec(_plain("FMT")),
+    "KPIECE1": PlannerSpec(_plain("KPIECE1"), projection=True, last_valid=True),
+    "BKPIECE1": PlannerSpec(_plain("BKPIECE1"), projection=True, last_valid=True),
+    "LBKPIECE1": PlannerSpec(_plain("LBKPIECE1"), projection=True, last_valid=True, check_rate=24_000),
+    "SBL": PlannerSpec(_sbl, projection=True, check_rate=22_000),
+    "PRM": PlannerSpec(_plain("PRM"), unsupported=_PRM_WHY),
+    "PRMstar": PlannerSpec(_plain("PRMstar"), unsupported=_PRM_WHY),
+    IK_ONLY: PlannerSpec(),
+}
 BUDGETS = ("checks", "time")
 
 
@@ -102,7 +106,7 @@ def check_budget(planner: str, settings: "PlanSettings") -> int:
     """State-validity checks one solve of ``planner`` may make under ``budget: checks``."""
     if settings.max_checks > 0:
         return settings.max_checks
-    return max(1, round(CHECK_RATES.get(planner, DEFAULT_CHECK_RATE) * settings.time_limit))
+    return max(1, round(PLANNERS[planner].check_rate * settings.time_limit))
 
 
 def budget_label(settings: "PlanSettings", planners) -> str:
@@ -116,22 +120,13 @@ def budget_label(settings: "PlanSettings", planners) -> str:
             + "; the same on any machine)")
 
 
-IK_ONLY = "IK"  # pseudo-planner: the thesis's IK map (Alg. 2); success iff a collision-free IK branch exists
-
-
-def register_planner(name: str, factory) -> None:
-    """Add a planner factory ``si -> ompl planner`` (e.g. the SBL implementation)."""
-    PLANNERS[name] = factory
-
-
 def check_planner(name: str) -> None:
-    if name == IK_ONLY:
-        return
     if name not in PLANNERS:
+        usable = sorted(n for n, p in PLANNERS.items() if p.factory and not p.unsupported)
         raise BinpickError(f"planner: unknown planner {name!r}; choose one of "
-                           f"{sorted(set(PLANNERS) - set(UNSUPPORTED)) + [IK_ONLY]} ({IK_ONLY}: the IK-only map)")
-    if name in UNSUPPORTED:
-        raise BinpickError(f"planner: {name} is not usable here: it {UNSUPPORTED[name]}")
+                           f"{usable + [IK_ONLY]} ({IK_ONLY}: the IK-only map)")
+    if PLANNERS[name].unsupported:
+        raise BinpickError(f"planner: {name} is not usable here: it {PLANNERS[name].unsupported}")
 
 
 def check_objective(name: str) -> None:
@@ -158,7 +153,7 @@ class PlanSettings:
                                    "outcome on any machine and under any load) or ``time`` (OMPL's wall clock, "
                                    "the thesis's; outcomes vary with load)", choices=BUDGETS)
     max_checks: int = option(0, "budget=checks: state-validity checks per solve and per simplification; 0: "
-                                "time_limit × the planner's reference pace (``CHECK_RATES``)", minimum=0)
+                                "time_limit × the planner's reference pace (``PlannerSpec.check_rate``)", minimum=0)
     wall_cap: float = option(10.0, "budget=checks: a wall-clock safety net at this many × time_limit per solve "
                                    "(simplify_time_cap per simplification, which converges by itself); an "
                                    "attempt it stops is flagged ``wall_capped`` and counted in the sweep's "
@@ -417,8 +412,9 @@ class PathPlanner:
         ss.setGoal(goal)
         obj = self.objective(objective, si)
         ss.setOptimizationObjective(obj)
-        p = PLANNERS[planner](si)
-        if hasattr(p, "setProjectionEvaluator"):  # KPIECE family, SBL: the cell's projection joints
+        spec = PLANNERS[planner]
+        p = spec.factory(si)
+        if spec.projection:  # the cell's projection joints
             p.setProjectionEvaluator(ob.RealVectorOrthogonalProjectionEvaluator(si.getStateSpace(),
                                                                                 list(self.cell.projection)))
         ss.setPlanner(p)
@@ -507,7 +503,7 @@ class PathPlanner:
         att = Attempt("error", seed, len(goals), len(goals))
         self._counting = att
         try:
-            si = self.si if planner in USES_LAST_VALID else self.si_motion
+            si = self.si if PLANNERS[planner].last_valid else self.si_motion
             found = self._solve(si, goals, planner, objective, seed, start, att)
             if found is None:
                 att.outcome = "not_found"

@@ -8,7 +8,7 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-from binpick_core.planning.planner import CHECK_RATES, PathPlanner, PlanSettings, check_budget
+from binpick_core.planning.planner import PLANNERS, PathPlanner, PlanSettings, check_budget
 from sweep_helpers import cpu_hogs
 
 # one LBKPIECE1 motion check is at most this many states (the space's extent over the validation resolution)
@@ -45,8 +45,8 @@ def hard(cell, grasps, reachable):
 
 def test_the_default_budget_is_time_limit_times_the_reference_pace():
     s = PlanSettings(time_limit=5.0)
-    assert check_budget("LBKPIECE1", s) == 5 * CHECK_RATES["LBKPIECE1"]
-    assert check_budget("RRTConnect", PlanSettings(time_limit=2.0)) == 2 * CHECK_RATES["RRTConnect"]
+    assert check_budget("LBKPIECE1", s) == 5 * PLANNERS["LBKPIECE1"].check_rate
+    assert check_budget("RRTConnect", PlanSettings(time_limit=2.0)) == 2 * PLANNERS["RRTConnect"].check_rate
     assert check_budget("RRTConnect", PlanSettings(max_checks=1234)) == 1234
 
 
