@@ -57,7 +57,7 @@ def sweep_run(certify: bool):
     import pyarrow as pa
     import ray
 
-    from sweep.config import load_spec
+    from tasks.config import load_spec
     from sweep.run import run_sweep
     root = tempfile.mkdtemp(prefix="bench_certify_")
     spec = load_spec([f"output_root={root}", "report=false", f"planning.certify={str(certify).lower()}"])

@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     from test_certify import FclContinuousCheck
 
     from binpick_core.cell.build import build_cell
-    from sweep.config import load_spec
+    from tasks.config import load_spec
     from sweep.run import run_sweep
     spec = load_spec([f"output_root={tempfile.mkdtemp(prefix='verify_default_')}", "report=false",
                       "store_waypoints=true", f"sweep.repetitions={a.repetitions}"])

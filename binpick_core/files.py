@@ -44,13 +44,17 @@ def core_sources(*wings: str, core: Path = CORE) -> list[Path]:
     return sorted(core.glob("*.py")) + [core / w for w in wings]
 
 
+SOURCE_SUFFIXES = (".py", ".cpp")  # the compiled state check's C++ counts the work budget's checks
+
+
 def source_hash(paths: Iterable[str | os.PathLike], digits: int = 16, root: Path = CORE.parent) -> str:
-    """sha256 over the ``.py`` files at ``paths`` (files, or package folders with their sub-packages), each
+    """sha256 over the source files (``SOURCE_SUFFIXES``) at ``paths`` (files, or package folders with their sub-packages), each
     named by its path relative to ``root`` (the folder holding the packages), in sorted order: a cache key that
     follows the code wherever it moves inside those packages."""
     files = set()
     for p in map(Path, paths):
-        files |= {p} if p.is_file() else {f for f in p.rglob("*.py") if "__pycache__" not in f.parts}
+        files |= {p} if p.is_file() else {f for f in p.rglob("*") if f.suffix in SOURCE_SUFFIXES
+                                          and "__pycache__" not in f.parts}
     h = hashlib.sha256()
     for f in sorted(files):
         h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())

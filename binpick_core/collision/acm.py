@@ -292,7 +292,8 @@ def read_cached_acm(path, cell) -> tuple[AllowedCollisionMatrix | None, str]:
     try:
         text = Path(path).read_bytes().decode("utf-8")
         root = ET.fromstring(text)
-        acm = AllowedCollisionMatrix.from_srdf(text, set(cell.geom_links), str(path))
+        acm = AllowedCollisionMatrix.from_srdf(text, set(cell.geom_links) | {f.name for f in cell.model.frames},
+                                               str(path))  # (the user's SRDF pairs may name frames: as computed)
     except (OSError, UnicodeDecodeError, ET.ParseError, BinpickError) as e:
         return None, f"unreadable ({type(e).__name__})"
     inputs = root.get("inputs")

@@ -51,6 +51,17 @@ def _turn_bound(model, js, ga, gb, reach_a, reach_b):
     return sum(min(_reach(model, k, ga, reach_a), _reach(model, k, gb, reach_b)) for k, _ in js)
 
 
+
+def tables_version() -> str:
+    """The code that proves the tables' cells and its libraries (the ACM's version covers pin and coal and the
+    cell's geometry): a proof by other code is not trusted."""
+    from pathlib import Path
+
+    from ..files import source_hash
+    from .acm import acm_version
+    here = Path(__file__).resolve().parent
+    return f"{acm_version()}|{source_hash([here / 'grid_tables.py', here / 'exact_filter.py'])}"
+
 class Certificates:
     """Lazily proven "free in this cell" bits per pair of ≤ 2 revolute joints, shared by the checker's kernel.
 
@@ -104,7 +115,8 @@ class Certificates:
         links = cell.geom_links
         self.names = [f"{links[pairs[r[0]][0]]}|{links[pairs[r[0]][1]]}" for r in rows]
         key = hashlib.sha256(repr((_FORMAT, CELL_WIDTH, CERT_EPS, MARGIN, self.names,
-                                   [(list(r[1]), r[3].tolist(), round(r[4], 12)) for r in rows])).encode())
+                                   [(list(r[1]), r[3].tolist(), round(r[4], 12)) for r in rows],
+                                   tables_version())).encode())
         self.path = cache_root(cache_dir) / f"certificates_{cell.hash}_{key.hexdigest()[:12]}.npz"
         self.inputs = f"{cell.hash}|{key.hexdigest()}"  # what the tables are proofs of (carried by the file)
         self.computed = 0  # cells proven (or not) by this process
