@@ -9,6 +9,7 @@ retries. Every failure ends in one :class:`BinpickError` line that says where th
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import os
@@ -20,7 +21,7 @@ import time
 from pathlib import Path
 
 from binpick_core import BinpickError
-from binpick_core.files import Storage, is_deterministic_os_error
+from binpick_core.files import Storage, is_deterministic_os_error, is_uri
 from binpick_core.typed import to_dict
 from sweep.signals import install_sigterm, interrupt_if_signalled, raise_signal_exception, signals_installed
 from tasks.shards import SHARD_DIR, index_chunk, reuse_chunks, run_chunk, scan_shards, store_shard, summary
@@ -401,8 +402,15 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
     if ray_cfg.get("address"):  # an unreachable or ambiguous cluster fails before anything is written
         _probe_address(ray_cfg["address"], float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT))
     # the output root answers, within a bounded time, before any work (an object store without credentials hung)
+    made = [] if is_uri(spec.root) else [p for p in (spec.root, spec.output_root) if not os.path.exists(p)]
     storage = Storage.open_checked(spec.root, spec.settings.storage_timeout)
-    cell = build_cell(spec.cell_spec())  # fail on a bad cell before any work; the collision matrix is computed here
+    try:
+        cell = build_cell(spec.cell_spec())  # fail on a bad cell before any work; the ACM is computed here
+    except BaseException:
+        for folder in made:  # a refused cell leaves nothing behind: the folders the probe made, if still empty
+            with contextlib.suppress(OSError):
+                os.rmdir(folder)
+        raise
     # the exact filter's certificate tables, where the sweep is long enough to pay for them (cached by cell hash)
     prepare(cell, sum(map(len, spec.chunks())), spec.plan_settings().checker,
             note=lambda text: print(text, file=sys.stderr))
