@@ -415,6 +415,10 @@ def test_full_and_read_only_disk_are_one_line_and_resume(reference, small_disk):
     from sweep.run import run_sweep
     _, ref = reference
     spec = tiny_spec(small_disk, SMALL)
+    # the sweep keeps its cell's files (the UR5's meshes): the disk holds them, the config and a few shards
+    cell = os.path.join(reference[0].root, "cell")
+    pages = sum(-(-os.path.getsize(os.path.join(d, f)) // 4096) for d, _, fs in os.walk(cell) for f in fs)
+    subprocess.run(["mount", "-o", f"remount,size={96 * 1024 + 4096 * pages}", str(small_disk)], check=True)
     with pytest.raises(BinpickError) as e:
         run_sweep(spec, progress=False)
     msg = str(e.value)
@@ -425,7 +429,7 @@ def test_full_and_read_only_disk_are_one_line_and_resume(reference, small_disk):
     subprocess.run(["mount", "-o", "remount,ro", str(small_disk)], check=True)
     with pytest.raises(BinpickError, match="output_root: cannot write to .*[Rr]ead-only file system"):
         run_sweep(spec, progress=False)
-    subprocess.run(["mount", "-o", "remount,rw,size=4m", str(small_disk)], check=True)
+    subprocess.run(["mount", "-o", f"remount,rw,size={4 * 2 ** 20 + 4096 * pages}", str(small_disk)], check=True)
     out = run_sweep(spec, progress=False)
     assert 0 < len(out["computed"]) and len(out["computed"]) + len(kept) == len(spec.chunks())
     assert_same_map(pq.read_table(out["map"]), ref)
