@@ -10,6 +10,8 @@ defaults:
 name: sintef_ur5_obstructed
 obstacles:                     # the thesis cell's list with the Kinect post and arm moved (a list replaces the inherited one)
   - {name: pedestal, type: cylinder, radius: 0.11, length: 0.80, xyz: [0.0, 0.0, -0.4001]}
-  - {name: kinect_post, type: box, size: [0.08, 0.08, 1.00], xyz: [0.38, 0.36, 0.40]}
-  - {name: kinect_arm, type: box, size: [0.06, 0.66, 0.06], xyz: [0.38, 0.05, 0.50]}
+  - {name: kinect_post, type: box, size: [0.08, 0.08, 1.00], xyz: [0.38, 0.36, 0.40],
+     touches: [table]}  # it stands through the table top, clamped to it
+  - {name: kinect_arm, type: box, size: [0.06, 0.66, 0.06], xyz: [0.38, 0.05, 0.50],
+     touches: [kinect_post]}  # its end is fastened inside the post
   - {name: table, type: box, size: [0.80, 1.20, 0.04], xyz: [0.65, 0.0, -0.065]}

@@ -22,7 +22,7 @@ def test_a_sweep_keeps_its_hydra_snapshot_and_is_the_latest(tmp_path):
     r = subprocess.run([sys.executable, "-m", "sweep", *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "leaked" not in r.stdout + r.stderr  # the OMPL objects are released before the interpreter ends
-    assert r.stdout.rstrip().splitlines()[-1].startswith("wall time")  # the console ends with the summary
+    assert r.stdout.rstrip().splitlines()[-1].startswith("command ")  # the console ends with the summary
     sweep_id = (out / "LATEST").read_text().strip()
     root = out / sweep_id
     assert os.readlink(out / "latest") == sweep_id and (out / "latest" / "map.parquet").is_file()

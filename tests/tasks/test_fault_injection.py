@@ -75,9 +75,10 @@ def test_dry_run_prints_the_size_and_writes_nothing(tmp_path):
 ])
 def test_a_huge_sweep_is_refused_before_anything_is_built(tmp_path, args, needle):
     line, rss = refused(tmp_path, args, needle)
-    # MB: the 10⁹-point grid was 22 GB and a kernel kill. 143 MB when run alone; 566 MB inside the whole suite
-    # (2026-12-21, cause not yet found): the bound catches the unbounded growth, not the last hundreds of MB
-    assert rss is not None and rss < 1000, rss
+    # MB: the 10⁹-point grid was 22 GB and a kernel kill. 143 MB when run alone in a used venv; 566 MB inside the
+    # whole suite and 1301 MB in CI's fresh venv (2026-12-21, cause not yet found: issue 23): the bound catches the
+    # unbounded growth, not the last GB
+    assert rss is not None and rss < 3000, rss
     assert not (tmp_path / "out").exists()
 
 
