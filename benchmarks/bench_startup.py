@@ -24,7 +24,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 PHASES = ["sweep/run.py:.*\\(run_sweep\\)", "cell/build.py:.*\\(build_cell\\)", "exact_filter.py:.*\\(prepare\\)",
-          "shipment.py:.*\\(collect\\)", "run.py:.*\\(_init_ray\\)", "reduce.py:.*\\(reduce_sweep\\)",
+          "shipment.py:.*\\(collect\\)", "ray_cluster.py:.*\\(init_ray\\)", "reduce.py:.*\\(reduce_sweep\\)",
           "report.py:.*\\(build_report\\)", "ik_seed_study.py:.*\\(ik_seed_study_for_sweep\\)",
           "report.py:.*\\(cell_fig\\)", "view.py:.*\\(report_link\\)", "thesis_ch8.py:.*\\(histograms\\)",
           "figures.py:.*\\(level_heatmaps\\)"]

@@ -19,7 +19,7 @@ STARTED = time.time()  # the command's own clock: what the user waits for, start
 
 
 def main() -> int:
-    from sweep.signals import Terminated, install_sigterm, signalled, terminated
+    from tasks.signals import Terminated, install_sigterm, signalled, terminated
     install_sigterm()  # first: a SIGTERM while the libraries load is the same one line and exit 143
     try:
         code = _main(terminated)
@@ -46,7 +46,7 @@ def _interrupted_line(term: bool, spec) -> str:
 
 
 def _main(terminated) -> int:
-    from sweep.signals import signalled
+    from tasks.signals import signalled
     import hydra
     from omegaconf import DictConfig
 

@@ -34,14 +34,14 @@ def test_a_sweep_keeps_its_hydra_snapshot_and_is_the_latest(tmp_path):
 def test_other_ray_settings_get_a_ray_of_their_own():
     import ray
 
-    from sweep.run import _init_ray
+    from tasks.ray_cluster import init_ray
     ray.shutdown()
     try:
-        _init_ray({"num_cpus": 1})
+        init_ray({"num_cpus": 1})
         assert ray.cluster_resources()["CPU"] == 1
-        _init_ray({"num_cpus": 1})  # the same settings: the same Ray
+        init_ray({"num_cpus": 1})  # the same settings: the same Ray
         assert ray.cluster_resources()["CPU"] == 1
-        _init_ray({"num_cpus": 2})  # the next job of a multirun asks for 2
+        init_ray({"num_cpus": 2})  # the next job of a multirun asks for 2
         assert ray.cluster_resources()["CPU"] == 2
     finally:
         ray.shutdown()

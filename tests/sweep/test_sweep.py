@@ -96,7 +96,7 @@ def test_run_log_keeps_the_time_of_a_killed_invocation(tmp_path):
     import json
     import time
 
-    from sweep.run import RunLog
+    from tasks.run_log import RunLog
     a = RunLog(str(tmp_path), attempts=100, reused=0, t0=time.time() - 5.0)
     a.update(computed_chunks=3, nodes=["n1"])  # after a chunk; then the process is killed
     b = RunLog(str(tmp_path), attempts=100, reused=3, t0=time.time() - 2.0)

@@ -358,16 +358,16 @@ def test_gcs_without_credentials_is_one_line_and_honours_sigterm(tmp_path):
 def test_ray_auto_with_several_instances_refuses_and_lists_them(monkeypatch, local_ray):
     """``ray.address=auto`` joined whichever Ray this machine started last (another user's private one)."""
     from binpick_core import BinpickError
-    from sweep import run as run_module
+    from tasks import ray_cluster as run_module
     mine = local_ray.get_runtime_context().gcs_address
     found = run_module.local_ray_instances()  # read from the processes: this module's own Ray is among them
     assert mine in [a for a, _ in found], (mine, found)
     monkeypatch.setattr(run_module, "local_ray_instances", lambda: [(mine, "me"), ("10.0.0.7:6379", "other")])
     with pytest.raises(BinpickError, match=r"^ray.address: auto is ambiguous, 2 Ray instances .*10.0.0.7:6379 "
                                            r"\(other\).*ray.address=<host:port>"):
-        run_module._probe_address("auto", 1.0)
+        run_module.probe_address("auto", 1.0)
     monkeypatch.setattr(run_module, "local_ray_instances", lambda: [(mine, "me")])
-    run_module._probe_address("auto", 1.0)  # one: Ray's own choice is no choice
+    run_module.probe_address("auto", 1.0)  # one: Ray's own choice is no choice
 
 
 @pytest.mark.slow

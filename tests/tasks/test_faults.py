@@ -228,7 +228,7 @@ def test_incomplete_sweep_is_refused_unless_partial_is_asked_for(reference, tmp_
 
 def test_second_driver_refuses_while_the_first_holds_the_lock(reference, tmp_path):
     from binpick_core.files import Storage
-    from sweep.run import SweepLock
+    from binpick_core.storage_lock import SweepLock
     spec = copy_sweep(reference, tmp_path)
     before = open(os.path.join(spec.root, "run.json")).read()
     lock = SweepLock(Storage(spec.root), spec.sweep_id)  # this process is the first driver
@@ -315,12 +315,12 @@ def test_s3_output_root_interrupted_and_resumed(reference, s3_server, monkeypatc
 
 
 def test_s3_lock_object_refuses_a_second_driver_and_is_taken_over_when_stale(s3_server, monkeypatch, capsys):
-    """Object stores have no lock primitive: an advisory lock object with a heartbeat (sweep.run.SweepLock)."""
+    """Object stores have no lock primitive: an advisory lock object with a heartbeat (binpick_core.storage_lock.SweepLock)."""
     import threading
 
     from binpick_core import BinpickError
     from binpick_core.files import Storage
-    from sweep.run import LOCK_OBJECT, SweepLock
+    from binpick_core.storage_lock import LOCK_OBJECT, SweepLock
     port, env = s3_server
     for k, v in env.items():
         monkeypatch.setenv(k, v)
@@ -357,7 +357,7 @@ def test_s3_lock_object_refuses_a_second_driver_and_is_taken_over_when_stale(s3_
 
 def test_s3_second_driver_is_one_line_and_changes_nothing(s3_server, monkeypatch):
     from binpick_core.files import Storage
-    from sweep.run import SweepLock
+    from binpick_core.storage_lock import SweepLock
     port, env = s3_server
     for k, v in env.items():
         monkeypatch.setenv(k, v)
