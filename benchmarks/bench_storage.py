@@ -21,7 +21,7 @@ import pyarrow as pa
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from binpick_core.files import Storage  # noqa: E402
-from tasks.shards import SHARD_SCHEMA  # noqa: E402
+from tasks.shard_layout import SHARD_SCHEMA  # noqa: E402
 from tasks.spec import Chunk  # noqa: E402
 
 N_CHUNKS = 120

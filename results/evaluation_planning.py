@@ -14,6 +14,7 @@ import numpy as np
 from binpick_core.cell.build import build_cell
 from binpick_core.files import write_text_atomic
 from binpick_core.planning.planner import PathPlanner
+from tasks.ray_cluster import init_ray
 from tasks.spec import SweepSpec
 
 
@@ -87,9 +88,8 @@ class PlanPool:
         import ray
         from ray.util import ActorPool
         if self.pool is None:
-            if not ray.is_initialized():
-                ray.init(address="local", num_cpus=self.workers, include_dashboard=False, configure_logging=False,
-                         log_to_driver=False)  # a Ray of our own even when another one runs here (as sweep.run)
+            if not ray.is_initialized():  # the project's one start path: a Ray of our own, as the sweep's
+                init_ray(num_cpus=self.workers, log_to_driver=False)
                 self.started = True
             actor = ray.remote(num_cpus=1)(PlanWorker)
             self.pool = ActorPool([actor.remote(*self.args) for _ in range(self.workers)])

@@ -196,7 +196,7 @@ def export_parquet(root: str, out: str | None = None) -> dict:
     """The sweep's attempts (all shard columns) and map as hive-partitioned Parquet datasets, every column
     carrying its unit/frame/meaning (``binpick_core.columns``)."""
     from results.reduce import read_attempts
-    from tasks.shards import PARTITIONING
+    from tasks.shard_layout import PARTITIONING
     check_root(root, ("shards", "map.parquet"))
     out = out or os.path.join(root, "parquet")
     at, _ = read_attempts(root)  # the sweep's own shards only (docs/robustness.md); an incomplete sweep refuses

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from collections import Counter
 
@@ -23,12 +22,11 @@ from binpick_core import BinpickError
 from binpick_core.files import TMP_PREFIX, Storage
 from binpick_core.reachability.reduce import build_map
 from binpick_core.typed import to_dict
-from tasks.shards import SHARD_DIR, SHARD_SCHEMA, read_table, scan_shards
+from tasks.shard_layout import PARTITIONING, SHARD_DIR, SHARD_SCHEMA, parse_shard_path
+from tasks.shards import read_table, scan_shards
 from tasks.provenance import package_versions
 from tasks.spec import Chunk, SweepSpec
 
-# A hand-built folder of shards (no config.json, so no chunk list): only files named as a chunk maps them.
-_SHARD_NAME = re.compile(r"^shards/planner=([^/]+)/objective=([^/]+)/region=([^/]+)/rep=(\d+)/part-\d{5}\.arrow$")
 MAX_WARNINGS = 10
 
 
@@ -95,9 +93,8 @@ def missing_message(spec: SweepSpec, bad: dict, n_chunks: int, where: str) -> st
 def with_partitions(t: pa.Table, c: Chunk) -> pa.Table:
     n = t.num_rows
     t = t.replace_schema_metadata(None)
-    for name, v, typ in (("planner", c.planner, pa.string()), ("objective", c.objective, pa.string()),
-                         ("region", c.region, pa.string()), ("rep", c.rep, pa.int32())):
-        t = t.append_column(name, pa.array([v] * n, typ))
+    for f, v in zip(PARTITIONING, (c.planner, c.objective, c.region, c.rep)):
+        t = t.append_column(f.name, pa.array([v] * n, f.type))
     return t
 
 
@@ -106,9 +103,9 @@ def _hand_built(storage: Storage) -> list[pa.Table]:
     for rel in storage.list_files(SHARD_DIR):
         if rel.rsplit("/", 1)[-1].startswith(TMP_PREFIX):
             continue
-        m = _SHARD_NAME.match(rel)
+        named = parse_shard_path(rel)  # a hand-built folder (no chunk list): only files named as a chunk maps them
         t = None
-        if m:
+        if named:
             try:
                 t = read_table(storage, rel)
             except (OSError, pa.ArrowException):
@@ -116,7 +113,7 @@ def _hand_built(storage: Storage) -> list[pa.Table]:
         if t is None or not t.schema.remove_metadata().equals(SHARD_SCHEMA):
             extra.append(rel)
             continue
-        out.append(with_partitions(t, Chunk(m[1], m[2], m[3], int(m[4]), 0, 0, 0)))
+        out.append(with_partitions(t, Chunk(*named, 0, 0)))
     warn_extra(storage, extra)
     return out
 

@@ -5,6 +5,9 @@ returned shard → reduce into the map and figures.
 Workers only plan and return Arrow tables: they need no shared file system and no storage credentials, and a
 failed write (full disk, no permission) happens once, on the driver, instead of being re-planned by Ray's
 retries. Every failure ends in one :class:`BinpickError` line that says where the complete shards are.
+
+Its parts live below it: Ray's start (``tasks.ray_cluster``), the sweep lock (``binpick_core.storage_lock``),
+``run.json`` (``tasks.run_log``), the shard layout (``tasks.shard_layout``), signals (``tasks.signals``).
 """
 
 from __future__ import annotations
@@ -18,10 +21,10 @@ import time
 from binpick_core import BinpickError
 from binpick_core.files import Storage, is_deterministic_os_error, is_uri
 from binpick_core.storage_lock import SweepLock
-from binpick_core.typed import to_dict
 from tasks.ray_cluster import CONNECT_TIMEOUT, init_ray, probe_address
 from tasks.run_log import RunLog
-from tasks.shards import SHARD_DIR, index_chunk, reuse_chunks, run_chunk, scan_shards, store_shard, summary
+from tasks.shard_layout import SHARD_DIR
+from tasks.shards import index_chunk, reuse_chunks, run_chunk, scan_shards, store_shard, summary
 from tasks.shipment import Shipment
 from tasks.signals import interrupt_if_signalled
 from tasks.size import check_cpus, check_size, sweep_size
@@ -56,14 +59,14 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
     caches for the workers (default: collected from the spec's cell here)."""
     from tqdm import tqdm
     storage = storage or Storage(spec.root)
-    ray_cfg = to_dict(spec.settings.ray)
-    ray = init_ray(ray_cfg)
-    retries = int(ray_cfg.get("max_retries", 3))
+    cluster = spec.settings.ray
+    ray = init_ray(cluster.address, cluster.num_cpus, cluster.connect_timeout)
+    retries = cluster.max_retries
     # Ray retries crashed workers; an exception of the planning code is deterministic (same seed, same input),
     # so it is not retried.
     remote = ray.remote(run_chunk).options(max_retries=retries, retry_exceptions=False, num_cpus=1)
     cpus = int(ray.cluster_resources().get("CPU", 1))
-    max_in_flight = int(ray_cfg.get("max_in_flight") or 2 * cpus)
+    max_in_flight = cluster.max_in_flight or 2 * cpus
     spec_ref = ray.put(spec)  # the typed spec, once per sweep
     if shipment is None:
         from binpick_core.cell.build import build_cell
@@ -161,9 +164,9 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
     if spec.sweep.dry_run:
         return {"dry_run": True}
     resume = spec.sweep.resume
-    ray_cfg = to_dict(spec.settings.ray)
-    if ray_cfg.get("address"):  # an unreachable or ambiguous cluster fails before anything is written
-        probe_address(ray_cfg["address"], float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT))
+    cluster = spec.settings.ray
+    if cluster.address:  # an unreachable or ambiguous cluster fails before anything is written
+        probe_address(cluster.address, float(cluster.connect_timeout or CONNECT_TIMEOUT))
     # the output root answers, within a bounded time, before any work (an object store without credentials hung)
     made = [] if is_uri(spec.root) else [p for p in (spec.root, spec.output_root) if not os.path.exists(p)]
     storage = Storage.open_checked(spec.root, spec.settings.storage_timeout)

@@ -67,18 +67,22 @@ def local_ray_instances() -> list[tuple[str, str]]:
 _OWN_RAY: dict = {}  # the ray.* settings of the Ray this driver started (a multirun's later jobs may differ)
 
 
-def init_ray(ray_cfg: dict):
+def init_ray(address: str | None = None, num_cpus: int | None = None, connect_timeout: float | None = None,
+             log_to_driver: bool = True):
+    """Ray joined at ``address`` (probed first within ``connect_timeout``; our code shipped to the workers) or,
+    without one, a local Ray of our own with ``num_cpus`` workers (the ``ray`` section's meanings). A Ray already
+    running in this process is used as it is (tests, notebooks), unless this function started it with other
+    settings."""
     import ray
-    wanted = (ray_cfg.get("address"), ray_cfg.get("num_cpus"))
+    wanted = (address, num_cpus)
     if ray.is_initialized():
         if _OWN_RAY.get("settings", wanted) == wanted:
             return ray  # ours with these settings, or one the caller started (tests, notebooks): use it
         ray.shutdown()  # ours, started for another job of a multirun with other ray.* settings
     _OWN_RAY["settings"] = wanted
-    address = ray_cfg.get("address")
-    kwargs = dict(include_dashboard=False, log_to_driver=True, configure_logging=False)
+    kwargs = dict(include_dashboard=False, log_to_driver=log_to_driver, configure_logging=False)
     try:
-        timeout = float(ray_cfg.get("connect_timeout") or CONNECT_TIMEOUT)
+        timeout = float(connect_timeout or CONNECT_TIMEOUT)
         if address:
             probe_address(address, timeout)
             # Ship our code to the cluster's workers (they may not have this checkout).
@@ -86,7 +90,7 @@ def init_ray(ray_cfg: dict):
             ray.init(address=address, **kwargs)
         else:
             # "local": a Ray of our own even when another one runs on this machine (ray.init() would join it)
-            ray.init(address="local", num_cpus=ray_cfg.get("num_cpus") or os.cpu_count(), **kwargs)
+            ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), **kwargs)
         if signals_installed():  # ray.init installed its own SIGTERM handler (sys.exit(15)): ours again
             install_sigterm()
     except SystemExit as e:  # Ray's handler, for a SIGTERM that came while ray.init ran

@@ -18,31 +18,11 @@ import time
 import numpy as np
 import pyarrow as pa
 
-from binpick_core.columns import with_field_metadata
 from binpick_core.files import TMP_PREFIX, Storage
 from binpick_core.reachability.map import matrix_to_quat
 from tasks.provenance import attempt_seed, package_versions
+from tasks.shard_layout import CHUNK_INDEX, SHARD_DIR, SHARD_SCHEMA
 from tasks.spec import Chunk, SweepSpec
-
-SHARD_SCHEMA = pa.schema([
-    ("grasp_id", pa.int64()), ("point_id", pa.int64()), ("orientation_id", pa.int32()),
-    ("ix", pa.int32()), ("iy", pa.int32()), ("iz", pa.int32()), ("box", pa.int32()),
-    ("x", pa.float64()), ("y", pa.float64()), ("z", pa.float64()),
-    ("qx", pa.float64()), ("qy", pa.float64()), ("qz", pa.float64()), ("qw", pa.float64()),
-    ("outcome", pa.string()), ("n_branches", pa.int32()), ("n_valid_branches", pa.int32()),
-    ("planning_time", pa.float64()), ("simplify_time", pa.float64()), ("path_length", pa.float64()),
-    ("waypoints", pa.int32()), ("execution_time", pa.float64()), ("min_clearance", pa.float64()),
-    ("seed", pa.int64()), ("goal", pa.list_(pa.float64())), ("path", pa.list_(pa.list_(pa.float64()))),
-    ("repaired", pa.bool_()), ("attempt_time", pa.float64()), ("message", pa.string()), ("node", pa.string()),
-    ("n_checks", pa.int64()),  # state-validity checks the planner made: a deterministic planning effort
-    ("wall_capped", pa.bool_()),  # budget=checks: the wall-clock safety net ended a solve (never silently)
-])
-SHARD_SCHEMA = with_field_metadata(SHARD_SCHEMA)  # unit / frame / meaning per column (binpick_core/columns.py)
-SHARD_DIR = "shards"
-
-# The hive partitions of a shard's path (``Chunk.relpath``), read back as columns.
-PARTITIONING = pa.schema([("planner", pa.string()), ("objective", pa.string()), ("region", pa.string()),
-                          ("rep", pa.int32())])
 
 _WORKER: dict = {}
 
@@ -120,9 +100,6 @@ def shard_metadata(spec: SweepSpec, cell_hash: str, chunk: Chunk) -> dict:
             "versions": json.dumps(package_versions())}
 
 
-# <output_root>/chunks/<chunk key>: the shard (relative to the output root) that holds that work, so any later
-# sweep in the same output root reuses it (SweepSpec.chunk_key says what "the same work" is)
-CHUNK_INDEX = "chunks"
 
 
 def index_chunk(spec: SweepSpec, chunk: Chunk) -> None:

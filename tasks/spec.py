@@ -29,12 +29,12 @@ from binpick_core.planning.planner import PlanSettings
 from binpick_core.typed import fail, from_dict
 from tasks.provenance import code_hash, planning_versions
 from tasks.settings import RunSettings
+from tasks.shard_layout import SCHEMA_VERSION, partition_path
 
 # Never part of the sweep id: where and how it runs, and the reducer's cost weights (re-weighting re-reduces the
 # shards; it does not re-plan them).
 RUNTIME_ONLY = ("ray", "output_root", "storage_timeout", "report", "weights", "reduce")
 RUNTIME_SWEEP_KEYS = ("resume", "max_attempts", "max_memory_gb", "dry_run")  # sweep.* keys of the same kind
-SCHEMA_VERSION = 5  # 4: n_checks column; 5: wall_capped
 # The grid of a sweep (sweep.*): which chunks it holds, not what one of them plans (SweepSpec.chunk_key)
 GRID_KEYS = ("planners", "objectives", "regions", "repetitions", "chunk_size", "resume", "region_overrides")
 
@@ -51,8 +51,7 @@ class Chunk:
 
     @property
     def relpath(self) -> str:
-        return (f"planner={self.planner}/objective={self.objective}/region={self.region}/rep={self.rep}/"
-                f"part-{self.index:05d}.arrow")
+        return partition_path(self.planner, self.objective, self.region, self.rep, self.index)
 
     def __len__(self) -> int:
         return self.stop - self.start

@@ -9,7 +9,8 @@ import time
 import pyarrow as pa
 
 from tasks.config import compose  # noqa: F401  (re-exported for the tests)
-from tasks.shards import SHARD_SCHEMA, write_shard
+from tasks.shard_layout import SHARD_SCHEMA
+from tasks.shards import write_shard
 
 
 def tiny_spec(tmp_path, extra=()):

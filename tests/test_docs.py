@@ -69,11 +69,14 @@ def test_every_backticked_repository_path_exists():
     assert not missing, missing
 
 
+FLOORS = ("binpick_core", "tasks", "results", "sweep")  # the layers, bottom up
+
+
 def module_table() -> str:
-    """docs/design.md's table of the core's modules: each module with the first paragraph of its docstring."""
+    """docs/design.md's table of every module, floor by floor: each with the first paragraph of its docstring."""
     import ast
     rows = ["| module | what it is |", "|---|---|"]
-    for path in sorted((ROOT / "binpick_core").rglob("*.py")):
+    for path in [p for floor in FLOORS for p in sorted((ROOT / floor).rglob("*.py"))]:
         if "__pycache__" in path.parts:
             continue
         first = (ast.get_docstring(ast.parse(path.read_text(encoding="utf-8"))) or "").split("\n\n")[0]

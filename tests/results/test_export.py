@@ -74,7 +74,7 @@ def test_bad_root_is_one_line(tmp_path):
 def test_field_metadata_explains_every_column(bin_sweep):
     import pyarrow as pa
     from sweep_helpers import shard_files
-    from tasks.shards import SHARD_SCHEMA
+    from tasks.shard_layout import SHARD_SCHEMA
     with pa.memory_map(shard_files(bin_sweep["root"])[0]) as src:
         shard = pa.ipc.open_file(src).schema
     for schema in (pq.read_schema(os.path.join(bin_sweep["root"], "map.parquet")), shard, SHARD_SCHEMA):

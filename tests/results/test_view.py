@@ -156,7 +156,7 @@ def test_stored_path_is_animated_and_detector_grasps_drawn(ws_sweep, tmp_path):
     import pyarrow.dataset as pads
 
     from binpick_core.cell.build import CellSpec, build_cell
-    from tasks.shards import PARTITIONING
+    from tasks.shard_layout import PARTITIONING
     grasps = tmp_path / "grasps.csv"
     grasps.write_text("dx,dy,dz,vx,vy,vz,rank\n0.5,0.1,0.0,0,0,1,1\n0.6,-0.2,0.0,0,0.3,1,2\n0.7,0.3,0.0,0.2,0,1,3\n")
     page = tmp_path / "view.html"

@@ -37,11 +37,11 @@ def test_other_ray_settings_get_a_ray_of_their_own():
     from tasks.ray_cluster import init_ray
     ray.shutdown()
     try:
-        init_ray({"num_cpus": 1})
+        init_ray(num_cpus=1)
         assert ray.cluster_resources()["CPU"] == 1
-        init_ray({"num_cpus": 1})  # the same settings: the same Ray
+        init_ray(num_cpus=1)  # the same settings: the same Ray
         assert ray.cluster_resources()["CPU"] == 1
-        init_ray({"num_cpus": 2})  # the next job of a multirun asks for 2
+        init_ray(num_cpus=2)  # the next job of a multirun asks for 2
         assert ray.cluster_resources()["CPU"] == 2
     finally:
         ray.shutdown()
