@@ -7,12 +7,12 @@ import fcntl
 import json
 import os
 import socket
-import sys
 import threading
 import time
 
 from binpick_core import BinpickError
 from binpick_core.files import Storage
+from binpick_core.log import warn
 
 LOCK_NAME = ".lock"
 LOCK_OBJECT = ".lock.json"  # the advisory lock of a sweep on an object store
@@ -85,8 +85,7 @@ class SweepLock:
         if other is not None:
             if time.time() - float(other.get("heartbeat", 0)) < stale:
                 self._refuse(f"{self._holder(other)}; a lock object not renewed for {stale:g} s is taken over")
-            print(f"warning: taking over the stale lock of sweep {self.sweep_id} ({self._holder(other)})",
-                  file=sys.stderr)
+            warn(f"taking over the stale lock of sweep {self.sweep_id} ({self._holder(other)})")
         self.info = {"token": uuid.uuid4().hex, "owner": getpass.getuser(), "host": socket.gethostname(),
                      "pid": os.getpid(), "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
         self._write_object()
@@ -109,8 +108,8 @@ class SweepLock:
             try:
                 now = self._read_object()
                 if now is not None and now["token"] != self.info["token"]:
-                    print(f"warning: another driver took over the lock of sweep {self.sweep_id} "
-                          f"({self._holder(now)}); both compute chunks now (the shards stay valid)", file=sys.stderr)
+                    warn(f"another driver took over the lock of sweep {self.sweep_id} ({self._holder(now)}); both "
+                         f"compute chunks now (the shards stay valid)")
                     return
                 self._write_object()
             except Exception:  # a failed heartbeat is retried at the next one; the sweep goes on

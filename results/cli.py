@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import re
-import sys
 
 from binpick_core import BinpickError
+from binpick_core.log import error
 
 
 def as_flags(message: str) -> str:
@@ -21,8 +21,8 @@ def run_checked(run, args):
     try:
         return run(args), 0
     except BinpickError as e:
-        print(f"error: {as_flags(str(e))}", file=sys.stderr)
+        error(as_flags(str(e)))
         return None, 2
     except OSError as e:
-        print(f"error: {e.filename or 'a file'}: {e.strerror or e}", file=sys.stderr)
+        error(f"{e.filename or 'a file'}: {e.strerror or e}")
         return None, 2

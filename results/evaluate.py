@@ -44,6 +44,7 @@ import numpy as np
 
 from binpick_core import BinpickError
 from binpick_core.cell.build import build_cell
+from binpick_core.log import note
 from binpick_core.ranking.detector import detect, make_scene
 from binpick_core.files import write_text_atomic
 from binpick_core.reachability.grasps import DOWN
@@ -350,7 +351,7 @@ def main(argv=None) -> int:
     if code:
         return code
     print(summary_md(res))
-    print(f"-> {os.path.join(res['out'], 'index.html')}", file=sys.stderr)
+    note(f"-> {os.path.join(res['out'], 'index.html')}")
     return 0
 
 

@@ -6,20 +6,20 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 import time
 
 import numpy as np
 
 from binpick_core.cell.build import build_cell
 from binpick_core.files import write_text_atomic
+from binpick_core.log import note
 from binpick_core.planning.planner import PathPlanner
 from tasks.ray_cluster import init_ray
 from tasks.spec import SweepSpec
 
 
 def log(msg):
-    print(f"[evaluate {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+    note(f"[evaluate {time.strftime('%H:%M:%S')}] {msg}")
 
 
 def cached_json(path: str, compute, fresh: bool = False, what: str = "result"):

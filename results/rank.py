@@ -36,6 +36,7 @@ import os
 import sys
 
 from binpick_core import BinpickError
+from binpick_core.log import note
 from binpick_core.ranking.ranker import ESTIMATES
 from results.cli import run_checked
 
@@ -150,10 +151,10 @@ def main(argv=None) -> int:
     info, code = run_checked(run, args)
     if code:
         return code
-    print(f"re-ranked {info['ranked']} of {info['grasps']} grasps with map {info['map']}: "
+    note(f"re-ranked {info['ranked']} of {info['grasps']} grasps with map {info['map']}: "
           f"{info['unreachable']} unreachable (last; goal check {'on' if info['goal_check'] else 'off'}), "
           f"{info['untrusted']} untrusted"
-          + (f", {info['dropped']} dropped" if info["dropped"] else "") + f" -> {info['out']}", file=sys.stderr)
+          + (f", {info['dropped']} dropped" if info["dropped"] else "") + f" -> {info['out']}")
     return 0
 
 

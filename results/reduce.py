@@ -20,6 +20,7 @@ import pyarrow.parquet as pq
 
 from binpick_core import BinpickError
 from binpick_core.files import TMP_PREFIX, Storage
+from binpick_core.log import warn
 from binpick_core.reachability.reduce import build_map
 from binpick_core.typed import to_dict
 from tasks.shard_layout import PARTITIONING, SHARD_DIR, SHARD_SCHEMA, parse_shard_path
@@ -28,10 +29,6 @@ from tasks.provenance import package_versions
 from tasks.spec import Chunk, SweepSpec
 
 MAX_WARNINGS = 10
-
-
-def warn(msg: str) -> None:
-    print(f"warning: {msg}", file=sys.stderr)
 
 
 def warn_extra(storage: Storage, extra) -> None:

@@ -26,6 +26,7 @@ import numpy as np
 
 from binpick_core import BinpickError, checked_number
 from binpick_core.files import write_text_atomic
+from binpick_core.log import warn
 from binpick_core.reachability.map import table_metadata
 from binpick_core.planning.planner import check_planner
 from results import thesis as th
@@ -112,7 +113,8 @@ class _Report:
             msg = f"{type(e).__name__}: {e}"
             self.failed.append((title, msg))
             self.parts.append(f'<p class="fail"><b>{html.escape(title)}</b>: failed — {html.escape(msg)}</p>')
-            print(f"report: {title} failed:\n{traceback.format_exc()}", file=sys.stderr)
+            warn(f"report: {title} failed ({msg.splitlines()[0][:200] if msg else type(e).__name__}); the report "
+                 f"shows it as failed" + (f"\n{traceback.format_exc()}" if os.environ.get("BINPICK_DEBUG") else ""))
             return None
         if a is not None:
             self.artifact(a, heading)

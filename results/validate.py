@@ -39,6 +39,7 @@ import time
 import numpy as np
 
 from binpick_core import BinpickError
+from binpick_core.log import note
 from results.cli import run_checked
 
 PHI1_BINS = ((0.0, 0.01), (0.01, 0.02), (0.02, math.inf))  # m
@@ -89,8 +90,7 @@ def plan_poses(rmap, raw: dict, T, seeds: dict, workers: int) -> dict:
             for j, r in batch:
                 recs[j] = r
             if (k + 1) % 10 == 0:
-                print(f"  {sum(r is not None for r in recs)}/{len(tasks)} plans, {time.time() - t0:.0f} s",
-                      file=sys.stderr)
+                note(f"  {sum(r is not None for r in recs)}/{len(tasks)} plans, {time.time() - t0:.0f} s")
     finally:
         pool.close()
     return {name: recs[k * len(T):(k + 1) * len(T)] for k, name in enumerate(seeds)}
@@ -237,7 +237,7 @@ def main(argv=None) -> int:
     if code:
         return code
     print(table(res))
-    print(f"-> {res['out']}", file=sys.stderr)
+    note(f"-> {res['out']}")
     return 0
 
 

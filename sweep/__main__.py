@@ -15,6 +15,8 @@ import sys
 import threading
 import time
 
+from binpick_core.log import error, warn
+
 STARTED = time.time()  # the command's own clock: what the user waits for, start-up and report included
 
 
@@ -57,7 +59,7 @@ def _main(terminated) -> int:
     try:
         _check_config_files(sys.argv[1:])
     except BinpickError as e:
-        print(f"error: {e}", file=sys.stderr)
+        error(str(e))
         return 2
     # --dry-run: the spelling of sweep.dry_run=true a lab types before a thesis-size run (Hydra has no such flag)
     sys.argv[1:] = ["sweep.dry_run=true" if a == "--dry-run" else a for a in sys.argv[1:]]
@@ -87,7 +89,7 @@ def _main(terminated) -> int:
             out = run_sweep(spec, snapshot=_hydra_snapshot(cfg))
         except BinpickError as e:
             _debug()
-            print(f"error: {e}", file=sys.stderr)
+            error(str(e))
             status["code"] = 2
             return
         except BaseException as e:
@@ -102,8 +104,8 @@ def _main(terminated) -> int:
                 raise
             # storage the checks could not foresee (e.g. the disk filled while reducing)
             where = spec.root.partition("?")[0] if spec else "the output root"
-            print(f"error: {e.strerror or e} ({getattr(e, 'filename', None) or where}); complete shards are kept "
-                  f"in {where}; rerun the same command to resume", file=sys.stderr)
+            error(f"{e.strerror or e} ({getattr(e, 'filename', None) or where}); complete shards are kept in "
+                  f"{where}; rerun the same command to resume")
             status["code"] = 2
             return
         _print_result(out)
@@ -122,7 +124,7 @@ def _main(terminated) -> int:
             lines = [l.strip() for l in text.splitlines()
                      if l.strip() and not l.strip().startswith(("Set the environment variable HYDRA_FULL_ERROR",
                                                                 "full_key:", "object_type="))]
-            print(f"error: {'; '.join(lines)}", file=sys.stderr)
+            error('; '.join(lines))
             return 2
         raise
     finally:
@@ -159,13 +161,11 @@ def _print_result(out: dict) -> None:
         print("dry run: nothing was built or written")
         return
     if out.get("partial"):
-        print(f"warning: PARTIAL map: {out['missing_chunks']} chunks missing (reduce.allow_partial=true)",
-              file=sys.stderr)
+        warn(f"PARTIAL map: {out['missing_chunks']} chunks missing (reduce.allow_partial=true)")
     print(out["summary"])
     if out.get("wall_capped"):  # planning.budget=checks: outcomes the wall clock, not the budget, decided
-        print(f"warning: {out['wall_capped']} attempts were stopped by the wall-clock safety net, not the check "
-              f"budget (planning.wall_cap): their outcomes depend on this machine's speed; raise planning.wall_cap",
-              file=sys.stderr)
+        warn(f"{out['wall_capped']} attempts were stopped by the wall-clock safety net, not the check budget "
+             f"(planning.wall_cap): their outcomes depend on this machine's speed; raise planning.wall_cap")
     print(f"\nmap:     {out['map']}")
     if out["figures"]:
         print(f"figures: {len(out['figures'])} in {out['root']}/figures/")

@@ -20,6 +20,7 @@ import time
 
 from binpick_core import BinpickError
 from binpick_core.files import Storage, is_deterministic_os_error, is_uri
+from binpick_core.log import note
 from binpick_core.storage_lock import SweepLock
 from tasks.ray_cluster import CONNECT_TIMEOUT, init_ray, probe_address
 from tasks.run_log import RunLog
@@ -157,8 +158,10 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
 
     t0 = time.time()
     size = sweep_size(spec)  # before anything big is built: a refused size costs a second, not the machine
-    print(f"sweep {spec.sweep_id} -> {spec.root.partition('?')[0]}\n{size.text()}" if spec.sweep.dry_run
-          else size.text(), file=sys.stdout if spec.sweep.dry_run else sys.stderr)
+    if spec.sweep.dry_run:  # the size is the dry run's result (stdout); for a run, a note
+        print(f"sweep {spec.sweep_id} -> {spec.root.partition('?')[0]}\n{size.text()}")
+    else:
+        note(size.text())
     check_size(spec, size)
     check_cpus(spec)
     if spec.sweep.dry_run:
@@ -178,13 +181,10 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
                 os.rmdir(folder)
         raise
     # the exact filter's certificate tables, where the sweep is long enough to pay for them (cached by cell hash)
-    prepare(cell, sum(map(len, spec.chunks())), spec.plan_settings().checker,
-            note=lambda text: print(text, file=sys.stderr))
+    prepare(cell, sum(map(len, spec.chunks())), spec.plan_settings().checker)
     shipment = Shipment.collect(cell)  # the cell's files and caches, the workers' only source of the cell
     for name in spec.sweep.regions:  # a region beyond the arm's reach is refused, partly beyond it warned of
-        warning = check_reach(cell, spec.grasp_set(name).points.xyz, f"regions.{name}")
-        if warning:
-            print(warning, file=sys.stderr)
+        check_reach(cell, spec.grasp_set(name).points.xyz, f"regions.{name}")
     lock = SweepLock(storage, spec.sweep_id)
     try:
         try:
@@ -201,9 +201,9 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
         warn_extra(storage, extra)
         earlier, todo = reuse_chunks(spec, storage, todo) if resume else ([], todo)
         n_all = sum(len(c) for c in chunks)
-        print(f"sweep {spec.sweep_id}: {len(chunks)} chunks, {n_all} attempts; {len(chunks) - len(todo)} chunks "
-              f"reused ({len(earlier)} from earlier sweeps in this output root), {len(todo)} to compute -> "
-              f"{storage.label()}", file=sys.stderr)
+        note(f"sweep {spec.sweep_id}: {len(chunks)} chunks, {n_all} attempts; {len(chunks) - len(todo)} chunks "
+             f"reused ({len(earlier)} from earlier sweeps in this output root), {len(todo)} to compute -> "
+             f"{storage.label()}")
         log = RunLog(spec.root, n_all, len(chunks) - len(todo), t0)
         log.update()
 

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .. import BinpickError
+from ..log import note, warn
 from .overlaps import check_fixed_overlaps
 from .schema import BinSpec, CellSpec, ShapeSpec
 from .geometry_io import (package_roots, parse_scene, resolve, robot_data_share, scene_geometry, shape_geometry,
@@ -172,8 +173,6 @@ def robot_models(spec: CellSpec, geometry: bool = True):
 def frame_id(model, name: str, where: str) -> int:
     """The frame called ``name``; when a link and a joint share the name (a fixed joint named after its child
     link is common), the link's (body) frame, said in one line on stderr."""
-    import sys
-
     import pinocchio as pin
     ids = [i for i, fr in enumerate(model.frames) if fr.name == name]
     if not ids:
@@ -183,8 +182,8 @@ def frame_id(model, name: str, where: str) -> int:
     body = [i for i in ids if model.frames[i].type == pin.BODY]
     pick = body[0] if body else ids[0]
     kinds = ", ".join(str(model.frames[i].type).rsplit(".", 1)[-1].lower() for i in ids)
-    print(f"note: {where}: {name!r} names {len(ids)} frames ({kinds}); using the "
-          f"{str(model.frames[pick].type).rsplit('.', 1)[-1].lower()} frame", file=sys.stderr)
+    note(f"note: {where}: {name!r} names {len(ids)} frames ({kinds}); using the "
+         f"{str(model.frames[pick].type).rsplit('.', 1)[-1].lower()} frame")
     return pick
 
 
@@ -517,18 +516,19 @@ def reach_envelope(cell: Cell) -> tuple[np.ndarray, float, str]:
     return np.array(centre, float), radius, model.names[first]
 
 
-def check_reach(cell: Cell, xyz, where: str) -> str | None:
+def check_reach(cell: Cell, xyz, where: str) -> float:
     """Grasp points (n × 3, base frame) beyond :func:`reach_envelope` cannot be reached: all of them is an error,
-    some of them a warning line (returned), none None."""
+    some of them a warning line. Returns the fraction beyond reach."""
     xyz = np.asarray(xyz, float).reshape(-1, 3)
     centre, radius, joint = reach_envelope(cell)
     far = np.linalg.norm(xyz - centre, axis=1) > radius
     if not len(xyz) or not far.any():
-        return None
+        return 0.0
     what = (f"farther than {radius:.2f} m from the robot's {joint} at "
             f"[{centre[0]:.3f}, {centre[1]:.3f}, {centre[2]:.3f}] (its maximum reach, from the URDF's kinematic chain)")
     if far.all():
         raise BinpickError(f"{where}: all {len(xyz)} grasp points are {what}: no grasp can be reached; move the "
                            f"region or the robot")
-    return (f"warning: {where}: {far.mean():.0%} of the grasp points ({int(far.sum())} of {len(xyz)}) are {what}; "
-            f"they cannot be reached")
+    warn(f"{where}: {far.mean():.0%} of the grasp points ({int(far.sum())} of {len(xyz)}) are {what}; they cannot "
+         f"be reached")
+    return float(far.mean())

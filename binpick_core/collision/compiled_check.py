@@ -26,11 +26,11 @@ without a warning).
 from __future__ import annotations
 
 import os
-import sys
 
 import numpy as np
 
 from .. import BinpickError
+from ..log import warn
 
 OMPL_VERSION = "2.0.1"  # the wheel whose symbol, nanobind ABI and state layout the guards check
 SETTER = "_ZN4ompl4base16SpaceInformation23setStateValidityCheckerERKSt8functionIFbPKNS0_5StateEEE"
@@ -84,8 +84,7 @@ def compiled_check(checker) -> CompiledCheck | None:
     except _Off as e:
         global _warned
         if not _warned:
-            print(f"warning: compiled state check off ({e}): planning with the Python checker, same results, "
-                  f"{COST}", file=sys.stderr, flush=True)
+            warn(f"compiled state check off ({e}): planning with the Python checker, same results, {COST}")
             _warned = True
         return None
 

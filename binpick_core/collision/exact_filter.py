@@ -26,6 +26,7 @@ import weakref
 
 import numpy as np
 
+from ..log import note
 from .grid_tables import MARGIN, Certificates, _save_certificates
 from .checker import CollisionChecker, motion_states
 from .acm import cache_root
@@ -294,14 +295,13 @@ FILL_CPU = 35.0  # s, estimate (the cell's tables are only known after building 
 TABLE_SAVING = 13e-3  # s per attempt
 
 
-def prepare(cell, n_attempts: int, checker: str = "filtered", cache_dir=None, workers: int | None = None,
-            note=None) -> dict:
+def prepare(cell, n_attempts: int, checker: str = "filtered", cache_dir=None, workers: int | None = None) -> dict:
     """Driver side, once per run, before any worker plans: fill the certificate tables of ``cell`` when a run
     of ``n_attempts`` attempts on ``workers`` parallel workers (default: this machine's cores) saves more wall
     time than filling them costs; this also compiles the kernel once (numba's cache), so that the workers only
     load it. The tables land in ``cache_root()`` as ``certificates_<cell hash>_<key>.npz``; a worker uses the
-    filter only where they exist (:func:`make_checker`). ``note(text)``: told before a fill starts (it takes
-    ~40 CPU s on the UR5 cell). Returns what it did."""
+    filter only where they exist (:func:`make_checker`). A fill (~40 CPU s on the UR5 cell) is announced with a
+    note line. Returns what it did."""
     workers = workers or os.cpu_count() or 1
     if checker != "filtered" or n_attempts * TABLE_SAVING <= workers * FILL_CPU:
         return {"tables": "not worth filling" if checker == "filtered" else "not used"}
@@ -313,8 +313,7 @@ def prepare(cell, n_attempts: int, checker: str = "filtered", cache_dir=None, wo
     used = c.tab_of_pair[c.tab_of_pair >= 0]
     todo = sum(int((c.states[c.off[t]:c.off[t] + c.n1[t] * c.n2[t]] == 0).sum()) for t in used)
     if todo or not c.path.is_file():
-        if note:
-            note(f"exact filter: proving {todo} certificate cells of cell {cell.hash} once (~40 CPU s on the "
-                 f"thesis cell; cached by cell hash)")
+        note(f"exact filter: proving {todo} grid cells of the certificate tables of robot cell {cell.hash} once "
+             f"(~40 CPU s on the thesis cell; cached by the cell's hash)")
         c.fill()
     return {"tables": "filled" if todo else "complete", "cells": todo, "cpu_s": round(time.process_time() - t0, 1)}

@@ -54,7 +54,7 @@ def test_the_reach_bound_of_the_ur5_is_its_link_offsets_and_holds(cell):
     assert 0.75 * radius < max(d) <= radius
 
 
-def test_a_bin_5_m_away_is_refused_and_a_bin_half_out_of_reach_warned_of(cell):
+def test_a_bin_5_m_away_is_refused_and_a_bin_half_out_of_reach_warned_of(cell, capsys):
     far = make_grasp_set({"type": "bin", "counts": [2, 3], "center": [5.0, 0.0, 0.0]}, cell.spec)
     with pytest.raises(BinpickError) as e:
         check_reach(cell, far.points.xyz, "regions.bin")
@@ -64,10 +64,13 @@ def test_a_bin_5_m_away_is_refused_and_a_bin_half_out_of_reach_warned_of(cell):
                           cell.spec)
     out = np.linalg.norm(half.points.xyz - UR5_SHOULDER, axis=1) > UR5_REACH  # by hand
     assert 0.3 < out.mean() < 0.7
-    line = check_reach(cell, half.points.xyz, "regions.bin")
-    assert line.startswith(f"warning: regions.bin: {out.mean():.0%} of the grasp points ({out.sum()} of 20) are "
-                           f"farther than 1.57 m") and "\n" not in line
-    assert check_reach(cell, make_grasp_set({"type": "bin"}, cell.spec).points.xyz, "regions.bin") is None
+    capsys.readouterr()
+    assert check_reach(cell, half.points.xyz, "regions.bin") == pytest.approx(out.mean())
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"warning: regions.bin: {out.mean():.0%} of the grasp points "
+                                                   f"({out.sum()} of 20) are farther than 1.57 m"), lines
+    assert check_reach(cell, make_grasp_set({"type": "bin"}, cell.spec).points.xyz, "regions.bin") == 0.0
+    assert not capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -80,8 +83,8 @@ def test_every_shipped_cell_and_region_passes(name):
     cfg = compose([f"cell={name}"])
     cell = build_cell(CellSpec.from_dict(cfg["cell"]))
     for region, r in cfg["regions"].items():
-        line = check_reach(cell, make_grasp_set(r, cell.spec).points.xyz, f"regions.{region}")
-        assert region != "bin" or line is None, line
+        beyond = check_reach(cell, make_grasp_set(r, cell.spec).points.xyz, f"regions.{region}")
+        assert region != "bin" or beyond == 0.0, beyond
     Q = np.random.default_rng(1).uniform(cell.lower, cell.upper, (2000, cell.nq))
     centre, radius, _ = reach_envelope(cell)
     assert max(np.linalg.norm(cell.tcp_pose(q)[:3, 3] - centre) for q in Q) <= radius
