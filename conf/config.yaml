@@ -10,8 +10,8 @@ defaults:
   - planner: null     # planner=RRTConnect selects one planner
   - objective: null   # objective=clearance selects one objective
   - _self_
-  - override hydra/job_logging: disabled
-  - override hydra/hydra_logging: disabled
+  - override hydra/job_logging: binpick
+  - override hydra/hydra_logging: binpick
   - override hydra/help: binpick
 
 seed: 0                        # every attempt's OMPL seed is derived from this and the attempt's keys

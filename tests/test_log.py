@@ -2,7 +2,10 @@
 moment, once; and no module writes its own lines to stderr around it."""
 
 import logging
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 from binpick_core.log import error, log, note, warn
@@ -43,3 +46,13 @@ def test_no_module_prints_its_own_stderr_lines():
             if n:
                 found[path.relative_to(ROOT).as_posix()] = n
     assert found == ALLOWED, found
+
+
+def test_the_command_line_keeps_the_logger(tmp_path):
+    """Hydra's logging configs switch off every logger that exists when a job starts (``disabled`` does): the
+    refusal of a bad value must still reach the console, as one line."""
+    r = subprocess.run([sys.executable, "-m", "sweep", "sweep=tiny", "ray.num_cpus=0", f"output_root={tmp_path}"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.splitlines() == ["error: ray.num_cpus: must be an integer ≥ 1 and ≤ 1000000, got 0"], r.stderr
