@@ -91,6 +91,7 @@ def plan_chunk(spec: SweepSpec, chunk: Chunk, shipment=None) -> pa.Table:
             "qx": quat[:, 0], "qy": quat[:, 1], "qz": quat[:, 2], "qw": quat[:, 3]}
     rows.update(cols)
     table = pa.table({f.name: pa.array(rows[f.name], type=f.type) for f in SHARD_SCHEMA}, schema=SHARD_SCHEMA)
+    planner.save_caches()  # after every chunk: a Ray worker ends without running exit hooks
     return table.replace_schema_metadata(shard_metadata(spec, cell.hash, chunk))
 
 

@@ -19,15 +19,13 @@ hull test, then the mesh test if the hulls touch. The tests are compiled (binpic
 
 from __future__ import annotations
 
-import atexit
 import os
 import time
-import weakref
 
 import numpy as np
 
 from ..log import note
-from .grid_tables import MARGIN, Certificates, _save_certificates
+from .grid_tables import MARGIN, Certificates
 from .checker import CollisionChecker, motion_states
 from .acm import cache_root
 from .sphere_covers import _cluster, sphere_cover
@@ -104,7 +102,6 @@ class FilteredChecker(CollisionChecker):
         self.pa = np.array([a for a, _ in side], np.int64)
         self.pb = np.array([b for _, b in side], np.int64)
         self.certs = Certificates(cell, self, self.pairs, reach, cache_dir, lazy)
-        atexit.register(_save_certificates, weakref.ref(self.certs))
         self._pack()
         self._clearance_data = tuple(np.ascontiguousarray(x, dt) for x, dt in (
             (self._sphere_joint, np.int64), (self._sphere_centre, float), (self._env_sphere, np.int64),
@@ -192,6 +189,15 @@ class FilteredChecker(CollisionChecker):
                 R[j], t[j] = self.data.oMi[j].rotation, self.data.oMi[j].translation
         return self._kern.check_packed(q, self._F, self._LF, self._I, self._LI, self._S, self._LS, self._SI,
                                        self._LSI, self.certs.kernel, self._chain is not None)
+
+    def save_tables(self) -> None:
+        """Merge the grid cells this process proved while planning into the cache file (nothing to do when none
+        are new). Called after every chunk (``PathPlanner.save_caches``): Ray ends its workers without running
+        their exit hooks, so a save at exit would lose them."""
+        try:
+            self.certs.save()
+        except OSError:
+            pass  # a read-only cache costs the next run time, not correctness
 
     def in_collision(self, q) -> bool:
         """Exact (the same verdict as :meth:`CollisionChecker.in_collision`): coal only on the flagged pairs."""

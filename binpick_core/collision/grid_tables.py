@@ -242,12 +242,3 @@ def _states_hash(states, inputs: str) -> str:
 
 
 _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
-
-
-def _save_certificates(ref):
-    certs = ref()
-    if certs is not None:
-        try:
-            certs.save()
-        except OSError:
-            pass  # a read-only cache costs the next run time, not correctness

@@ -358,6 +358,11 @@ class PathPlanner:
         self._keep = getattr(self, "_keep", []) + keep
         return si
 
+    def save_caches(self) -> None:
+        """Write what this process learned that later runs reuse: the exact filter's newly proven grid cells."""
+        if isinstance(self.checker, FilteredChecker):
+            self.checker.save_tables()
+
     def objective(self, name: str, si):
         """The optimization objective ``name`` on ``si`` (one of this planner's), with its Python checker: under
         the compiled check ``si.getStateValidityChecker()`` is OMPL's wrapper, whose clearance is 0."""

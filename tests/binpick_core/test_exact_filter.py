@@ -104,6 +104,21 @@ def test_certificates_are_cached(cell, filtered, tmp_path):
     assert np.array_equal(again.certs.states, filtered.certs.states)
 
 
+def test_a_planner_saves_the_cells_it_proved_explicitly(cell, tmp_path):
+    """The grid cells a worker proves while planning reach the cache through ``PathPlanner.save_caches`` (called
+    after every chunk), not an exit hook that a Ray worker never runs."""
+    _with_tables(cell, tmp_path)
+    pp = PathPlanner(cell, PlanSettings())
+    pp.checker = FilteredChecker(cell, cache_dir=tmp_path, lazy=True)
+    for q in np.random.default_rng(3).uniform(cell.lower, cell.upper, (300, cell.nq)):
+        pp.checker.in_collision(q)
+    proven = int((pp.checker.certs.states != 0).sum())
+    assert proven > 0 and pp.checker.certs._unsaved  # cells proven while checking, not yet on disk
+    assert int((FilteredChecker(cell, cache_dir=tmp_path).certs.states != 0).sum()) == 0
+    pp.save_caches()
+    assert int((FilteredChecker(cell, cache_dir=tmp_path).certs.states != 0).sum()) == proven
+
+
 def _with_tables(cell, cache):
     """A certificate file for the cell in ``cache`` (no cell proven: a worker then runs the filter)."""
     c = FilteredChecker(cell, cache_dir=cache).certs
