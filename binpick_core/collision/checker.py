@@ -98,12 +98,13 @@ class CollisionChecker:
         env = [(k, (a if a in robot else b), (b if a in robot else a)) for k, (a, b) in enumerate(self.pairs)
                if (a in robot) != (b in robot)]
         moving = sorted({r for _, r, _ in env})
-        spheres, radius = [], {}
+        spheres, radius, half = [], {}, []
         for g in moving:
             geom = gos[g].geometry
             geom.computeLocalAABB()
             spheres.append((g, np.asarray(geom.aabb_center, float)))
             radius[g] = geom.aabb_radius
+            half.append(0.5 * (np.asarray(geom.aabb_local.max_) - np.asarray(geom.aabb_local.min_)))
         boxes = {}
         for o in {o for _, _, o in env}:
             geom, M = gos[o].geometry, gos[o].placement
@@ -114,6 +115,10 @@ class CollisionChecker:
             boxes[o] = (w.min(0), w.max(0))
         self._sphere_joint = np.array([gos[g].parentJoint for g, _ in spheres], int)
         self._sphere_centre = np.array([gos[g].placement.act(c) for g, c in spheres]).reshape(-1, 3)  # joint frame
+        # ... and the same geometry's local AABB (centre as the sphere's): its world AABB is often much tighter
+        # than the sphere around a long link (upper arm, forearm), so fewer pairs reach GJK
+        self._box_rotation = np.array([gos[g].placement.rotation for g, _ in spheres]).reshape(-1, 3, 3)
+        self._box_half = np.array(half).reshape(-1, 3)
         # clearance leaves out the pairs whose distance cannot change (the ACM's constant-distance pairs)
         links, constant = cell.geom_links, getattr(cell.acm, "constant", {})
         env = [e for e in env if frozenset((links[e[1]], links[e[2]])) not in constant]
@@ -165,6 +170,7 @@ class CollisionChecker:
                                                 np.asarray(q, dtype=float), True))
 
     FK_SLACK = 1e-9  # m off the clearance bounds: their vectorized FK may differ from pinocchio's in the last bits
+    BOX_SLACK = 1e-7  # m off the box bound (a tight one): GJK's tolerance, the hull's AABB vs the mesh's in the last bits
 
     def clearance(self, q, exact: bool = False) -> float:
         """Distance [m] from the robot to the environment (the obstacles; ≤ 0 in contact): the minimum over the
@@ -177,8 +183,9 @@ class CollisionChecker:
     def clearance_along(self, Q, exact: bool = False) -> float:
         """The smallest :meth:`clearance` over the states ``Q`` (n × nq), e.g. along a motion.
 
-        Exact but lazy: each robot geometry lies in its bounding sphere and each obstacle in its world AABB, so
-        ``|centre − AABB| − radius`` bounds a (state, pair) distance from below. All bounds of all states come
+        Exact but lazy: each robot geometry lies in its bounding sphere and in its box (local AABB), each obstacle
+        in its world AABB, so ``|centre − AABB| − radius`` and the distance of the two AABBs bound a (state, pair)
+        distance from below. All bounds of all states come
         from one vectorized step; (state, pair) distances are then computed in increasing bound until the next
         bound cannot beat the best found: ~25 GJK calls for a 14-state motion of the clearance objective instead
         of ~1400 (benchmarks/bench_thesis_bin.py: 234 µs vs 2737 µs)."""
@@ -212,11 +219,16 @@ class CollisionChecker:
         increasing order of the smallest of them (here all; the filtered checker computes the same bounds
         compiled and orders only the smallest: every bound left out is larger than those it orders)."""
         R, t = self._fk(Q)  # n × joints × 3 × 3, n × joints × 3
-        centres = (np.einsum("nsij,sj->nsi", R[:, self._sphere_joint], self._sphere_centre)
-                   + t[:, self._sphere_joint])
+        Rs = R[:, self._sphere_joint]
+        centres = np.einsum("nsij,sj->nsi", Rs, self._sphere_centre) + t[:, self._sphere_joint]
         c = centres[:, self._env_sphere]  # n × pairs × 3
         gap = np.maximum(np.maximum(self._env_lo - c, c - self._env_hi), 0.0)
-        bound = (np.sqrt(np.einsum("npi,npi->np", gap, gap)) - self._env_radius).ravel() - self.FK_SLACK
+        sphere = np.sqrt(np.einsum("npi,npi->np", gap, gap)) - self._env_radius - self.FK_SLACK
+        # the geometry's box, rotated into the world, in its world AABB (half sides Σ_b |R_ab|·h_b)
+        e = np.einsum("nsij,sj->nsi", np.abs(Rs @ self._box_rotation), self._box_half)[:, self._env_sphere]
+        gap = np.maximum(np.maximum(self._env_lo - (c + e), (c - e) - self._env_hi), 0.0)
+        box = np.sqrt(np.einsum("npi,npi->np", gap, gap)) - self.BOX_SLACK
+        bound = np.maximum(sphere, box).ravel()
         return bound, np.argsort(bound)
 
     @staticmethod

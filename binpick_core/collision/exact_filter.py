@@ -106,7 +106,8 @@ class FilteredChecker(CollisionChecker):
         atexit.register(_save_certificates, weakref.ref(self.certs))
         self._pack()
         self._clearance_data = tuple(np.ascontiguousarray(x, dt) for x, dt in (
-            (self._sphere_joint, np.int64), (self._sphere_centre, float), (self._env_sphere, np.int64),
+            (self._sphere_joint, np.int64), (self._sphere_centre, float), (self._box_rotation, float),
+            (self._box_half, float), (self._env_sphere, np.int64),
             (self._env_radius, float), (self._env_lo, float), (self._env_hi, float)))
         self._keep_paying_tables()
         self.flagged_states = 0  # states that needed coal on some pair
@@ -226,7 +227,7 @@ class FilteredChecker(CollisionChecker):
         if self._chain is None:
             return super()._clearance_bounds(Q)
         return self._kern.clearance_bounds(Q, self._F, self._LF, self._I, self._LI, self._S, self._LS,
-                                           *self._clearance_data, self.FK_SLACK)
+                                           *self._clearance_data, self.FK_SLACK, self.BOX_SLACK)
 
     def motion_in_collision(self, a, b, n) -> bool:
         """OMPL's DiscreteMotionValidator in one call: ``b``, then the interior states ``a + (b − a)·k/n`` in its

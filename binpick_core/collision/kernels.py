@@ -324,25 +324,41 @@ def motion_scan(Q, start, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
 
 
 @njit(cache=True)
-def clearance_bounds(Q, F, LF, I, LI, S, LS, sph_joint, sph_centre, env_sphere, env_radius, env_lo, env_hi, slack):
-    """CollisionChecker._clearance_bounds compiled: for every state of Q and robot–obstacle pair, |bounding
-    sphere centre − obstacle AABB| − radius − slack (state-major), and the increasing order of the smallest
-    (at least FIRST_BOUNDS of them, or all; the rest are all larger): a full sort was most of the time."""
+def clearance_bounds(Q, F, LF, I, LI, S, LS, sph_joint, sph_centre, box_rotation, box_half, env_sphere, env_radius,
+                     env_lo, env_hi, slack, box_slack):
+    """CollisionChecker._clearance_bounds compiled: for every state of Q and robot–obstacle pair, the larger of
+    |bounding sphere centre − obstacle AABB| − radius − slack and the distance of the geometry's box's world
+    AABB to the obstacle's − box_slack (state-major), and the increasing order of the smallest (at least
+    FIRST_BOUNDS of them, or all; the rest are all larger): a full sort was most of the time."""
     n, ns, ne = Q.shape[0], sph_joint.shape[0], env_sphere.shape[0]
     oR, ot = LS[S_R], LS[S_T]
     c = np.empty((ns, 3))
+    e = np.zeros((ns, 3))
     bound = np.empty(n * ne)
     for i in range(n):
         chain_fk(Q[i], F, LF, I, LI, S, LS)
         for s in range(ns):
-            _to_world(S, oR, ot, sph_joint[s], sph_centre[s], 0, c[s], 0)
+            j = sph_joint[s]
+            _to_world(S, oR, ot, j, sph_centre[s], 0, c[s], 0)
+            r = oR + 9 * j
+            for a in range(3):  # half sides of the box's world AABB: Σ_b |(R_j · M)_ab|·h_b
+                x = 0.0
+                for b in range(3):
+                    m = S[r + 3 * a] * box_rotation[s, 0, b] + S[r + 3 * a + 1] * box_rotation[s, 1, b] \
+                        + S[r + 3 * a + 2] * box_rotation[s, 2, b]
+                    x += abs(m) * box_half[s, b]
+                e[s, a] = x
         for p in range(ne):
             g2 = 0.0
+            b2 = 0.0
+            sp = env_sphere[p]
             for a in range(3):
-                x = c[env_sphere[p], a]
-                e = max(max(env_lo[p, a] - x, x - env_hi[p, a]), 0.0)
-                g2 += e * e
-            bound[i * ne + p] = np.sqrt(g2) - env_radius[p] - slack
+                x = c[sp, a]
+                d = max(max(env_lo[p, a] - x, x - env_hi[p, a]), 0.0)
+                g2 += d * d
+                d = max(max(env_lo[p, a] - (x + e[sp, a]), (x - e[sp, a]) - env_hi[p, a]), 0.0)
+                b2 += d * d
+            bound[i * ne + p] = max(np.sqrt(g2) - env_radius[p] - slack, np.sqrt(b2) - box_slack)
     if bound.shape[0] <= FIRST_BOUNDS:
         return bound, np.argsort(bound)
     t = np.partition(bound, FIRST_BOUNDS)[FIRST_BOUNDS]  # the minimum search rarely needs more (~25 distances)

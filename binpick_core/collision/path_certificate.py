@@ -105,6 +105,7 @@ class PathCertifier:
         links = cell.geom_links
         self._names = [(links[i], links[j]) for i, j in checker.pairs]
         self._hull_level = np.where(self.is_mesh, 1, 2).astype(np.int8)  # a pair's level once its hull is known
+        self._hull_level_of = self._hull_level.tolist()
         self.clearance_mask = np.zeros(len(pairs), bool)
         self.clearance_mask[list(checker.clearance_pairs)] = True
 
@@ -156,25 +157,25 @@ class PathCertifier:
             self._placed = q
             self.states += 1
 
-    def _distances(self, model, data, ks) -> np.ndarray:
+    def _distances(self, model, data, ks, as_list=False):
         compute, results, out = self._pin.computeDistance, data.distanceResults, []
-        for k in ks.tolist():
+        for k in (ks.tolist() if isinstance(ks, np.ndarray) else ks):
             compute(model, data, k)
             out.append(results[k].min_distance)
         self.distances += len(out)
-        return np.array(out)
+        return out if as_list else np.array(out)
 
-    def _hull(self, q, ks) -> np.ndarray:
+    def _hull(self, q, ks, as_list=False):
         self._place(q)
-        return self._distances(self.cell.hull_model, self.checker.hull_data, ks)
+        return self._distances(self.cell.hull_model, self.checker.hull_data, ks, as_list)
 
-    def _mesh(self, q, ks) -> np.ndarray:
+    def _mesh(self, q, ks, as_list=False):
         self._place(q)
         ck = self.checker
         if not self._mesh_placed:
             self._pin.updateGeometryPlacements(ck.model, ck.data, self.cell.mesh_model, ck.mesh_data)
             self._mesh_placed = True
-        return self._distances(self.cell.mesh_model, ck.mesh_data, ks)
+        return self._distances(self.cell.mesh_model, ck.mesh_data, ks, as_list)
 
     def _raise(self, q, ks, D, level, need, clear):
         """Raise the lower bounds ``D`` (levels ``level``) of pairs ``ks`` at ``q`` where they are ≤ ``need``
@@ -189,6 +190,75 @@ class PathCertifier:
         if len(sel):
             D[sel] = self._mesh(q, ks[sel])
             level[sel] = 2
+
+    def _raise_at(self, q, ks, D, level, idx, need, clear):
+        """:meth:`_raise` on plain lists: the positions ``idx`` of ``ks``/``D``/``level`` with their ``need``."""
+        sel = [i for i, n in zip(idx, need) if level[i] == 0 and D[i] <= n]
+        if sel:
+            for i, d in zip(sel, self._hull(q, [ks[i] for i in sel], as_list=True)):
+                D[i], level[i] = d, self._hull_level_of[ks[i]]
+        need_of = dict(zip(idx, need))
+        sel = [i for i in idx if level[i] == 1 and D[i] <= (need_of[i] if clear[i] else min(need_of[i], HULL_BISECT))]
+        if sel:
+            for i, d in zip(sel, self._mesh(q, [ks[i] for i in sel], as_list=True)):
+                D[i], level[i] = d, 2
+
+    class _Bisection:
+        """The stretches of one segment after its first (its pairs open at the two waypoints), bisected as
+        :meth:`PathCertifier.certify` describes: a stack, last in first out, each stretch with its pairs."""
+
+        def __init__(self, cert, qs, qe, Lseg, clear_of, best):
+            self.c, self.qs, self.dq, self.Lseg, self.clear_of, self.best, self.mids = \
+                cert, qs, qe - qs, Lseg, clear_of, best, 0
+
+        def run(self, ta, tb, qa, qb, ks, Da, Db, la, lb, target):
+            """Bisect the first stretch (``target``: its pairs' targets when it was opened); the colliding
+            (configuration, pair) or None."""
+            c, tol, ctol = self.c, self.c.tol, self.c.clearance_tol
+            stack = [(ta, tb, qa, qb, ks, Da, Db, la, lb, target)]
+            while stack:
+                ta, tb, qa, qb, ks, Da, Db, la, lb, target = stack.pop()
+                w, n = tb - ta, len(ks)
+                L = [self.Lseg[k] * w for k in ks]
+                clear = [self.clear_of[k] for k in ks]
+                if target is None:  # (a stretch from a bisection: the targets of now)
+                    cur = max(-tol, self.best - ctol)
+                    target = [cur if x else -tol for x in clear]
+                    sub = [i for i in range(n) if (Da[i] + Db[i] - L[i]) / 2 < target[i]]
+                    if not sub:
+                        continue
+                    c._raise_at(qa, ks, Da, la, sub, [L[i] + 2 * target[i] - Db[i] for i in sub], clear)
+                    c._raise_at(qb, ks, Db, lb, sub, [L[i] + 2 * target[i] - Da[i] for i in sub], clear)
+                    sel = [i for i in range(n) if (Da[i] + Db[i] - L[i]) / 2 < target[i]]
+                    if not sel:
+                        continue
+                    ks, L, clear, target = [ks[i] for i in sel], [L[i] for i in sel], [clear[i] for i in sel], \
+                        [target[i] for i in sel]
+                    Da, Db, la, lb = [Da[i] for i in sel], [Db[i] for i in sel], [la[i] for i in sel], \
+                        [lb[i] for i in sel]
+                    n = len(ks)
+                # resolved to the tolerance: no penetration deeper than tol (min ≥ (Da + Db − L)/2 ≥ −tol, or
+                # the stretch is that short), and for a clearance pair the stretch is within ctol of its ends
+                if all(L[i] <= 2 * tol or (clear[i] and L[i] <= 2 * ctol and (Da[i] + Db[i] - L[i]) / 2 >= -tol)
+                       for i in range(n)):
+                    continue
+                tm = 0.5 * (ta + tb)
+                qm = self.qs + tm * self.dq
+                self.mids += 1
+                Dm = c._hull(qm, ks, as_list=True)
+                lm = [c._hull_level_of[k] for k in ks]
+                # the mesh where the hull cannot close a half or shows contact
+                c._raise_at(qm, ks, Dm, lm, range(n),
+                            [max(L[i] / 2 + 2 * target[i] - min(Da[i], Db[i]), 0.0) for i in range(n)], clear)
+                for i in range(n):
+                    if lm[i] == 2 and Dm[i] <= 0:
+                        return qm, ks[i]
+                cm = [Dm[i] for i in range(n) if lm[i] == 2 and clear[i]]
+                if cm:
+                    self.best = min(self.best, min(cm))
+                stack.append((ta, tm, qa, qm, ks, Da, Dm, la, lm, None))
+                stack.append((tm, tb, qm, qb, ks, list(Dm), Db, list(lm), lb, None))
+            return None
 
     # -- the certificate ------------------------------------------------------------------------------------
     def certify(self, Q, clearance: bool = True) -> Certificate:
@@ -209,60 +279,30 @@ class PathCertifier:
                 return self._fail(wq[i], bad[0])
         split = 0
         clear_all = self.clearance_mask & want_clear
+        clear_of = clear_all.tolist()
         for s in range(len(Q) - 1):
             Lseg = self._rates[s] @ np.abs(Q[s + 1] - Q[s])
-            mids = 0
-            # stack of open stretches: (ta, tb, qa, qb, pairs, Da, Db, level_a, level_b)
-            stack = [(0.0, 1.0, wq[s], wq[s + 1], allk, D[s], D[s + 1], level[s], level[s + 1], True)]
-            while stack:
-                ta, tb, qa, qb, ks, Da, Db, la, lb_, ends = stack.pop()
-                L = Lseg[ks] * (tb - ta)
-                clear = clear_all[ks]
-                target = np.where(clear, max(-tol, best - ctol), -tol)
-                open_ = (Da + Db - L) / 2 < target
-                if not open_.any():
-                    continue
-                # what an end must reach for the stretch to close, given the other end
-                if ends:  # waypoint rows: raised in the shared arrays
-                    self._raise(qa, ks, Da, la, np.where(open_, L + 2 * target - Db, -np.inf), clear)
-                    self._raise(qb, ks, Db, lb_, np.where(open_, L + 2 * target - Da, -np.inf), clear)
-                else:
-                    sub = open_.nonzero()[0]
-                    for q_, Dx, lx, Do in ((qa, Da, la, Db), (qb, Db, lb_, Da)):
-                        d, lv = Dx[sub].copy(), lx[sub].copy()
-                        self._raise(q_, ks[sub], d, lv, L[sub] + 2 * target[sub] - Do[sub], clear[sub])
-                        Dx[sub], lx[sub] = d, lv
-                open_ = (Da + Db - L) / 2 < target
-                if not open_.any():
-                    continue
-                sel = open_.nonzero()[0]
-                ks, L = ks[sel], L[sel]
-                Da, Db, la, lb_ = Da[sel].copy(), Db[sel].copy(), la[sel].copy(), lb_[sel].copy()
-                clear = clear[sel]
-                # resolved to the tolerance: no penetration deeper than tol (min ≥ (Da + Db − L)/2 ≥ −tol, or the
-                # stretch is that short), and for a clearance pair the stretch is within ctol of its ends
-                small = (L <= 2 * tol) | (clear & (L <= 2 * ctol) & ((Da + Db - L) / 2 >= -tol))
-                if small.all():
-                    continue
-                tm = 0.5 * (ta + tb)
-                qm = Q[s] + tm * (Q[s + 1] - Q[s])
-                mids += 1
-                Dm = self._hull(qm, ks)
-                lm = self._hull_level[ks]
-                target = target[sel]
-                # the mesh where the hull cannot close a half or shows contact
-                self._raise(qm, ks, Dm, lm, np.maximum(L / 2 + 2 * target - np.minimum(Da, Db), 0.0), clear)
-                exact = lm == 2
-                bad = (exact & (Dm <= 0)).nonzero()[0]
-                if len(bad):
-                    return self._fail(qm, ks[bad[0]])
-                if want_clear:
-                    cm = exact & clear
-                    if cm.any():
-                        best = min(best, float(Dm[cm].min()))
-                stack.append((ta, tm, qa, qm, ks, Da, Dm, la, lm, False))
-                stack.append((tm, tb, qm, qb, ks, Dm.copy(), Db, lm.copy(), lb_, False))
-            split += mids > 0
+            # the whole segment, all pairs (numpy): the bounds at the waypoints, raised in the shared rows
+            Da, Db, la, lb_ = D[s], D[s + 1], level[s], level[s + 1]
+            target = np.where(clear_all, max(-tol, best - ctol), -tol)
+            open_ = (Da + Db - Lseg) / 2 < target
+            if not open_.any():
+                continue
+            # what an end must reach for the stretch to close, given the other end
+            self._raise(wq[s], allk, Da, la, np.where(open_, Lseg + 2 * target - Db, -np.inf), clear_all)
+            self._raise(wq[s + 1], allk, Db, lb_, np.where(open_, Lseg + 2 * target - Da, -np.inf), clear_all)
+            sel = ((Da + Db - Lseg) / 2 < target).nonzero()[0]
+            if not len(sel):
+                continue
+            # the stretches left have a few pairs each (1–3 mostly): plain floats from here, in the same order
+            # of operations (the same doubles), cost numpy's per-call overhead many times over
+            bisect = self._Bisection(self, Q[s], Q[s + 1], Lseg.tolist(), clear_of, best)
+            hit = bisect.run(0.0, 1.0, wq[s], wq[s + 1], sel.tolist(), Da[sel].tolist(), Db[sel].tolist(),
+                             la[sel].tolist(), lb_[sel].tolist(), target[sel].tolist())
+            best = bisect.best
+            if hit is not None:
+                return self._fail(*hit)
+            split += bisect.mids > 0
         return Certificate(True, min_clearance=float(best) if want_clear else float("nan"), states=self.states,
                            distances=self.distances, segments=len(Q) - 1, split=split)
 

@@ -222,3 +222,37 @@ def test_compiled_clearance_is_the_pythons(cell, checker, filtered, rng):
     bound, order = filtered._clearance_bounds(Q)
     want, _ = CollisionChecker._clearance_bounds(filtered, Q)
     assert np.allclose(bound, want, rtol=0, atol=1e-12) and np.all(np.diff(bound[order]) >= 0)
+
+
+def test_clearance_bounds_are_below_coal_and_the_boxes_prune(cell, checker, filtered, rng):
+    """Every bound of the clearance search (sphere or box, compiled) is at most coal's hull distance of its
+    (state, pair) (at most 0 in contact: the search computes every pair bounded ≤ 0, penetration depths are not
+    bounded), and python-fcl's mesh distance agrees that no pair is closer than its bound; the boxes raise
+    the bound above the sphere's in many pairs (what saves GJK calls: the long links)."""
+    import fcl
+    from test_collision import _fcl_geometry
+    Q = np.clip(cell.scan() + rng.normal(0, 0.7, (200, cell.nq)), cell.lower, cell.upper)
+    bound, _ = filtered._clearance_bounds(Q)
+    bound = bound.reshape(len(Q), -1)
+    gd, data = pin.GeometryData(cell.hull_model), cell.model.createData()
+    env, raised = checker.clearance_pairs, 0
+    R, t = checker._fk(Q)
+    c = np.einsum("nsij,sj->nsi", R[:, checker._sphere_joint], checker._sphere_centre) + t[:, checker._sphere_joint]
+    c = c[:, checker._env_sphere]
+    gap = np.maximum(np.maximum(checker._env_lo - c, c - checker._env_hi), 0.0)
+    sphere = np.linalg.norm(gap, axis=2) - checker._env_radius
+    for i, q in enumerate(Q):
+        pin.computeDistances(cell.model, data, cell.hull_model, gd, q)
+        hull = np.array([gd.distanceResults[k].min_distance for k in env])
+        assert np.all(bound[i] <= np.maximum(hull, 0.0) + 1e-12), i
+        raised += int(np.sum(bound[i] > sphere[i] + 1e-3))
+    assert raised > 0.1 * bound.size
+    # python-fcl (independent of coal) on the meshes of the pairs bounded closest
+    gm = pin.GeometryData(cell.mesh_model)
+    pin.updateGeometryPlacements(cell.model, data, cell.mesh_model, gm, Q[0])
+    for p in np.argsort(bound[0])[:5]:
+        a, b = checker.pairs[env[p]]
+        objs = [fcl.CollisionObject(_fcl_geometry(cell.mesh_model.geometryObjects[g].geometry),
+                                    fcl.Transform(gm.oMg[g].rotation, gm.oMg[g].translation)) for g in (a, b)]
+        d = fcl.distance(*objs, fcl.DistanceRequest(), fcl.DistanceResult())
+        assert bound[0][p] <= d + 2e-5
