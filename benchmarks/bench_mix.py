@@ -1,17 +1,19 @@
 """The thesis_bin planner × objective mix: this checkout's default vs another commit's, interleaved attempt by attempt.
 
-    python benchmarks/bench_mix.py [--before c09be0c] [--grasps N] [--seed K] [--pairs P:O,...]
+    python benchmarks/bench_mix.py [--before c09be0c[,<ref>...]] [--grasps N] [--seed K] [--pairs P:O,...]
            [--work /tmp/binpick-equivalence] [--python-checker]
 
-One worker process per side (``--before``: a detached worktree of that commit, made as benchmarks/equivalence.py
-makes it; the other side: this checkout), each with its own code on PYTHONPATH, its default PlanSettings (5 s,
+One worker process per side (each ``--before`` ref: a detached worktree of that commit, made as
+benchmarks/equivalence.py makes it; the last side: this checkout), each with its own code on PYTHONPATH, its default PlanSettings (5 s,
 the cell's certificate tables filled by ``prepare``) and its own sample of the thesis bin grasps (checked equal
 by a hash). The driver sends the same (pair, grasp, seed = grasp id) to both, one after the other, alternating
 which goes first, and never runs both at once; each worker measures the CPU of its ``plan`` call
 (time.process_time: the other load on the shared machine does not count). ``--python-checker``: a third side,
 this checkout with the compiled state check off (the Python checker, still selectable).
 
-Identical = same outcome, waypoints, n_checks, repaired, min_clearance and path. An attempt that ended by its
+Identical = same outcome, waypoints, n_checks, repaired, min_clearance (bit for bit) and path; "≈" counts the
+attempts equal in all of them but a min_clearance within 1e-12 m (coal's last bits: the cell's placements were
+composed differently in older commits). An attempt that ended by its
 budget on either side (``not_found``) is listed apart: before the work budget (``planning.budget: checks``, the
 default since 014a424) a solve ran to OMPL's wall clock, so such attempts differ by design, not by the change
 measured here; the CPU ratios are over the attempts that ended by themselves.
@@ -98,9 +100,16 @@ class Side:
         self.p.wait()
 
 
+def same(a, b, tol=1e-12) -> bool:
+    """Equal records but for a min_clearance within ``tol`` m."""
+    if a[4] is None or b[4] is None:
+        return a == b
+    return a[:4] == b[:4] and a[5] == b[5] and abs(float.fromhex(a[4]) - float.fromhex(b[4])) <= tol
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--before", default="c09be0c", help="the commit to compare with (git ref)")
+    ap.add_argument("--before", default="c09be0c", help="the commits to compare with (git refs, comma-separated)")
     ap.add_argument("--grasps", type=int, default=90, help="thesis bin grasps per pair")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--pairs", default=PAIRS)
@@ -112,11 +121,17 @@ def main(argv=None):
         return worker(args.grasps, args.seed, args.python_checker)
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     from equivalence import git, side_dir
-    before_src, before_label, _ = side_dir(args.before, args.work)
     head = git("rev-parse", "--short", "HEAD") + ("+dirty" if git("status", "--porcelain", "--untracked-files=no")
                                                   else "")
-    names = ["before", "after"] + (["python"] if args.python_checker else [])
-    srcs = {"before": before_src, "after": ROOT, "python": ROOT}
+    srcs, labels = {}, {}
+    for ref in args.before.split(","):
+        srcs[ref], labels[ref], _ = side_dir(ref, args.work)
+    befores = list(srcs)
+    srcs["after"] = ROOT
+    if args.python_checker:
+        srcs["python"] = ROOT
+    names = list(srcs)
+    others = [n for n in names if n != "after"]
     c0 = time.process_time()
     sides = {n: Side(n, srcs[n], args, python_checker=(n == "python")) for n in names}
     hello = sides["after"].hello
@@ -126,19 +141,23 @@ def main(argv=None):
     ids, pairs = hello["ids"], args.pairs.split(",")
     print(f"# {time.strftime('%Y-%m-%d')} python benchmarks/bench_mix.py --before {args.before} --grasps "
           f"{args.grasps} --seed {args.seed}{' --python-checker' if args.python_checker else ''}")
-    print(f"# before: {before_label}; after: {head} (this checkout, compiled check on)")
+    print("# sides: " + "; ".join(f"{r}: {labels[r]}" for r in befores) + f"; after: {head} (this checkout, "
+          f"compiled check on)" + ("; python: this checkout, the Python checker" if args.python_checker else ""))
     print(f"# per attempt: {len(ids)} thesis bin grasps per pair, seed = grasp id, 5 s; CPU ms per attempt (worker "
-          f"process time) over the attempts that ended by themselves; sides interleaved attempt by attempt")
-    extra = "  python  b/py" if args.python_checker else ""
-    print(f"{'pair':22s} {'before':>8s} {'after':>8s}  ratio{extra}  identical of attempts (planned, budget-ended)")
+          f"process time) over the attempts that ended by themselves; sides interleaved attempt by attempt, the "
+          f"order rotating; per side: ms, its ratio to after, identical / ≈ attempts")
+    print(f"{'pair':22s} {'after':>7s}  " + "  ".join(f"{n:>24s}" for n in others) + "  (planned, budget-ended)")
     tot = {n: 0.0 for n in names}
-    n_same = n_all = n_bound = 0
+    n_all = n_bound = 0
+    n_same, n_near = dict.fromkeys(others, 0), dict.fromkeys(others, 0)
     lines = []
     for pair in pairs:
         t = {n: 0.0 for n in names}
-        same = planned = bound = 0
+        sm, nr = dict.fromkeys(others, 0), dict.fromkeys(others, 0)
+        planned = bound = 0
         for i, g in enumerate(ids):
-            order = names if i % 2 == 0 else names[::-1]
+            k = i % len(names)
+            order = names[k:] + names[:k]
             res = {n: sides[n].plan(pair, g) for n in order}
             recs = {n: res[n]["rec"] for n in names}
             if any(r[0] == "not_found" for r in recs.values()):
@@ -149,27 +168,30 @@ def main(argv=None):
             for n in names:
                 t[n] += res[n]["cpu"]
             planned += recs["after"][0] not in ("no_ik", "goal_in_collision")
-            ok = all(recs[n] == recs["after"] for n in names)
-            same += ok
-            if not ok:
-                lines.append(f"  differs: {pair} grasp {g}: " + ", ".join(f"{n} {recs[n]}" for n in names))
+            for n in others:
+                sm[n] += recs[n] == recs["after"]
+                nr[n] += same(recs[n], recs["after"])
+                if not same(recs[n], recs["after"]):
+                    lines.append(f"  differs: {pair} grasp {g}: {n} {recs[n]}, after {recs['after']}")
         m = len(ids) - bound
         for n in names:
             tot[n] += t[n]
-        n_same, n_all, n_bound = n_same + same, n_all + m, n_bound + bound
-        py = f" {t['python'] / m * 1e3:7.1f} {t['before'] / t['python']:5.2f}x" if args.python_checker else ""
-        print(f"{pair:22s} {t['before'] / m * 1e3:8.1f} {t['after'] / m * 1e3:8.1f} {t['before'] / t['after']:5.2f}x"
-              f"{py}  {same} of {m} ({planned}, {bound})", flush=True)
-    py = (f" {tot['python'] / n_all * 1e3:7.1f} {tot['before'] / tot['python']:5.2f}x"
-          if args.python_checker else "")
-    print(f"{'mix (all pairs)':22s} {tot['before'] / n_all * 1e3:8.1f} {tot['after'] / n_all * 1e3:8.1f} "
-          f"{tot['before'] / tot['after']:5.2f}x{py}  {n_same} of {n_all} identical ({n_bound} budget-ended apart)")
+        for n in others:
+            n_same[n] += sm[n]
+            n_near[n] += nr[n]
+        n_all, n_bound = n_all + m, n_bound + bound
+        cols = "  ".join(f"{t[n] / m * 1e3:7.1f} {t[n] / t['after']:5.2f}x {sm[n]:3d}/{nr[n]:3d}" + " " * 4
+                         for n in others)
+        print(f"{pair:22s} {t['after'] / m * 1e3:7.1f}  {cols}  ({planned}, {bound})", flush=True)
+    cols = "  ".join(f"{tot[n] / n_all * 1e3:7.1f} {tot[n] / tot['after']:5.2f}x {n_same[n]:4d}/{n_near[n]:4d}" + " " * 2
+                     for n in others)
+    print(f"{'mix (all pairs)':22s} {tot['after'] / n_all * 1e3:7.1f}  {cols}  of {n_all} attempts "
+          f"({n_bound} budget-ended apart)")
     for line in lines:
         print(line)
     for s in sides.values():
         s.close()
-    print(f"(driver and workers: {time.process_time() - c0:.0f} CPU s of the driver; sides' CPU "
-          + ", ".join(f"{n} {tot[n]:.0f} s" for n in names) + ")")
+    print(f"(sides' CPU: " + ", ".join(f"{n} {tot[n]:.0f} s" for n in names) + ")")
 
 
 if __name__ == "__main__":
