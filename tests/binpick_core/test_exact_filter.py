@@ -232,6 +232,7 @@ def test_clearance_bounds_are_below_coal_and_the_boxes_prune(cell, checker, filt
     import fcl
     from test_collision import _fcl_geometry
     Q = np.clip(cell.scan() + rng.normal(0, 0.7, (200, cell.nq)), cell.lower, cell.upper)
+    assert filtered._chain is not None  # the UR5 chain: the compiled bounds (kernels.clearance_bounds) run
     bound, _ = filtered._clearance_bounds(Q)
     bound = bound.reshape(len(Q), -1)
     gd, data = pin.GeometryData(cell.hull_model), cell.model.createData()
