@@ -1,13 +1,15 @@
 """How well a map predicts held-out grasp poses: reachability (map-only vs map + goal check) and cost.
 
     python -m results.validate --map outputs/<id>/map.parquet [--n 1000] [--time-limit 5] [--workers 2]
-           [--seed 0] [--out validation.json] [--fresh] [--planner P --objective O --region R]
+           [--truth-plans K] [--seed 0] [--out validation.json] [--fresh] [--planner P --objective O --region R]
 
 Held-out poses: positions uniform in the mapped region (the bin's test-grasp grid cells, at the grid's height),
 approach directions uniform over the solid angle of the map's tilt cone (``orientations.tilt_deg``), spin uniform.
 Ground truth: each pose planned **twice**, with two independent seeds, with the map's planner and objective, the
-sweep's planning settings and a generous ``--time-limit`` (reachable = the first plan's ``success`` with a
-certified path, whatever the map's sweep used). The plans are cached next to the output (``--fresh``: replan).
+sweep's planning settings and a generous ``--time-limit`` (whatever the map's sweep used). Reachable = any of
+``--truth-plans`` K independent plans succeeded with a certified path (default 1: the first plan's outcome; plans
+2..K, with seeds of their own, only where the goal is free and the plans before failed: one plan within a budget
+can miss a path that exists). The plans are cached next to the output (``--fresh``: replan).
 
 Reachability: ``map-only`` (the matched test grasp's reachability, :class:`Ranker` with ``goal_check='off'``),
 ``goal check only`` (the pose's own IK branches collision-checked) and ``map + goal check`` (the default Ranker:
@@ -15,7 +17,7 @@ a free goal is unreachable where the free-goal test grasps around it mostly fail
 accuracy, precision, recall, the confusion matrix, overall and by the distance φ1 to the matched test grasp,
 accuracies with 95% Wilson intervals, and the gain of map + goal check over the goal check alone with a 95%
 paired bootstrap interval over poses; the ceiling of any verdict is the second plan's outcome as the verdict on
-the first (planning within a time limit is partly luck).
+the truth (planning within a budget is partly luck; with K > 1 the second plan is not one of the truth's).
 
 Cost: the planned cost at a pose is J = α·φ3 + β·φ4 + δ·φ5 of the plan's path length, planning effort and
 execution time on the map's own scale (``ReachabilityMap.phi_of``). On the poses both plans reached, each cost
@@ -69,6 +71,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=1000, help="held-out poses (default 1000)")
     p.add_argument("--time-limit", type=float, default=5.0, help="s per planning attempt (default 5)")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--truth-plans", type=int, default=1,
+                   help="K: a pose is reachable if any of K independent plans succeeds (default 1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="JSON output (default: <map folder>/validation_<n>.json)")
     p.add_argument("--fresh", action="store_true", help="replan instead of reusing the cached plans")
@@ -96,6 +100,32 @@ def plan_poses(rmap, raw: dict, T, seeds: dict, workers: int) -> dict:
     return {name: recs[k * len(T):(k + 1) * len(T)] for k, name in enumerate(seeds)}
 
 
+PLAN_FAILURES = ("not_found", "path_invalid", "error")  # outcomes another seed may turn into a success
+
+
+def robust_truth(rmap, raw, T, recs, args, key: str, folder: str) -> tuple[np.ndarray, int]:
+    """(reachable per pose, poses rescued): the first plan's success, or (``--truth-plans`` K > 1) any of K
+    independent plans'. Plan j (seeds ``(seed, "held-out", i, "truth", j)``) is made only at the poses whose
+    plans so far failed in planning (a goal outcome, ``no_ik`` or ``goal_in_collision``, is the same for every
+    seed); each round is cached with the poses it planned."""
+    from results.evaluate import cached_json, derived_seed
+    ok = np.array([r["outcome"] == "success" for r in recs])
+    failed = np.array([r["outcome"] in PLAN_FAILURES for r in recs])
+    first = ok.copy()
+    for j in range(2, args.truth_plans + 1):
+        need = np.flatnonzero(failed & ~ok)
+        if not len(need):
+            break
+        seeds = {"truth": [derived_seed(args.seed, "held-out", int(i), "truth", j) for i in need]}
+        path = os.path.join(folder, f"validation_plans_{key}_truth{j}.json")
+        plan_round = lambda: {"poses": need.tolist(), **plan_poses(rmap, raw, T[need], seeds, args.workers)}  # noqa: E731,B023
+        got = cached_json(path, plan_round, args.fresh, f"truth plans, round {j}")
+        if got.get("poses") != need.tolist():  # cached for other poses (the rounds before were replanned)
+            got = cached_json(path, plan_round, True, f"truth plans, round {j}")
+        ok[need] |= np.array([r["outcome"] == "success" for r in got["truth"]])
+    return ok, int((ok & ~first).sum())
+
+
 def planned_cost(rmap, recs) -> np.ndarray:
     """J of each plan on the map's scale (+inf when it failed)."""
     g = lambda k: np.array([np.nan if r[k] is None else r[k] for r in recs], float)  # noqa: E731
@@ -117,6 +147,7 @@ def run(args) -> dict:
     checked_number(args.n, "--n", integer=True, minimum=1)
     checked_number(args.time_limit, "--time-limit", above=0)
     checked_number(args.workers, "--workers", integer=True, minimum=1)
+    checked_number(args.truth_plans, "--truth-plans", integer=True, minimum=1)
     rmap = load_map(args.map, args.planner, args.objective, args.region)
     raw = rmap.config
     if not raw:
@@ -137,7 +168,7 @@ def run(args) -> dict:
                         lambda: plan_poses(rmap, raw, T, seeds, args.workers),
                         args.fresh, "held-out plans")
     recs = plans["test"]
-    truth = np.array([r["outcome"] == "success" for r in recs])
+    truth, rescued = robust_truth(rmap, raw, T, recs, args, key, os.path.dirname(out))
     with_goal = Ranker(rmap)
     if with_goal.goal_check is None:
         raise BinpickError("--map: the map's config has no cell; the goal check cannot be built")
@@ -149,7 +180,8 @@ def run(args) -> dict:
            "n": len(T), "time_limit": args.time_limit, "seed": args.seed, "plans_key": key,
            "plan_wall_s": time.time() - t0, "plans": {k: len(v) for k, v in plans.items()},
            "outcomes": {o: int(sum(r["outcome"] == o for r in recs)) for o in sorted({r["outcome"] for r in recs})},
-           "goal_check_ms_per_pose": 1e3 * t_goal / len(T)}
+           "goal_check_ms_per_pose": 1e3 * t_goal / len(T),
+           "truth": {"plans": args.truth_plans, "reachable": int(truth.sum()), "rescued": rescued}}
     phi1 = s_map.phi1
     preds = {"map_only": s_map.reachable, "goal_only": s_goal.goal == "ok", "map_goal": s_goal.reachable}
     for name, pred in preds.items():
@@ -196,8 +228,11 @@ def run(args) -> dict:
 
 
 def table(res: dict) -> str:
+    t = res["truth"]
     lines = [f"validation: {res['n']} held-out poses, {res['planner']}/{res['objective']}, "
              f"{res['time_limit']:g} s per attempt; outcomes {res['outcomes']}",
+             f"  truth: reachable = any of {t['plans']} independent plan(s) succeeded: {t['reachable']} poses"
+             + (f" ({t['rescued']} of them failed the first plan)" if t["plans"] > 1 else ""),
              f"  {'':<36}{'accuracy':>9}{'precision':>10}{'recall':>8}{'TP':>6}{'FP':>6}{'FN':>6}{'TN':>6}"]
     for name, lab in (("map_only", "map only"), ("goal_only", "goal check only"), ("map_goal", "map + goal check")):
         for part, m in res[name].items():

@@ -45,3 +45,45 @@ def test_the_kinect_arm_stands_between_free_goals_and_the_scan_configuration(tmp
                 first = next(p for p in s if ck.in_collision(p))
                 assert any("kinect_arm" in pair for pair in ck.colliding_pairs(first))
     assert free_goals >= 10 and blocked >= 3
+
+
+def _blocked(ck, q1: float, postures: np.ndarray, body: str) -> bool:
+    """Whether a body whose name contains ``body`` collides with the robot at base angle q1 in every one of the
+    sampled postures."""
+    Q = postures.copy()
+    Q[:, 0] = q1
+    return all(any(body in name for pair in ck.colliding_pairs(q) for name in pair) for q in Q)
+
+
+def test_the_stand_posts_close_off_the_bins_left_part_from_the_scan_configuration(tmp_path_factory):
+    """conf/cell/sintef_ur5_stops.yaml: each post blocks a band of the base joint for every posture of the arm,
+    so from the scan configuration the base turns only within the sector between them; grasps in the bin's
+    left part have collision-free goals, all outside that sector."""
+    cell = _cell("sintef_ur5_stops", tmp_path_factory)
+    ck = CollisionChecker(cell)
+    start = cell.scan()
+    assert not ck.in_collision(start) and np.allclose(start, CellSpec.default().scan_configurations["north"])
+    postures = np.random.default_rng(0).uniform(cell.lower, cell.upper, (60, cell.nq))
+    assert _blocked(ck, -1.55, postures, "front_stop") and _blocked(ck, 0.35, postures, "left_stop")
+    assert not _blocked(ck, -0.6, postures, "stop")  # inside the sector: the posts leave postures free
+    # the sector the scan configuration's base angle can turn in: bounded by the first blocked angles either side
+    step = 0.05
+    hi = next(a for a in np.arange(start[0], np.pi, step) if _blocked(ck, a, postures, "stop"))
+    lo = next(a for a in np.arange(start[0], -np.pi, -step) if _blocked(ck, a, postures, "stop"))
+    assert -1.3 < lo < -0.9 and -0.15 < hi < 0.0
+    b = cell.spec.bin
+    ik = IKSolver(cell, ck)
+    closed = reachable = 0
+    for x in np.linspace(-0.10, 0.10, 5):
+        for y in np.linspace(-0.15, 0.15, 7):
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = DOWN, np.asarray(b.center) + [x, y, 0.035]
+            valid = ik.solve(T, ref=start).valid
+            if not valid:
+                continue
+            inside = [lo < q[0] < hi for q in valid]
+            closed += not any(inside)
+            reachable += any(inside)
+            if y > 0.05:  # the left part: only goals the sector does not hold
+                assert not any(inside), (x, y, [q[0] for q in valid])
+    assert closed >= 8 and reachable >= 8
