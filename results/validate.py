@@ -248,7 +248,7 @@ def table(res: dict) -> str:
     g, c, f = res["gain_over_goal_check"], res["ceiling_retest_reachability"], res["free_goal"]
     lines += [f"  gain of map + goal check over the goal check alone: {iv(g['accuracy'], g['ci95'], '{:+.3f}')} "
               "(95% paired bootstrap over poses)",
-              f"  ceiling: the second plan as the verdict on the first: accuracy {iv(c['accuracy'], c['ci95'])}, "
+              f"  ceiling: the retest plan as the verdict on the truth: accuracy {iv(c['accuracy'], c['ci95'])}, "
               f"on the free goals {c['on_free_goals']:.3f}",
               f"  free goals: {f['n']}, of which reachable {f['reachable']}; the map alone on them: accuracy "
               f"{f['map_only_accuracy_on_free']['accuracy']:.3f}"]
