@@ -24,7 +24,7 @@ from binpick_core import BinpickError
 from binpick_core.files import Storage, is_deterministic_os_error, is_uri
 from binpick_core.typed import to_dict
 from sweep.signals import install_sigterm, interrupt_if_signalled, raise_signal_exception, signals_installed
-from tasks.shards import SHARD_DIR, index_chunk, reuse_chunks, run_chunk, scan_shards, store_shard, summary
+from tasks.shards import SHARD_DIR, reuse_chunks, run_chunk, scan_shards, store_computed, summary
 from tasks.shipment import Shipment
 from tasks.size import check_cpus, check_size, sweep_size
 from tasks.spec import SweepSpec
@@ -332,8 +332,7 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
                                        f"({type(e).__name__}; ray.max_retries={retries}); "
                                        f"{_kept(storage, reused + len(done))}") from None
                 try:
-                    store_shard(storage, c, table)
-                    index_chunk(spec, c)
+                    store_computed(storage, spec, c, table)
                 except OSError as e:
                     hint = "free space or fix the permissions, then rerun" if is_deterministic_os_error(e) else "rerun"
                     raise BinpickError(f"cannot write shard {storage.label(SHARD_DIR, c.relpath)} "

@@ -131,6 +131,15 @@ def index_chunk(spec: SweepSpec, chunk: Chunk) -> None:
                                          f"{spec.sweep_id}/{shard_relpath(chunk)}")
 
 
+def store_computed(storage: Storage, spec: SweepSpec, chunk: Chunk, table: pa.Table) -> None:
+    """Driver side: write a worker's shard of ``chunk`` stamped with the driver's chunk key, and index it. A
+    worker's own key may differ (other library versions on its node): the index entry and the stamp it is checked
+    against must be one key, the driver's."""
+    meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
+    store_shard(storage, chunk, table.replace_schema_metadata({**meta, "chunk_key": spec.chunk_key(chunk)}))
+    index_chunk(spec, chunk)
+
+
 def reuse_chunks(spec: SweepSpec, storage: Storage, todo) -> tuple[list, list]:
     """(chunks copied from earlier sweeps' shards of the same work, chunks still to compute). A shard is taken
     only when its metadata names the same chunk key and its rows are the chunk's grasps; it is written into
