@@ -169,7 +169,9 @@ class SweepSpec:
         ident = copy.deepcopy(ident)
         for k in RUNTIME_SWEEP_KEYS:
             ident["sweep"].pop(k, None)
-        ident["cell_hash"] = self.raw["_cell"]["hash"]  # the cell's content hash (from_dict)
+        # the cell by what it is, not where its files are: its description and content hash (every file's sha256)
+        ident["cell"] = self.cell.description()
+        ident["cell_hash"] = self.raw["_cell"]["hash"]  # (from_dict; a record keeps its own)
         ident["schema_version"] = SCHEMA_VERSION
         ident["code"] = code_hash()  # results depend on the planning code: a change invalidates old shards
         ident["versions"] = planning_versions()

@@ -343,12 +343,17 @@ class CellSpec:
         from .geometry_io import file_sha256
         return {role: {"path": p, "sha256": file_sha256(p)} for role, p in self.files().items()}
 
+    def description(self) -> dict:
+        """The cell as data without where its files are (a path field says only whether it is set): with the
+        files' sha256 (:meth:`content_hash`) what the cell is, wherever it is installed."""
+        return _without_locations(self.to_dict())
+
     def content_hash(self) -> str:
         """Stable hash of the description *and* every file's content (16 hex digits); independent of where
         the files are installed."""
         import hashlib
         import json
-        h = hashlib.sha256(json.dumps(_without_locations(self.to_dict()), sort_keys=True, default=str).encode())
+        h = hashlib.sha256(json.dumps(self.description(), sort_keys=True, default=str).encode())
         for role, f in sorted(self.file_hashes().items()):
             h.update(f"{role}={f['sha256']}".encode())
         return h.hexdigest()[:16]

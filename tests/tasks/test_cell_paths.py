@@ -68,3 +68,19 @@ def test_a_urdf_finds_its_own_package_without_package_dirs(tmp_path):
     assert meshes and all(p.startswith(str(pkg / "meshes")) for p in meshes)
     _, geometry = robot_models(spec)
     assert len(geometry.geometryObjects) == len(robot_models(CellSpec.default())[1].geometryObjects)
+
+
+def test_the_same_cell_in_another_folder_is_the_same_work(tmp_path):
+    """A --config-dir cell moved to another folder: the same sweep id and chunk keys (its files are identified by
+    their sha256, not their paths), so an earlier sweep's chunks are reused; another mesh is other work."""
+    from tasks.config import load_spec
+    _user_cell(tmp_path / "a", "meshes/crate.stl")
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    common = ["cell=mine", "sweep=tiny", f"output_root={tmp_path / 'out'}"]
+    a, b = (load_spec(common, config_dir=str(tmp_path / d)) for d in "ab")
+    assert a.cell.files()["obstacles[0].file"] != b.cell.files()["obstacles[0].file"]
+    assert a.sweep_id == b.sweep_id
+    assert [a.chunk_key(c) for c in a.chunks()] == [b.chunk_key(c) for c in b.chunks()]
+    write_stl(str(tmp_path / "b" / "cell" / "meshes" / "crate.stl"), *box_mesh([0.1, 0.1, 0.12]))
+    c = load_spec(common, config_dir=str(tmp_path / "b"))
+    assert c.sweep_id != a.sweep_id and c.chunk_key(c.chunks()[0]) != a.chunk_key(a.chunks()[0])
