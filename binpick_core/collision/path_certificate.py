@@ -6,7 +6,9 @@ at the rate L = Σ_j (r[g, j] + r[h, j])·|Δq_j| (only the joints that move one
 moving both keeps their relative pose). r[g, j] bounds the distance of g's points from joint j's axis over the
 segment: the smaller of the static bound (:func:`sweep_bounds.geometry_sweep_radii`) and the segment's own lever — the
 distance of g's bounding sphere from the axis at the segment's start, plus its radius, plus what the joints
-between j and g can move it over the segment (in the frame of joint j's body only those move g). With lower
+between j and g can move it over the segment (in the frame of joint j's body only those move g). A prismatic joint
+moves every point it carries by its own stroke, r[g, j] = 1 (a mimic joint: its multiplier; a leader and its
+mimic, reading one coordinate, add up). With lower
 bounds D_a, D_b of the pair's distance at t_a, t_b, every distance on [t_a, t_b] is at least
 
     (D_a + D_b − L·(t_b − t_a)) / 2,
@@ -98,8 +100,13 @@ class PathCertifier:
         self._lo = np.array([lo.get(g, big) for g in second]).reshape(-1, 3)
         self._hi = np.array([hi.get(g, -big) for g in second]).reshape(-1, 3)
         # per moving sphere and joint: does the joint move it, and the static rate r[g, j] (an upper cap)
-        self._axes = np.array([_axis(cell, j) for j in range(1, cell.model.njoints)])  # joint frames
+        motions = [_joint_motion(cell, j) for j in range(1, cell.model.njoints)]
+        self._axes = np.array([m[0] for m in motions])  # rotation axes in the joint frames (0: none)
+        self._scale = np.array([m[1] for m in motions])  # |Δ joint / Δq| (a mimic's multiplier, else 1)
+        self._slides = np.array([m[2] for m in motions], bool)  # prismatic: a point moves scale·|Δq|, any lever
         self._jq = np.array([cell.model.joints[j].idx_q for j in range(1, cell.model.njoints)])
+        self._moves = np.array([[_on_chain(cell.model, k, j) for k in range(1, cell.model.njoints)]
+                                for j in self._sph_joint], bool).reshape(len(moving), -1)  # spheres × joints
         self._r_moving = r[moving]  # spheres × nq
         self._rad_moving = np.array([radius[g] for g in moving])
         links = cell.geom_links
@@ -120,18 +127,20 @@ class PathCertifier:
         v = cs[:, :, None, :] - o[:, None, :, :]  # seg × sph × joints × 3
         along = np.einsum("nsja,nja->nsj", v, w)
         d_axis = np.sqrt(np.maximum(np.einsum("nsja,nsja->nsj", v, v) - along ** 2, 0.0))
-        rm = self._r_moving[:, self._jq]  # spheres × joints (static)
+        rm = np.where(self._moves, self._r_moving[:, self._jq], 0.0)  # spheres × joints (static)
         # joints below j (in the chain order of the q indices) add at most Σ_k>j r[g,k]·|Δq_k|
         contrib = rm[None] * dq[:, None, self._jq]  # seg × sph × joints
         below = np.cumsum(contrib[:, :, ::-1], axis=2)[:, :, ::-1] - contrib
         lever = d_axis + self._rad_moving[None, :, None] + below
+        lever = np.where(self._slides, 1.0, lever) * self._scale  # a prismatic joint moves every point alike
         rate = np.where(rm[None] > 0, np.minimum(rm[None], lever), 0.0)  # seg × sph × joints
         out = np.zeros((nseg, len(self.pairs), self.cell.nq))
         r1 = rate[:, self._s1][..., :]  # seg × pairs × joints
         r2 = np.where(self._self[None, :, None], rate[:, self._s2], 0.0)
         m1 = rm[self._s1] > 0
         m2 = np.where(self._self[:, None], rm[self._s2] > 0, False)
-        out[:, :, self._jq] = r1 * (m1 & ~m2) + r2 * (m2 & ~m1)
+        # (a leader and its mimic read one q: their rates add)
+        np.add.at(out, (slice(None), slice(None), self._jq), r1 * (m1 & ~m2) + r2 * (m2 & ~m1))
         return out
 
     # -- distance levels -----------------------------------------------------------------------------------
@@ -271,17 +280,36 @@ class PathCertifier:
                            distances=self.distances)
 
 
-def _axis(cell, j):
-    from .sweep_bounds import _joint_axis
+def _joint_motion(cell, j):
+    """(unit rotation axis in joint j's frame or 0, |Δ joint / Δq|, prismatic) of joint j: a revolute joint turns
+    a point at its lever, a prismatic one moves every point by its stroke (a mimic joint by its multiplier's
+    share of its leader's coordinate); a locked joint never moves (Δq = 0)."""
+    import pinocchio as pin
+    from .sweep_bounds import _scaling
     model = cell.model
-    w = _joint_axis(model, j)
-    if w is None:
-        q = model.joints[j].idx_q
-        if model.joints[j].nq <= 1 and cell.lower[q] == cell.upper[q]:  # (a mimic joint reads its leader's q)
-            return np.zeros(3)  # a locked joint (the Panda's fingers) never moves: Δq = 0, no rate
-        raise BinpickError(f"planning.certify: joint {model.names[j]} is not revolute; the certificate bounds "
-                           f"revolute motion only (set planning.certify=false for this robot)")
-    return w
+    jm = model.joints[j]
+    q = jm.idx_q
+    if jm.nq <= 1 and cell.lower[q] == cell.upper[q]:  # (a mimic joint reads its leader's q)
+        return np.zeros(3), 0.0, False  # a locked joint (the Panda's fingers) never moves: Δq = 0, no rate
+    jd = jm.createData()
+    jm.calc(jd, pin.neutral(model))
+    S = np.asarray(jd.S).ravel()
+    v, w = np.linalg.norm(S[:3]), np.linalg.norm(S[3:])
+    if S.size != 6 or (v > 0) == (w > 0):
+        raise BinpickError(f"planning.certify: joint {model.names[j]} is neither revolute nor prismatic; the "
+                           f"certificate bounds those only (set planning.certify=false for this robot)")
+    scale = max(v + w, _scaling(model, j))  # (whether or not S holds a mimic's multiplier)
+    return (np.zeros(3), scale, True) if v > 0 else (S[3:] / w, scale, False)
+
+
+def _on_chain(model, k: int, j: int) -> bool:
+    """Joint k is joint j or one of its ancestors (it moves what hangs on j)."""
+    j = int(j)
+    while j > 0:
+        if j == k:
+            return True
+        j = model.parents[j]
+    return False
 
 
 def _is_mesh(geom) -> bool:

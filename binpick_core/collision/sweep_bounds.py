@@ -64,11 +64,11 @@ def _scaling(model, j) -> float:
 
 def _lever(row, model, cell, j, lever: float) -> None:
     """A point ``lever`` from joint j's origin moves at most max(lever, 1)·|q̇| through j (revolute: lever·|q̇|,
-    prismatic: |q̇|; a mimic joint scaled by its multiplier); rotation-only joints keep the lever."""
+    prismatic: |q̇|; a mimic joint scaled by its multiplier); rotation-only joints keep the lever. Each joint
+    above a geometry is counted once, so a leader and its mimic on one chain, reading one q, add up."""
     jm = model.joints[j]
     translating = jm.shortname().startswith("JointModelP") or jm.shortname() == "JointModelMimic"
-    i = jm.idx_q
-    row[i] = max(row[i], (max(lever, 1.0) if translating else lever) * _scaling(model, j))
+    row[jm.idx_q] += (max(lever, 1.0) if translating else lever) * _scaling(model, j)
 
 
 def _stroke(model, cell, j) -> float:
