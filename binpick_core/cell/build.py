@@ -60,6 +60,7 @@ class Cell:
     velocity_limits: np.ndarray | None = None  # per q index [rad/s], scaled; locked joints keep theirs
     acceleration_limits: np.ndarray | None = None  # per q index [rad/s²], scaled
     projection: tuple = (0, 1)  # q indices KPIECE/SBL project on
+    continuous: tuple = ()  # q indices of the planned continuous joints over the whole turn (an SO2 in planning)
 
     @property
     def nq(self) -> int:
@@ -128,7 +129,7 @@ def planning_urdf(path: str, package_dirs) -> str | None:
         root = ET.parse(path).getroot()
     except (ET.ParseError, OSError):
         return None  # pinocchio's loader reports it
-    continuous = [j for j in root.findall("joint") if j.get("type") == "continuous"]
+    continuous = _continuous(root)
     if not continuous:
         return None
     for j in continuous:
@@ -143,6 +144,21 @@ def planning_urdf(path: str, package_dirs) -> str | None:
         if m.get("filename") in refs:
             m.set("filename", refs[m.get("filename")])
     return ET.tostring(root, encoding="unicode")
+
+
+def _continuous(root) -> list:
+    return [j for j in root.findall("joint") if j.get("type") == "continuous"]
+
+
+def _continuous_joints(spec: CellSpec, model, planned, lower, upper) -> tuple:
+    """q indices of the planned continuous joints whose limits are still the whole turn (not overridden by
+    ``robot.limits.joints``): the joints the planner may plan on a circle (``planning.continuous``)."""
+    try:
+        names = {j.get("name") for j in _continuous(ET.parse(spec.resolved_urdf()).getroot())}
+    except (ET.ParseError, OSError):
+        return ()
+    full = (lambda i: lower[i] == CONTINUOUS_RANGE[0] and upper[i] == CONTINUOUS_RANGE[1])
+    return tuple(i for name, i in _coordinates(model).items() if name in names and i in planned and full(i))
 
 
 def robot_models(spec: CellSpec, geometry: bool = True):
@@ -450,7 +466,8 @@ def build_cell(spec: CellSpec | dict | None = None, cache_dir: str | os.PathLike
                  tip_frame_id=tip_id,
                  tcp=pin.SE3(spec.tool.tcp.matrix), lower=lower, upper=upper, acm=None, environment=frozenset(env),
                  attached=frozenset(a[0] for a in attached), planned=planned, locked_q=locked_q,
-                 velocity_limits=vel, acceleration_limits=acc, projection=projection)
+                 velocity_limits=vel, acceleration_limits=acc, projection=projection,
+                 continuous=_continuous_joints(spec, model, planned, lower, upper))
     acm = acm_module.load_or_compute_acm(draft, cache_dir)
     cell = dataclasses.replace(draft, acm=acm)
     acm_module.activate_pairs(cell)

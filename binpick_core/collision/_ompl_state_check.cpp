@@ -7,8 +7,11 @@
 // library and hand it a functor; ompl::base::State is only forward-declared. The SpaceInformation* and the
 // states' addresses come from ompl's Python objects through nanobind, which works only when this module
 // shares the ompl module's nanobind internals (same nanobind ABI, -D_GLIBCXX_USE_CXX11_ABI=0): checked by
-// `owns`. A RealVectorStateSpace state is read as [vtable pointer, double* values]: checked at install time by
-// compiled_check.py (values written through ompl's Python API, read back through `read_values`).
+// `owns`. A RealVectorStateSpace state is read as [vtable pointer, double* values]; a CompoundStateSpace state
+// (continuous joints as SO2, binpick_core/collision/joint_space.py) as [vtable pointer, State** components], its
+// RealVector component as above and an SO2 component as [vtable pointer, double value], gathered into q by the
+// layout `set_layout` gives. Both checked at install time by compiled_check.py (values written through ompl's
+// Python API, read back through `read_values`).
 
 #include <nanobind/nanobind.h>
 #include <nanobind/stl/string.h>
@@ -51,11 +54,24 @@ struct Shared {
     uint64_t calls = 0;
     nb::object finish;  // () -> bool colliding, reads qbuf and out
     nb::object error;   // a Python exception raised by finish, until it surfaces
+    std::vector<int32_t> comp, index;  // compound states: q[i] is component comp[i]'s value index[i] (-1: SO2's)
+    std::vector<double> gathered;      // q of a compound state
+
+    const double *values(const ompl::base::State *s) {
+        const char *p = reinterpret_cast<const char *>(s) + values_offset;
+        if (comp.empty()) return *reinterpret_cast<const double *const *>(p);
+        const char *const *parts = *reinterpret_cast<const char *const *const *>(p);
+        for (size_t i = 0; i < comp.size(); ++i) {
+            const char *c = parts[comp[i]] + values_offset;
+            gathered[i] = index[i] < 0 ? *reinterpret_cast<const double *>(c)
+                                       : (*reinterpret_cast<const double *const *>(c))[index[i]];
+        }
+        return gathered.data();
+    }
 
     bool valid(const ompl::base::State *s) {
         ++calls;
-        const double *q = *reinterpret_cast<const double *const *>(
-            reinterpret_cast<const char *>(s) + values_offset);
+        const double *q = values(s);
         int32_t r = kernel(q, nq, arr[0], len[0], arr[1], len[1], arr[2], len[2], arr[3], len[3], arr[4], len[4],
                            arr[5], len[5], arr[6], len[6], arr[7], len[7], arr[8], len[8], out);
         if (r == 0) return true;
@@ -113,6 +129,14 @@ public:
         s_->finish = std::move(finish);
     }
 
+    // Compound states (empty: a RealVector state): per q index its component and index in it (-1: an SO2).
+    void set_layout(const std::vector<int32_t> &comp, const std::vector<int32_t> &index) {
+        if (comp.size() != index.size()) throw std::invalid_argument("set_layout: one (component, index) per joint");
+        s_->comp = comp;
+        s_->index = index;
+        s_->gathered.assign(comp.size(), 0.0);
+    }
+
     void install(nb::handle si) {
         if (!s_->kernel) throw std::runtime_error("install: bind first");
         std::shared_ptr<Shared> s = s_;
@@ -124,10 +148,10 @@ public:
 
     // The state's values through the layout the functor uses (the install-time self-test).
     std::vector<double> read_values(nb::handle state, int64_t n) const {
-        const char *p = static_cast<const char *>(object(state, nullptr));
+        const void *p = object(state, nullptr);
         if (nb::type_size(state.type()) < s_->values_offset + sizeof(double *))
             throw std::runtime_error("state type smaller than the layout");
-        const double *v = *reinterpret_cast<const double *const *>(p + s_->values_offset);
+        const double *v = s_->values(static_cast<const ompl::base::State *>(p));
         return std::vector<double>(v, v + n);
     }
 
@@ -157,6 +181,7 @@ NB_MODULE(_ompl_state_check, m) {
         .def(nb::init<const std::string &, const std::string &, size_t>(), nb::arg("lib"), nb::arg("setter"),
              nb::arg("values_offset"))
         .def("bind", &StateCheck::bind)
+        .def("set_layout", &StateCheck::set_layout)
         .def("install", &StateCheck::install, "si.setStateValidityChecker(<compiled functor>)")
         .def("read_values", &StateCheck::read_values)
         .def_prop_ro("calls", &StateCheck::calls, "state validity checks so far (all installs of this object)");

@@ -14,7 +14,8 @@ Guards, all checked when a :class:`~binpick_core.planning.planner.PathPlanner` i
 the extension is built, ``ompl`` is the version whose ABI they check (:data:`OMPL_VERSION`, pinned in
 pyproject.toml), the extension shares the ompl module's nanobind internals (else it cannot read ompl's objects),
 libompl exports the setter (:data:`SETTER`), a state's values sit where the functor reads them
-(:data:`VALUES_OFFSET`: written through ompl's Python API, read back through the layout), and the installed check
+(:data:`VALUES_OFFSET`: written through ompl's Python API, read back through the layout; a compound state of
+``planning.continuous=so2`` gathered through its components, :mod:`binpick_core.collision.joint_space`), and the installed check
 gives the Python checker's verdicts on a few states, counting each. Any failure: the Python checker (same
 results) and one warning line saying why and what it costs.
 
@@ -31,6 +32,7 @@ import sys
 import numpy as np
 
 from .. import BinpickError
+from .joint_space import JointSpace
 
 OMPL_VERSION = "2.0.1"  # the wheel whose symbol, nanobind ABI and state layout the guards check
 SETTER = "_ZN4ompl4base16SpaceInformation23setStateValidityCheckerERKSt8functionIFbPKNS0_5StateEEE"
@@ -73,14 +75,15 @@ class CompiledCheck:
         self._ext.install(si)
 
 
-def compiled_check(checker) -> CompiledCheck | None:
-    """The compiled check for ``checker`` if it applies and every guard passes; else None (the Python checker),
-    with one warning line (once per process) when it applies but a guard failed."""
+def compiled_check(checker, space: JointSpace | None = None) -> CompiledCheck | None:
+    """The compiled check for ``checker`` on the states of ``space`` (default: the cell's joints in one
+    RealVectorStateSpace) if it applies and every guard passes; else None (the Python checker), with one warning
+    line (once per process) when it applies but a guard failed."""
     from .exact_filter import FilteredChecker
     if not isinstance(checker, FilteredChecker) or checker._chain is None:
         return None
     try:
-        return _guarded(checker)
+        return _guarded(checker, space or JointSpace(checker.cell))
     except _Off as e:
         global _warned
         if not _warned:
@@ -90,23 +93,11 @@ def compiled_check(checker) -> CompiledCheck | None:
         return None
 
 
-def joint_space(cell):
-    """OMPL's state space of the cell's joints: a RealVectorStateSpace with the joint limits as bounds."""
-    from ompl import base as ob
-    space = ob.RealVectorStateSpace(cell.nq)
-    bounds = ob.RealVectorBounds(cell.nq)
-    for j in range(cell.nq):
-        bounds.setLow(j, float(cell.lower[j]))
-        bounds.setHigh(j, float(cell.upper[j]))
-    space.setBounds(bounds)
-    return space
-
-
 class _Off(Exception):
     pass
 
 
-def _guarded(checker) -> CompiledCheck:
+def _guarded(checker, space: JointSpace) -> CompiledCheck:
     try:
         from . import _ompl_state_check as ext
     except ImportError as e:
@@ -121,21 +112,25 @@ def _guarded(checker) -> CompiledCheck:
     except RuntimeError as e:
         raise _Off(str(e)) from None
     cell, nq = checker.cell, checker.model.nq
-    si = ob.SpaceInformation(joint_space(cell))
+    if space.layout is not None:  # (one (component, index) per joint: the functor gathers q)
+        sc.set_layout([c for c, _ in space.layout], [i for _, i in space.layout])
+    si = ob.SpaceInformation(space.space)
     if not ext.owns(si):
         raise _Off("nanobind internals not shared with ompl's (another nanobind ABI or libstdc++ string ABI)")
     Q = np.vstack([cell.scan(), np.random.default_rng(0).uniform(cell.lower, cell.upper, (SELF_TEST_STATES, nq))])
+    Q = np.array([space.wrapped(q) for q in Q])  # (an SO2 holds its angle in [-π, π))
     states = []
     for q in Q:
         s = si.allocState()
-        s[0:nq] = [float(x) for x in q]
+        space.write(s, q)
         states.append(s)
     try:
         layout_ok = all(np.array_equal(sc.read_values(s, nq), q) for s, q in zip(states, Q))
     except RuntimeError as e:
         raise _Off(f"state layout: {e}") from None
     if not layout_ok:
-        raise _Off(f"state layout: values not at byte {VALUES_OFFSET} of a RealVectorStateSpace state")
+        raise _Off(f"state layout: values not at byte {VALUES_OFFSET} of a "
+                   f"{'RealVector' if space.layout is None else 'compound'} state")
     check = CompiledCheck(sc, checker)
     try:
         check.install(si)

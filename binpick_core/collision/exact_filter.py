@@ -247,18 +247,20 @@ class FilteredChecker(CollisionChecker):
             i += 1
 
 
-def motion_validator(si, checker: FilteredChecker, count=None):
+def motion_validator(si, checker: FilteredChecker, count=None, motion=None):
     """A Python MotionValidator making one :meth:`FilteredChecker.motion_in_collision` call per motion, with the
     same verdicts as OMPL's DiscreteMotionValidator (same states, same order). ``count(n)`` is told the number of
     states OMPL's validator would have checked (up to the first in collision): the attempt's effort stays the
-    same (``weights.phi4: checks``)."""
+    same (``weights.phi4: checks``). ``motion(s1, s2)``: the motion's two joint vectors (default: a
+    RealVectorStateSpace's values)."""
     from ompl import base as ob
     space, nq = si.getStateSpace(), checker.model.nq
+    motion = motion or (lambda s1, s2: (s1[0:nq], s2[0:nq]))
 
     class PerMotion(ob.MotionValidator):
         def checkMotion(self, s1, s2, *_):
             before = checker.checks
-            hit = checker.motion_in_collision(s1[0:nq], s2[0:nq], space.validSegmentCount(s1, s2))
+            hit = checker.motion_in_collision(*motion(s1, s2), space.validSegmentCount(s1, s2))
             if count is not None:
                 count(checker.checks - before)
             return not hit

@@ -63,7 +63,8 @@ def _make_classes():
             partialShortcutPath re-costs the same path segments at every step (29–40 % of the calls)."""
             space = self._si.getStateSpace()
             n = space.getDimension()
-            a, b = np.array(s1[0:n]), np.array(s2[0:n])
+            motion = getattr(self._checker, "motion", None)  # our checker: the joint vectors of any space
+            a, b = motion(s1, s2) if motion is not None else (np.array(s1[0:n]), np.array(s2[0:n]))
             key = a.tobytes() + b.tobytes()
             if key in self._memo:
                 return ob.Cost(self._memo[key])

@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import BinpickError
-from ..collision.compiled_check import compiled_check, joint_space
+from ..collision.compiled_check import compiled_check
+from ..collision.joint_space import CONTINUOUS, JointSpace
 from ..collision.path_certificate import PathCertifier
 from ..collision.exact_filter import (CHECKERS, FilteredChecker, make_checker,  # planning.checker
                            motion_validator)
@@ -174,6 +175,11 @@ class PlanSettings:
                                   "deadline) so that a seed replays exactly")
     simplify_time_cap: float = option(30.0, "guard against pathological simplifications only [s]", above=0,
                                       maximum=MAX_TIME_LIMIT)
+    continuous: str = option("so2", "how a continuous joint is planned: ``so2`` (OMPL's SO2 state space: a path "
+                                    "may turn through ±π the short way; its stored waypoints are unwrapped) or "
+                                    "``bounds`` (a coordinate bounded to [-π, π]; a path never turns through ±π); "
+                                    "binpick_core/collision/joint_space.py, measured in "
+                                    "docs/bring-your-own-cell.md", choices=CONTINUOUS)
     min_waypoints: int = option(10, "MoveIt's minimum_waypoint_count of the interpolated path", minimum=2)
     path_clearance: bool = option(True, "record the path's minimum robot-to-environment clearance (exact meshes)")
     keep_path: bool = option(False, "return the waypoints", set_by="store_waypoints")
@@ -262,14 +268,15 @@ class PathPlanner:
         self.settings = settings or PlanSettings()
         self.checker = make_checker(cell, self.settings.checker)
         # OMPL checks states through the filter's kernel with no Python per state (None: the Python checker)
-        self.compiled = compiled_check(self.checker)
+        self.joints = JointSpace(cell, self.settings.continuous)  # OMPL's space, q in and out of its states
+        self.compiled = compiled_check(self.checker, self.joints)
         self._validity = {}  # id(si) -> its Python checker (the clearance objective's)
         self._calls0 = 0  # compiled.calls when the current attempt started
         self.ik = IKSolver(cell, self.checker)
         self.radii = joint_sweep_radii(cell)
         self.vmax = cell.velocity_limits  # per joint, from the URDF/cell (robot.limits)
         self.amax = cell.acceleration_limits
-        self.space, self.nq = joint_space(cell), cell.nq
+        self.space, self.nq = self.joints.space, cell.nq
         st = self.settings
         self._counting = Attempt("error", 0)  # the attempt whose n_checks the validity checkers count
         self.certifier = PathCertifier(self.checker)
@@ -289,19 +296,21 @@ class PathPlanner:
         ``resolution`` rad, or (``swept_mm`` > 0) motion validation with a Cartesian spacing, or (``certified``)
         motions certified continuously as the returned paths are, or (``per_motion``) one validator call per
         motion through the exact filter."""
-        ob, checker, nq, space, pp = self._ob, self.checker, self.nq, self.space, self
+        ob, checker, space, pp, joints = self._ob, self.checker, self.space, self, self.joints
         si = ob.SpaceInformation(space)
 
         class Validity(ob.StateValidityChecker):
             def isValid(self, s):
                 pp._counting.n_checks += 1
-                return not checker.in_collision(s[0:nq])
+                return not checker.in_collision(joints.read(s))
 
             def clearance(self, s):
-                return checker.clearance(s[0:nq])
+                return checker.clearance(joints.read(s))
 
             def clearance_along(self, Q):  # batched, for the clearance objective
                 return checker.clearance_along(Q)
+
+            motion = staticmethod(joints.motion)  # (a, b) of a motion, for the clearance objective
 
         radii, step = self.radii, max(swept_mm, 1e-3) / 1000.0
 
@@ -311,7 +320,7 @@ class PathPlanner:
             fixed joint-space resolution that lets the far-out tool jump through thin bin walls."""
 
             def checkMotion(self, s1, s2, *_):
-                a, b = np.asarray(s1[0:nq]), np.asarray(s2[0:nq])
+                a, b = joints.motion(s1, s2)
                 pp._counting.n_checks += 1
                 if checker.in_collision(b):
                     return False
@@ -333,9 +342,10 @@ class PathPlanner:
             def checkMotion(self, s1, s2, *_):
                 n = space.validSegmentCount(s1, s2)
                 pp._counting.n_checks += n  # the work a discrete check of the motion is (the budget's unit)
-                if pp.refute_motions and checker.motion_in_collision(s1[0:nq], s2[0:nq], n):
+                a, b = joints.motion(s1, s2)
+                if pp.refute_motions and checker.motion_in_collision(a, b, n):
                     return False
-                return certifier.certify(np.array([s1[0:nq], s2[0:nq]]), clearance=False).free
+                return certifier.certify(np.array([a, b]), clearance=False).free
 
         validity = Validity(si)
         if self.compiled is not None:
@@ -343,7 +353,7 @@ class PathPlanner:
         else:
             si.setStateValidityChecker(validity)
         self._validity[id(si)] = validity
-        si.setStateValidityCheckingResolution(resolution / space.getMaximumExtent())
+        self.joints.set_resolution(si, resolution)
         keep = [validity]  # the C++ side does not own Python objects: keep them alive with si
         if certified:
             keep.append(CertifiedMotionValidator(si))
@@ -352,7 +362,7 @@ class PathPlanner:
             keep.append(SweptMotionValidator(si))
             si.setMotionValidator(keep[-1])
         elif per_motion:  # (set before the first setup: a second setup draws new random projections)
-            keep.append(motion_validator(si, checker, count=self._count_checks))
+            keep.append(motion_validator(si, checker, count=self._count_checks, motion=joints.motion))
             si.setMotionValidator(keep[-1])
         si.setup()
         self._keep = getattr(self, "_keep", []) + keep
@@ -367,14 +377,15 @@ class PathPlanner:
         self._counting.n_checks += n
 
     def _waypoints(self, path) -> np.ndarray:
-        """MoveIt-style interpolation of a solution path, as an (n × nq) array."""
+        """MoveIt-style interpolation of a solution path, as an (n × nq) array (continuous joints unwrapped:
+        :mod:`binpick_core.collision.joint_space`)."""
         path.interpolate(moveit_waypoint_count(path.length(), self.space.getMaximumExtent(),
                                                self.settings.min_waypoints))
-        return np.array([path.getState(i)[0:self.nq] for i in range(path.getStateCount())])
+        return self.joints.unwrap([self.joints.read(path.getState(i)) for i in range(path.getStateCount())])
 
     def _state(self, q):
         s = self.si.allocState()
-        s[0:self.nq] = [float(x) for x in q]
+        self.joints.write(s, q)
         return s
 
     def plan(self, T_tcp, planner: str = "RRTConnect", objective: str = "length", seed: int = 1,
@@ -415,8 +426,8 @@ class PathPlanner:
         spec = PLANNERS[planner]
         p = spec.factory(si)
         if spec.projection:  # the cell's projection joints
-            p.setProjectionEvaluator(ob.RealVectorOrthogonalProjectionEvaluator(si.getStateSpace(),
-                                                                                list(self.cell.projection)))
+            self._projection = self.joints.projection(self.cell.projection, self.cell.lower, self.cell.upper)
+            p.setProjectionEvaluator(self._projection)  # (kept until the next attempt: a Python one has no owner)
         ss.setPlanner(p)
         if st.budget == "time":
             ss.solve(float(st.time_limit))
@@ -518,7 +529,7 @@ class PathPlanner:
         except Exception as e:
             att.outcome, att.message = "error", f"{type(e).__name__}: {e}"
             return att
-        att.goal = Q[-1].copy()
+        att.goal = self.joints.wrapped(Q[-1])
         att.waypoints = len(Q)
         att.path_length = path_length(Q)
         att.execution_time = execution_time(Q, self.vmax, self.amax)

@@ -42,7 +42,7 @@ def compiled(cell, tables):
 @pytest.fixture(scope="module")
 def python(cell, tables):
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(planning, "compiled_check", lambda checker: None)
+        mp.setattr(planning, "compiled_check", lambda *_: None)
         return PathPlanner(cell, PlanSettings(**SETTINGS))
 
 
@@ -157,3 +157,59 @@ def test_a_fresh_machine_does_not_load_it(tmp_path):
                          capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["True", "False", "False"], out.stderr
     assert "compiled state check" not in out.stderr  # (not applicable: no warning either)
+
+
+@pytest.fixture(scope="module")
+def kinova_so2(tmp_path_factory):
+    """The Kinova cell (three continuous joints) with certificate tables (none proven), and two planners on SO2
+    components: the compiled check's and the Python checker's."""
+    from binpick_core.cell.build import CellSpec, build_cell
+    from tasks.config import compose
+    cache = tmp_path_factory.mktemp("kinova")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("BINPICK_CACHE", str(cache))
+        cell = build_cell(CellSpec.from_dict(compose(["cell=kinova", "cell.acm.samples=300"])["cell"]))
+        c = FilteredChecker(cell).certs
+        c._unsaved = 1
+        c.save()
+        settings = PlanSettings(continuous="so2", **SETTINGS)
+        compiled = PathPlanner(cell, settings)
+        mp.setattr(planning, "compiled_check", lambda *_: None)
+        python = PathPlanner(cell, settings)
+    return cell, compiled, python
+
+
+def test_compiled_check_reads_compound_states(kinova_so2):
+    """planning.continuous=so2: the functor gathers q from the compound state's RealVector and SO2 components
+    (the joints in q order), with the Python checker's verdicts, counting each check."""
+    cell, compiled, _ = kinova_so2
+    assert cell.continuous == (0, 3, 5) and compiled.compiled is not None
+    assert compiled.space.getSubspaceCount() == 4  # the three bounded joints, then one SO2 per continuous joint
+    rng = np.random.default_rng(5)
+    s, verdicts = compiled.si.allocState(), []
+    for q in rng.uniform(cell.lower, cell.upper, (300, cell.nq)):
+        compiled.joints.write(s, q)
+        np.testing.assert_array_equal(compiled.joints.read(s), q)
+        before = compiled.compiled.calls
+        verdicts.append(compiled.si.isValid(s))
+        assert compiled.compiled.calls == before + 1
+        assert verdicts[-1] == (not compiled.checker.in_collision(q))
+    assert 0.05 < np.mean(verdicts) < 0.95
+
+
+def test_so2_plans_the_same_with_the_compiled_check(kinova_so2):
+    """On SO2 components the compiled check and the Python checker give the same attempts, a turn through ±π
+    among them."""
+    cell, compiled, python = kinova_so2
+    start = cell.scan()
+    goal = start.copy()
+    goal[0] = -2.9 if start[0] > 0 else 2.9  # joint 1 the short way through ±π
+    goal[5] = start[5] + (1.0 if start[5] < 0 else -1.0)
+    a = python.plan_to_configurations([goal], "RRTConnect", "length", 4, start)
+    b = compiled.plan_to_configurations([goal], "RRTConnect", "length", 4, start)
+    assert a.outcome == "success" and _record(a) == _record(b)
+    assert np.abs(a.path[:, 0]).max() > np.pi  # unwrapped: it turned through ±π, not the long way
+    assert a.path_length < 0.8 * np.linalg.norm(goal - start)  # shorter than the way inside [-π, π]
+    np.testing.assert_allclose(cell.tcp_pose(a.path[-1]), cell.tcp_pose(goal), atol=1e-9)
+    from test_certify import FclContinuousCheck
+    assert FclContinuousCheck(cell).check(a.path) == "free"  # the straight unwrapped segments are the motion

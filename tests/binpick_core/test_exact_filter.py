@@ -156,7 +156,7 @@ def test_per_motion_validator_same_verdicts(cell, tmp_path, monkeypatch):
     """One call per motion gives OMPL's verdict on every motion, and RRTConnect the same paths (the Python
     checker's validator: with the compiled check, OMPL's own runs for every planner)."""
     import binpick_core.planning.planner as planning
-    monkeypatch.setattr(planning, "compiled_check", lambda checker: None)
+    monkeypatch.setattr(planning, "compiled_check", lambda *_: None)
     monkeypatch.setenv("BINPICK_CACHE", str(tmp_path))
     _with_tables(cell, tmp_path)
     exact = PathPlanner(cell, PlanSettings(time_limit=1.0, keep_path=True, checker="exact", per_motion=False))

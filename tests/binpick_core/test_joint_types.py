@@ -62,13 +62,20 @@ def test_continuous_angles_give_the_poses_of_the_cos_sin_model(kinova):
         np.testing.assert_allclose(kinova.tcp_pose(q), want, atol=1e-12)
 
 
-def test_a_continuous_arm_plans_on_its_angles(kinova):
+@pytest.mark.parametrize("continuous", ["so2", "bounds"])
+def test_a_continuous_arm_plans_on_its_angles(kinova, continuous):
     from binpick_core.planning.planner import PathPlanner, PlanSettings
-    planner = PathPlanner(kinova, PlanSettings(time_limit=5.0, keep_path=True))
+    planner = PathPlanner(kinova, PlanSettings(time_limit=5.0, keep_path=True, continuous=continuous))
     goal = kinova.tcp_pose(kinova.lock([0.8, 2.6, 1.6, -1.5, 1.9, 0.7]))
     a = planner.plan(goal, "RRTConnect", "length", seed=1)
     assert a.outcome == "success"
-    assert np.all(a.path >= kinova.lower - 1e-9) and np.all(a.path <= kinova.upper + 1e-9)
+    bounded = [1, 2, 4]  # the revolute joints stay inside their limits; continuous ones step the short way
+    assert np.all(a.path[:, bounded] >= kinova.lower[bounded] - 1e-9)
+    assert np.all(a.path[:, bounded] <= kinova.upper[bounded] + 1e-9)
+    assert np.abs(np.diff(a.path, axis=0)).max() < np.pi
+    if continuous == "bounds":
+        assert np.all(np.abs(a.path) <= np.pi + 1e-9)
+    assert np.all(np.abs(a.goal) <= np.pi + 1e-9)  # the goal configuration is recorded wrapped
     np.testing.assert_allclose(kinova.tcp_pose(a.path[-1]), goal, atol=1e-6)
 
 

@@ -99,5 +99,5 @@ def test_the_kinova_cell_sweeps_and_its_paths_are_free_and_timed_by_joint_limits
     for r in ok:
         Q = np.array(r["path"])
         assert ref.check(Q) == "free", r["seed"]
-        assert np.all(np.abs(Q[:, continuous]) <= np.pi + 1e-12)
+        assert np.abs(np.diff(Q[:, continuous], axis=0)).max() < np.pi  # SO2: unwrapped, the short way
         assert r["execution_time"] == pytest.approx(execution_time(Q, v, a), rel=1e-12)
