@@ -122,6 +122,16 @@ def join_root(root: str, *parts: str) -> str:
     return "/".join([base.rstrip("/"), *parts]) + (q + query)
 
 
+def split_file(path: str, default: str) -> tuple[str, str]:
+    """(folder, file name) of a file's path or URI (a URI's ``?query`` stays with the folder); a path not ending
+    in ``.<ext>`` of ``default`` is the folder, ``default`` the name."""
+    base, q, query = os.fspath(path).partition("?")
+    if not base.endswith(os.path.splitext(default)[1]):
+        return path, default
+    folder, _, name = base.rstrip("/").rpartition("/")
+    return folder + (q + query), name
+
+
 class Storage:
     """A folder on a local disk or any ``pyarrow.fs`` file system; paths below it are ``/``-separated."""
 

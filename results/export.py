@@ -31,7 +31,7 @@ import pyarrow.parquet as pq
 
 from binpick_core import BinpickError
 from binpick_core.columns import with_field_metadata
-from binpick_core.files import write_text_atomic
+from binpick_core.files import Storage, write_text_atomic
 from binpick_core.planning.planner import IK_ONLY, OUTCOMES
 from results.cli import run_checked
 from results.reduce import load_attempts
@@ -78,14 +78,14 @@ def ompl_benchmark_script() -> str:
 
 
 def sweep_config(root: str) -> dict:
-    """``config.json`` of a sweep root, else the map's ``config`` metadata."""
-    path = os.path.join(root, "config.json")
-    if os.path.isfile(path):
-        with open(path) as f:
-            return json.load(f)
-    mp = os.path.join(root, "map.parquet")
-    if os.path.isfile(mp):
-        meta = pq.read_schema(mp).metadata or {}
+    """``config.json`` of a sweep root (a local folder or a URI), else the map's ``config`` metadata."""
+    storage = Storage(root)
+    data = storage.read_bytes("config.json")
+    if data is not None:
+        return json.loads(data)
+    if storage.exists("map.parquet"):
+        with storage.open_input("map.parquet") as f:
+            meta = pq.read_schema(f).metadata or {}
         if b"config" in meta:
             return json.loads(meta[b"config"])
     return {}

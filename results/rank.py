@@ -36,6 +36,7 @@ import os
 import sys
 
 from binpick_core import BinpickError
+from binpick_core.files import Storage, is_uri, split_file
 from binpick_core.ranking.ranker import ESTIMATES
 from results.cli import run_checked
 
@@ -104,12 +105,7 @@ def run(args) -> dict:
     out_ext = args.out.lower().rsplit(".", 1)[-1] if "." in args.out else ""
     if out_ext not in ("csv", "parquet", "pq"):
         raise BinpickError(f"--out: {args.out!r}: give a .csv or .parquet file")
-    from results.reduce import local_sweep
-    if "://" in args.map:  # an s3:// sweep (or its map.parquet): its local copy
-        uri, _, query = args.map.partition("?")
-        folder = uri[: -len("/map.parquet")] if uri.endswith("/map.parquet") else uri
-        args.map = local_sweep(folder + (f"?{query}" if query else ""))
-    rmap = load_map(args.map, args.planner, args.objective, args.region)
+    rmap = load_map(args.map, args.planner, args.objective, args.region)  # (an s3:// map is read in place)
     settings = RankSettings(chi=args.chi, psi=args.psi, alpha=args.alpha, beta=args.beta, delta=args.delta,
                             tolerance=args.tolerance, phi1_max=args.phi1_max, match=args.match,
                             untrusted=args.untrusted, angle_tolerance=_angle(args.angle_tolerance),
@@ -130,10 +126,12 @@ def run(args) -> dict:
                                "column or pass --no-quadrants")
         grasps = grasps.with_quadrants(b)
     checker = None  # the goal check's cell from the files the sweep folder keeps (tasks.shipment.recorded_cell)
-    folder = args.map if os.path.isdir(args.map) else os.path.dirname(os.path.abspath(args.map))
-    if settings.goal_check != "off" and rmap.config.get("cell") and os.path.isdir(os.path.join(folder, "cell")):
+    folder = (split_file(args.map, "map.parquet")[0] if is_uri(args.map)
+              else args.map if os.path.isdir(args.map) else os.path.dirname(os.path.abspath(args.map)))
+    from tasks.shipment import CELL_DIR, recorded_cell
+    if (settings.goal_check != "off" and rmap.config.get("cell")
+            and Storage(folder).exists(f"{CELL_DIR}/shipment.json")):
         from binpick_core.ranking.goal_check import GoalCheck
-        from tasks.shipment import recorded_cell
         checker = GoalCheck(recorded_cell(folder, rmap.config), settings.checker)
     ranker = Ranker(rmap, settings, goal_checker=checker)
     ranking = ranker.rank(grasps, by_quadrant=not args.no_quadrants)

@@ -29,7 +29,7 @@ import pyarrow.parquet as pq
 
 from binpick_core import BinpickError, checked_number
 from tasks.shipment import recorded_cell
-from binpick_core.files import write_text_atomic
+from binpick_core.files import Storage, write_text_atomic
 from binpick_core.reachability.map import matrix_to_quat, quat_to_matrix
 from results.cli import run_checked
 from results.export import sweep_config
@@ -123,10 +123,9 @@ def stored_path(root: str, group, grasp_id: int | None = None) -> dict | None:
     import pyarrow.compute as pc
 
     from results.reduce import read_attempts
-    shards = os.path.join(root, "shards")
-    if not os.path.isdir(shards):
+    if not Storage(root).exists("shards"):
         if grasp_id is not None:
-            raise BinpickError(f"--path-grasp: {root} has no shards, so no stored paths")
+            raise BinpickError(f"--path-grasp: {Storage(root).label()} has no shards, so no stored paths")
         return None
     ds, _ = read_attempts(root, allow_partial=True)  # this sweep's own shards; the paths that are there
     f = ((pc.field("planner") == group[0]) & (pc.field("objective") == group[1]) & (pc.field("region") == group[2])
@@ -192,10 +191,12 @@ def draw(vis, root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | N
     of the shown layer's first successful grasp animated on the robot); returns what was drawn."""
     import meshcat.geometry as mg
     from pinocchio.visualize import MeshcatVisualizer
-    mp = os.path.join(root, "map.parquet")
-    if not os.path.isfile(mp):
-        raise BinpickError(f"root: {root} has no map.parquet; give a sweep folder (<output_root>/<sweep id>)")
-    layers = map_layers(pq.read_table(mp), max_markers)  # bad map: one error before the cell is built
+    storage = Storage(root)  # a local folder or an s3:// one, read in place through pyarrow.fs
+    if not storage.exists("map.parquet"):
+        raise BinpickError(f"root: {storage.label()} has no map.parquet; give a sweep folder "
+                           f"(<output_root>/<sweep id>)")
+    with storage.open_input("map.parquet") as f:
+        layers = map_layers(pq.read_table(f), max_markers)  # bad map: one error before the cell is built
     cfg = sweep_config(root)
     cell = recorded_cell(root, cfg)
     q = cell.scan(cfg.get("scan"))
@@ -267,7 +268,7 @@ def static_html(root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str |
     import meshcat
     rec = Recorder()
     info = draw(meshcat.Visualizer(window=rec), root, max_markers, grasps, path_grasp=path_grasp)
-    info["title"] = os.path.basename(os.path.abspath(root))
+    info["title"] = Storage(root).label().rstrip("/").rsplit("/", 1)[-1]  # the sweep id
     js = open(os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")).read()
     # the commands are replayed in order: chain them so a later set_property never overtakes its object
     cmds = ("var __bp = Promise.resolve();\n" + "".join(
@@ -322,9 +323,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     def run(a):
-        from results.reduce import local_sweep
-        a.root = local_sweep(a.root)  # an s3:// sweep: its local copy
-        n = checked_number(a.max_markers, "--max-markers", integer=True, minimum=1)
+        n = checked_number(a.max_markers, "--max-markers", integer=True, minimum=1)  # (s3:// read in place)
         if a.static:
             return write_static(a.root, a.static, n, a.grasps, a.path_grasp)
         return serve(a.root, n, a.grasps, a.path_grasp)

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import BinpickError
+from ..files import Storage, is_uri, split_file
 from ..geometry import geodesic_distance, matrix_to_quat, quat_angle, quat_to_matrix
 
 EPS_DIST = 1e-9  # m: distances this close are ties
@@ -383,6 +384,17 @@ def _read(source):
     if isinstance(source, pa.Table):
         return source
     path = os.fspath(source)
+    if is_uri(path):  # an object store's map (s3://...): read in place through pyarrow.fs
+        folder, name = split_file(path, "map.parquet")
+        storage = Storage(folder)
+        try:
+            with storage.open_input(name) as f:
+                return pq.read_table(f)
+        except FileNotFoundError:
+            raise BinpickError(f"map: {storage.label(name)} does not exist; give a map.parquet (or its sweep "
+                               f"folder)") from None
+        except Exception as e:
+            raise BinpickError(f"map: cannot read {storage.label(name)} as Parquet: {e}") from None
     if os.path.isdir(path):
         path = os.path.join(path, "map.parquet")
     if not os.path.isfile(path):

@@ -1,5 +1,7 @@
-"""results.report, rank, view and export on an s3:// sweep (a real S3 API server, moto, on localhost): read
-through a local copy of the sweep folder (results.reduce.local_sweep), the cell from the files the folder keeps."""
+"""results.report, rank, view and export on an s3:// sweep (a real S3 API server, moto, on localhost): rank and
+view read the map, config, shards and the cell's files in place through pyarrow.fs; report and export through a
+local copy of the sweep folder (results.reduce.local_sweep: they write their default outputs beside the data),
+the cell from the files the folder keeps."""
 
 from __future__ import annotations
 
@@ -33,12 +35,6 @@ def test_results_commands_on_an_s3_sweep(local_ray, s3_server, monkeypatch, tmp_
         return subprocess.run([sys.executable, "-m", module, *args], cwd=tmp_path, capture_output=True, text=True,
                               timeout=600, env={**os.environ})
 
-    r = cli("results.report", spec.root, "--out", str(tmp_path / "r.html"))
-    assert r.returncode == 0 and (tmp_path / "r.html").stat().st_size > 10_000, r.stderr
-    r = cli("results.view", spec.root, "--static", str(tmp_path / "v.html"))
-    assert r.returncode == 0 and (tmp_path / "v.html").stat().st_size > 10_000, r.stderr
-    r = cli("results.export", "parquet", spec.root, "--out", str(tmp_path / "pq"))
-    assert r.returncode == 0 and (tmp_path / "pq").is_dir(), r.stderr
     c = np.asarray(spec.cell.bin.center)
     with open(tmp_path / "g.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -46,4 +42,14 @@ def test_results_commands_on_an_s3_sweep(local_ray, s3_server, monkeypatch, tmp_
         w.writerow(["NE", 1, *(c + [0.06, 0.08, 0.035]), 0, 0, 1])
     r = cli("results.rank", "--map", spec.root, "--grasps", str(tmp_path / "g.csv"), "--out", str(tmp_path / "o.csv"))
     assert r.returncode == 0 and "goal check on" in r.stderr, r.stderr
+    r = cli("results.view", spec.root, "--static", str(tmp_path / "v.html"))
+    assert r.returncode == 0 and (tmp_path / "v.html").stat().st_size > 10_000, r.stderr
+    assert not (tmp_path / "cache" / "sweeps").exists()  # in place: no copy of the sweep folder
+    r = cli("results.report", spec.root, "--out", str(tmp_path / "r.html"))
+    assert r.returncode == 0 and (tmp_path / "r.html").stat().st_size > 10_000, r.stderr
+    r = cli("results.export", "parquet", spec.root, "--out", str(tmp_path / "pq"))
+    assert r.returncode == 0 and (tmp_path / "pq").is_dir(), r.stderr
+    r = cli("results.rank", "--map", f"{spec.root.partition('?')[0]}/map.parquet?{spec.root.partition('?')[2]}",
+            "--grasps", str(tmp_path / "g.csv"), "--out", str(tmp_path / "o2.csv"))  # the map's own URI
+    assert r.returncode == 0 and (tmp_path / "o2.csv").read_text() == (tmp_path / "o.csv").read_text(), r.stderr
     assert not (tmp_path / "s3:").exists()
