@@ -1,7 +1,7 @@
 """The path certificate on a planned prismatic joint: a hand-made slider (a prismatic carriage carrying a revolute
-arm) passing a thin wall beside its rail, which the arm must turn away from. Truth, written apart from binpick_core: python-fcl's continuous collision (exact for the
-carriage's translations) and a fine python-fcl re-check of the mixed motions (states no robot point is more than
-0.2 mm apart by this file's own bound)."""
+arm) passing a thin wall beside its rail, which the arm must turn away from. Truth, written apart from
+binpick_core: python-fcl's continuous collision (exact for the carriage's translations) and a fine python-fcl
+re-check of the mixed motions (states no robot point is more than 0.2 mm apart by this file's own bound)."""
 
 from __future__ import annotations
 
@@ -75,7 +75,8 @@ class Fcl:
         return False
 
     def fine_collides(self, a, b, step=2e-4) -> bool:
-        """Any state of a -> b in collision, states no point is more than ``step`` apart (|Δslide| + reach·|Δturn|)."""
+        """Any state of a -> b in collision, at states no point is more than ``step`` apart (by |Δslide| +
+        reach·|Δturn|)."""
         n = int(np.ceil((abs(b[0] - a[0]) + ARM_REACH * abs(b[1] - a[1])) / step))
         return any(self.distance(a + t * (b - a)) <= 0 for t in np.linspace(0.0, 1.0, n + 1))
 
