@@ -123,15 +123,15 @@ class JointSpace:
             q[self._circle] = wrap(q[self._circle])
         return q
 
-    def projection(self, joints, lower, upper):
-        """OMPL's orthogonal projection on the q indices ``joints`` (KPIECE, SBL), cells of a 20th of each
-        joint's range as OMPL's RealVectorOrthogonalProjectionEvaluator has them; on a compound space in Python
-        (the bindings' evaluators read a RealVector state)."""
+    def projection(self, joints):
+        """OMPL's orthogonal projection on the q indices ``joints`` (KPIECE, SBL). On a compound space it is a
+        Python one (the bindings' evaluators read a RealVector state) whose cell sizes OMPL infers by sampling
+        (``inferCellSizes``: the bindings set no cell-size vector), where the RealVector one takes a 20th of each
+        joint's range."""
         from ompl import base as ob
         joints = [int(j) for j in joints]
         if self.layout is None:
             return ob.RealVectorOrthogonalProjectionEvaluator(self.space, joints)
-        sizes = [float(upper[j] - lower[j]) / PROJECTION_SPLITS for j in joints]
         where = [self.layout[j] for j in joints]
 
         class Orthogonal(ob.ProjectionEvaluator):
@@ -139,15 +139,12 @@ class JointSpace:
                 return len(joints)
 
             def defaultCellSizes(self):
-                self.setCellSizes(sizes)
+                pass  # (none: inferred)
 
             def project(self, s, out):
                 for k, (c, i) in enumerate(where):
                     out[k] = s[c].value if i < 0 else s[c][i]
         return Orthogonal(self.space)
-
-
-PROJECTION_SPLITS = 20  # OMPL's magic::PROJECTION_DIMENSION_SPLITS
 
 
 def wrap(x):

@@ -426,7 +426,7 @@ class PathPlanner:
         spec = PLANNERS[planner]
         p = spec.factory(si)
         if spec.projection:  # the cell's projection joints
-            self._projection = self.joints.projection(self.cell.projection, self.cell.lower, self.cell.upper)
+            self._projection = self.joints.projection(self.cell.projection)
             p.setProjectionEvaluator(self._projection)  # (kept until the next attempt: a Python one has no owner)
         ss.setPlanner(p)
         if st.budget == "time":

@@ -213,3 +213,6 @@ def test_so2_plans_the_same_with_the_compiled_check(kinova_so2):
     np.testing.assert_allclose(cell.tcp_pose(a.path[-1]), cell.tcp_pose(goal), atol=1e-9)
     from test_certify import FclContinuousCheck
     assert FclContinuousCheck(cell).check(a.path) == "free"  # the straight unwrapped segments are the motion
+    for planner in ("LBKPIECE1", "SBL"):  # projection planners: a Python projection of the compound state
+        c = compiled.plan_to_configurations([goal], planner, "length", 4, start)
+        assert c.outcome == "success" and np.abs(c.path[:, 0]).max() > np.pi, planner
