@@ -25,7 +25,7 @@ from binpick_core.storage_lock import SweepLock
 from tasks.ray_cluster import CONNECT_TIMEOUT, init_ray, probe_address
 from tasks.run_log import RunLog
 from tasks.shard_layout import SHARD_DIR
-from tasks.shards import index_chunk, reuse_chunks, run_chunk, scan_shards, store_shard, summary
+from tasks.shards import reuse_chunks, run_chunk, scan_shards, store_computed, summary
 from tasks.shipment import Shipment
 from tasks.signals import interrupt_if_signalled
 from tasks.size import check_cpus, check_size, sweep_size
@@ -99,8 +99,7 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
                                        f"({type(e).__name__}; ray.max_retries={retries}); "
                                        f"{_kept(storage, reused + len(done))}") from None
                 try:
-                    store_shard(storage, c, table)
-                    index_chunk(spec, c)
+                    store_computed(storage, spec, c, table)
                 except OSError as e:
                     hint = "free space or fix the permissions, then rerun" if is_deterministic_os_error(e) else "rerun"
                     raise BinpickError(f"cannot write shard {storage.label(SHARD_DIR, c.relpath)} "
