@@ -16,9 +16,11 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 MAX_LINE = 200
 
 
-# the child reports its own peak RSS at exit (RUSAGE_SELF: the driver process, not Ray's workers)
-_REPORT_RSS = ("import atexit, resource, runpy, sys; atexit.register(lambda: print('peak-rss-kb', "
-               "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)); "
+# the child reports its own peak RSS at exit: VmHWM, the high-water mark of its own address space. Not
+# getrusage's ru_maxrss: Linux carries that across exec, and subprocess starts the child with vfork, so it begins
+# at the peak RSS of the parent (the pytest process: 566 MB inside the whole suite, 1.3 GB in CI's fresh venv)
+_REPORT_RSS = ("import atexit, runpy, sys; atexit.register(lambda: print('peak-rss-kb', "
+               "[l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM:')][0], file=sys.stderr)); "
                "sys.argv = [sys.argv[1], *sys.argv[2:]]; runpy.run_module(sys.argv[0], run_name='__main__')")
 
 
@@ -75,11 +77,20 @@ def test_dry_run_prints_the_size_and_writes_nothing(tmp_path):
 ])
 def test_a_huge_sweep_is_refused_before_anything_is_built(tmp_path, args, needle):
     line, rss = refused(tmp_path, args, needle)
-    # MB: the 10⁹-point grid was 22 GB and a kernel kill. 143 MB when run alone in a used venv; 566 MB inside the
-    # whole suite and 1301 MB in CI's fresh venv (2026-12-21, cause not yet found: issue 23): the bound catches the
-    # unbounded growth, not the last GB
-    assert rss is not None and rss < 3000, rss
+    # MB: the 10⁹-point grid was 22 GB and a kernel kill; refused, the driver stays at what its imports take
+    # (143 MB measured)
+    assert rss is not None and rss < 500, rss
     assert not (tmp_path / "out").exists()
+
+
+def test_the_peak_rss_is_the_childs_own(tmp_path):
+    """The bound above measures the refused sweep, not the test process: a parent holding 600 MB starts a child
+    that reports ~10 MB (ru_maxrss reported the 600 MB: Linux keeps it across vfork + exec)."""
+    held = bytearray(600 << 20)
+    held[::4096] = b"x" * len(held[::4096])  # touched: resident
+    code, _, err, rss = run(["-h"], tmp_path, module="json.tool")
+    assert code == 0 and rss is not None and rss < 100, (rss, err)
+    del held
 
 
 @pytest.mark.slow
