@@ -18,6 +18,7 @@ import time
 import numpy as np
 import pyarrow as pa
 
+from binpick_core.collision.kernel_cache import KERNELS
 from binpick_core.columns import with_field_metadata
 from binpick_core.files import TMP_PREFIX, Storage
 from binpick_core.reachability.map import matrix_to_quat
@@ -236,7 +237,9 @@ def scan_shards(storage: Storage, spec: SweepSpec, chunks=None):
 def run_chunk(spec: SweepSpec, shipment, chunk: Chunk) -> pa.Table:
     """Plan a chunk on a worker: it receives the typed spec and ``shipment`` (the driver's cell files and caches,
     ``tasks.shipment``); the driver writes the returned shard."""
-    return plan_chunk(spec, chunk, shipment)
+    table = plan_chunk(spec, chunk, shipment)
+    KERNELS.seal()  # what this worker compiled is proven from now on (a killed worker's files are not)
+    return table
 
 
 def summary(chunk: Chunk, table: pa.Table) -> dict:

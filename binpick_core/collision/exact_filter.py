@@ -29,6 +29,7 @@ import numpy as np
 from .grid_tables import MARGIN, Certificates, _save_certificates
 from .checker import CollisionChecker, motion_states
 from .acm import cache_root
+from .kernel_cache import KERNELS
 from .sphere_covers import _cluster, sphere_cover
 
 TABLE_SAMPLES = 400  # uniform states to decide which tables pay
@@ -317,4 +318,5 @@ def prepare(cell, n_attempts: int, checker: str = "filtered", cache_dir=None, wo
             note(f"exact filter: proving {todo} certificate cells of cell {cell.hash} once (~40 CPU s on the "
                  f"thesis cell; cached by cell hash)")
         c.fill()
+    KERNELS.seal()  # the workers load what was compiled here only once it is proven
     return {"tables": "filled" if todo else "complete", "cells": todo, "cpu_s": round(time.process_time() - t0, 1)}

@@ -1,9 +1,9 @@
 """Compiled kernel of the exact collision filter (binpick_core/collision/exact_filter.py): chain FK and the per-pair tests.
 
-numba, cached on disk (``cache=True``): compiled once per machine (seconds), then loaded in a fraction of a second
-by every worker. The kernel only ever *clears* a pair when a conservative test proves it apart; every other pair
-is handed back to coal, so the verdicts are coal's — as long as the tests are conservative, which
-tests/test_exact_filter.py checks against coal on > 20k states.
+numba, cached on disk in a folder that proves itself (binpick_core/collision/kernel_cache.py): compiled once per
+machine (seconds), then loaded in a fraction of a second by every worker. The kernel only ever *clears* a pair when
+a conservative test proves it apart; every other pair is handed back to coal, so the verdicts are coal's — as long
+as the tests are conservative, which tests/test_exact_filter.py checks against coal on > 20k states.
 
 All data comes in a few flat arrays (constants ``F``/``I``, scratch ``S``/``SI``) with the offsets of their parts
 (``LF``, ``LI``, ``LS``, ``LSI``; laid out by ``FilteredChecker._pack``) and is indexed by hand: numba's call cost
@@ -13,57 +13,13 @@ packed array inside the kernel (~30 ns each).
 
 from __future__ import annotations
 
-import glob
-import os
-import pickle
-import pickletools
-
 import numpy as np
-from numba import njit
+
+from .kernel_cache import KERNELS
 
 
-def drop_unreadable_cache(module_file: str = __file__) -> list[str]:
-    """Delete this module's numba cache files that do not read back (random bytes, a truncated write), so numba
-    recompiles them instead of failing with a traceback in every worker (its loader trusts them). Run at import,
-    before any kernel is loaded; the index and data files are numba's pickles (numba.core.caching), parsed here
-    opcode by opcode without building anything (a truncated or random pickle does not parse). A readable file
-    numba wrote for other code is still trusted: numba keys the index by the source file's stamp, not content."""
-    stem = os.path.splitext(os.path.basename(module_file))[0]
-    dirs = [os.path.join(os.path.dirname(module_file), "__pycache__")]
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        dirs += glob.glob(os.path.join(os.environ["NUMBA_CACHE_DIR"], "**", ""), recursive=True)
-    dropped = []
-    for d in dirs:
-        for index in glob.glob(os.path.join(d, f"{stem}.*.nbi")):
-            prefix = index[:-len("nbi")]
-            files = [index, *glob.glob(glob.escape(prefix) + "*.nbc")]
-            try:
-                with open(index, "rb") as f:
-                    pickle.load(f)  # numba's version (a string)
-                    _parse(f.read())  # (source stamp, overloads)
-                for data in files[1:]:
-                    with open(data, "rb") as f:
-                        _parse(f.read())
-            except FileNotFoundError:
-                continue
-            except Exception:
-                for path in files:
-                    try:
-                        os.unlink(path)
-                        dropped.append(path)
-                    except OSError:
-                        pass
-    return dropped
-
-
-def _parse(data: bytes) -> None:
-    """Every opcode of one whole pickle (ValueError if it is not one)."""
-    ops = list(pickletools.genops(data))
-    if not ops or ops[-1][0].name != "STOP":
-        raise ValueError("not a whole pickle")
-
-
-drop_unreadable_cache()
+KERNELS.open()  # before numba may load any of the kernels below: the cache proves itself or is rebuilt
+njit = KERNELS.njit
 
 # parts of F (floats), I (ints), S (float scratch), SI (int scratch), in FilteredChecker._pack's order
 F_PR, F_PT, F_AXIS, F_BS_C, F_BS_R, F_SPH_C, F_SPH_R, F_BOX_R, F_BOX_T, F_BOX_H, F_LO1, F_LO2, F_W, F_MARGIN, \
@@ -75,7 +31,7 @@ SI_DONE, SI_FLAGGED, SI_UPAIR, SI_UCELL, SI_GDONE = range(5)
 FIRST_BOUNDS = 64  # clearance_bounds orders this many of the smallest bounds
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _to_world(S, oR, ot, j, X, ox, out, oo):
     """out[oo:oo+3] = R_j · X[ox:ox+3] + t_j (R, t of joint j in S at oR, ot)."""
     r = oR + 9 * j
@@ -84,14 +40,14 @@ def _to_world(S, oR, ot, j, X, ox, out, oo):
                        + S[ot + 3 * j + a])
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _spheres_apart(X, o1, r1, Y, o2, r2, margin):
     r = r1 + r2 + margin
     d0, d1, d2 = X[o1] - Y[o2], X[o1 + 1] - Y[o2 + 1], X[o1 + 2] - Y[o2 + 2]
     return d0 * d0 + d1 * d1 + d2 * d2 > r * r
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _point_box_dist2(X, op, S, oR, ot, F, oh):
     """Squared distance from point X[op:op+3] to the oriented box with rotation S[oR:oR+9] (row-major), centre
     S[ot:ot+3], half sides F[oh:oh+3]."""
@@ -105,7 +61,7 @@ def _point_box_dist2(X, op, S, oR, ot, F, oh):
     return d2
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _boxes_apart(S, oRa, ota, F, oha, oRb, otb, ohb, margin, W, ow):
     """Separating-axis test of two oriented boxes (rotations row-major in S, half sides in F): apart by more
     than ``margin`` along one of the 15 axes (exact for boxes). W[ow:ow+21]: scratch."""
@@ -138,7 +94,7 @@ def _boxes_apart(S, oRa, ota, F, oha, oRb, otb, ohb, margin, W, ow):
     return False
 
 
-@njit(cache=True)
+@njit()
 def chain_fk(q, F, LF, I, LI, S, LS):
     """World rotation and origin of every joint of a chain of revolute joints (joint 0: the world) into S."""
     nj = LI[I_PARENTS + 1] - LI[I_PARENTS] + 1
@@ -173,7 +129,7 @@ def chain_fk(q, F, LF, I, LI, S, LS):
                                      + S[rp + 3 * a + 2] * loc[6 + b])
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _place_group(F, LF, I, LI, S, LS, SI, LSI, g, h):
     """World centres of the spheres of group h of geometry g's cover, once per state (a state refines few)."""
     if SI[LSI[SI_GDONE] + h] == 0:
@@ -183,7 +139,7 @@ def _place_group(F, LF, I, LI, S, LS, SI, LSI, g, h):
         SI[LSI[SI_GDONE] + h] = 1
 
 
-@njit(cache=True)
+@njit()
 def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
     """The pairs (indices into the active pairs, in SI's flagged part) no cheap test proves apart at q, and the
     certificate cells consulted but not yet computed (SI's upair/ucell parts). Returns (n flagged, n unknown).
@@ -312,7 +268,7 @@ def check_packed(q, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
     return nf, nu
 
 
-@njit(cache=True)
+@njit()
 def motion_scan(Q, start, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
     """:func:`check_packed` on the states Q[start:] in turn, up to the first that needs Python (coal on a flagged
     pair or a certificate to prove): (its index or -1, n flagged, n unknown)."""
@@ -323,7 +279,7 @@ def motion_scan(Q, start, F, LF, I, LI, S, LS, SI, LSI, tables, run_fk):
     return -1, 0, 0
 
 
-@njit(cache=True)
+@njit()
 def clearance_bounds(Q, F, LF, I, LI, S, LS, sph_joint, sph_centre, env_sphere, env_radius, env_lo, env_hi, slack):
     """CollisionChecker._clearance_bounds compiled: for every state of Q and robot–obstacle pair, |bounding
     sphere centre − obstacle AABB| − radius − slack (state-major), and the increasing order of the smallest

@@ -7,8 +7,9 @@ finish decides with coal).
 A module of its own: a cfunc compiles (or loads from numba's disk cache) when it is defined, i.e. on import,
 which :func:`~binpick_core.collision.exact_filter.prepare` does on the driver so that workers only load it."""
 
-from numba import carray, cfunc, types
+from numba import carray, types
 
+from .kernel_cache import KERNELS
 from .kernels import check_packed
 
 _P8, _PI, _PB, _N = types.CPointer(types.float64), types.CPointer(types.int64), types.CPointer(types.int8), types.int64
@@ -17,7 +18,7 @@ SIGNATURE = types.int32(_P8, _N, _P8, _N, _PI, _N, _PI, _N, _PI, _N, _P8, _N, _P
 ARRAYS = ("F", "LF", "I", "LI", "S", "LS", "SI", "LSI", "tables")
 
 
-@cfunc(SIGNATURE, cache=True, nopython=True)
+@KERNELS.cfunc(SIGNATURE, nopython=True)
 def check_state(q, nq, F, nF, LF, nLF, I, nI, LI, nLI, S, nS, LS, nLS, SI, nSI, LSI, nLSI, T, nT, out):
     nf, nu = check_packed(carray(q, nq), carray(F, nF), carray(LF, nLF), carray(I, nI), carray(LI, nLI),
                           carray(S, nS), carray(LS, nLS), carray(SI, nSI), carray(LSI, nLSI), carray(T, nT), True)

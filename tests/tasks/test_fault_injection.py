@@ -467,35 +467,108 @@ def test_cell_from_yaml_reports_file_line_and_column(tmp_path):
 
 
 _TINY_KERNEL = '''
-from numba import njit
-@njit(cache=True)
+from binpick_core.collision.kernel_cache import KernelCache
+CACHE = KernelCache([__file__])
+CACHE.open()
+@CACHE.njit()
 def twice(x):
-    return 2 * x
+    return {k} * x
 '''
+NUMBA_WARNING = "warning: numba kernel cache "
+
+
+def _numba_run(code, cache):
+    """(exit code, stdout, stderr without nanobind's exit noise) of ``python -c code`` on the numba cache."""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=ROOT,
+                       env={**os.environ, "PYTHONPATH": ROOT, "NUMBA_CACHE_DIR": str(cache)})
+    err = "\n".join(l for l in p.stderr.splitlines() if "leaked" not in l and "nanobind" not in l)
+    return p.returncode, p.stdout.strip(), err
+
+
+def _cache_folder(cache, sources):
+    from binpick_core.collision.kernel_cache import KernelCache
+    return KernelCache(sources, base=cache).dir
+
+
+def _resign(folder):
+    """What numba alone would do with a swapped file: the manifest re-signed over it, so nothing is checked."""
+    import hashlib
+    import json
+    manifest = folder / "manifest.json"
+    listed = json.loads(manifest.read_text())["files"]
+    manifest.write_text(json.dumps({"files": {n: hashlib.sha256((folder / n).read_bytes()).hexdigest()
+                                              for n in listed}}))
+
+
+def _one_warning(err):
+    lines = err.splitlines()
+    assert "Traceback" not in err and len(lines) == 1 and lines[0].startswith(NUMBA_WARNING), err[-3000:]
+    assert len(lines[0]) <= MAX_LINE, lines[0]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("how", ["random bytes", "truncated"])
-def test_an_unreadable_numba_cache_is_dropped_and_recompiled(tmp_path, how):
-    """numba trusts its cache files: a damaged one is a traceback in every worker. The kernels' module drops such
-    files at import (``drop_unreadable_cache``), here on a small kernel of its own with numba's real cache."""
-    import glob
-    (tmp_path / "tinyk.py").write_text(_TINY_KERNEL)
-    call = [sys.executable, "-c", "import tinyk; print(tinyk.twice(21))"]
-    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
-    assert subprocess.run(call, env=env, capture_output=True, text=True).stdout.strip() == "42"
-    data = glob.glob(str(tmp_path / "__pycache__" / "tinyk.*.nbc"))
-    assert data  # numba wrote its cache
-    for f in data:
-        good = open(f, "rb").read()
-        open(f, "wb").write(os.urandom(len(good)) if how == "random bytes" else good[:len(good) // 2])
-    broken = subprocess.run(call, env=env, capture_output=True, text=True)
-    assert broken.returncode != 0 and "Traceback" in broken.stderr  # what numba does with it
-    from binpick_core.collision.kernels import drop_unreadable_cache
-    dropped = drop_unreadable_cache(str(tmp_path / "tinyk.py"))
-    assert set(data) <= set(dropped) and not glob.glob(str(tmp_path / "__pycache__" / "tinyk.*.nb[ci]"))
-    assert subprocess.run(call, env=env, capture_output=True, text=True).stdout.strip() == "42"  # recompiled
-    assert drop_unreadable_cache(str(tmp_path / "tinyk.py")) == []  # and the new files read back
+@pytest.mark.parametrize("how", ["random bytes", "valid but wrong", "truncated"])
+def test_numba_trusts_a_wrong_cache_file_the_kernel_cache_does_not(tmp_path, how):
+    """numba loads what its cache holds: the data file of another version of the kernel (3·x) swapped in gives
+    63 for twice(21), silently. The kernel cache (binpick_core/collision/kernel_cache.py) checks every file
+    against its manifest first: one warning line, the folder wiped, recompiled, 42; the next run loads quietly."""
+    cache, call, data = tmp_path / "numba", {}, {}
+    for k, d in ((2, "a"), (3, "b")):  # the same module, function and line: another version of its source
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "tinyk.py").write_text(_TINY_KERNEL.format(k=k))
+        call[d] = f"import sys; sys.path.insert(0, {str(tmp_path / d)!r}); import tinyk; print(tinyk.twice(21))"
+        assert _numba_run(call[d], cache)[1:] == (str(21 * k), "")
+        (data[d],) = _cache_folder(cache, [tmp_path / d / "tinyk.py"]).rglob("*.nbc")
+    folder = _cache_folder(cache, [tmp_path / "a" / "tinyk.py"])
+    assert data["a"].name == data["b"].name and data["a"].relative_to(folder).as_posix() in \
+        (folder / "manifest.json").read_text()  # sealed at the compiling process's exit
+    _corrupt(data["a"], how, data["b"].read_bytes())
+    if how == "valid but wrong":
+        good = (folder / "manifest.json").read_bytes()
+        _resign(folder)
+        assert _numba_run(call["a"], cache)[1:] == ("63", "")  # numba alone: silently wrong
+        (folder / "manifest.json").write_bytes(good)
+    code, out, err = _numba_run(call["a"], cache)
+    assert (code, out) == (0, "42"), err[-3000:]
+    _one_warning(err)
+    assert _numba_run(call["a"], cache)[1:] == ("42", "")  # recompiled, sealed, loaded without a word
+
+
+# the collision kernels themselves: a checker's verdicts, clearances and the compiled state check's cfunc
+_KERNEL_RUN = """
+import numpy as np, sys
+sys.path.insert(0, {tests!r})
+from binpick_core.cell.build import build_cell
+from binpick_core.collision.exact_filter import FilteredChecker
+from binpick_core.collision import state_kernel
+from sweep_helpers import tiny_spec
+cell = build_cell(tiny_spec({tmp!r}).cell_spec(), cache_dir={tmp!r})
+f = FilteredChecker(cell, {tmp!r}, lazy=True)
+lo, hi = cell.model.lowerPositionLimit, cell.model.upperPositionLimit
+Q = np.random.default_rng(0).uniform(np.maximum(lo, -np.pi), np.minimum(hi, np.pi), (300, len(lo)))
+print(''.join('1' if f.in_collision(q) else '0' for q in Q), round(f.clearance_along(Q[:20]), 9),
+      state_kernel.check_state.address != 0)
+"""
+
+
+@pytest.mark.slow
+def test_a_damaged_or_swapped_kernel_cache_file_is_recompiled_with_the_same_results(tmp_path):
+    """The real kernels on a fresh numba cache, then their cache damaged three ways: each run warns once, recompiles
+    and gives the verdicts and clearance of the first; no traceback."""
+    from binpick_core.collision.kernel_cache import KERNELS
+    cache = tmp_path / "numba"
+    code = _KERNEL_RUN.format(tests=os.path.join(ROOT, "tests"), tmp=str(tmp_path))
+    rc, ref, err = _numba_run(code, cache)
+    assert rc == 0 and "Traceback" not in err, err[-3000:]
+    folder = _cache_folder(cache, KERNELS.sources)
+    data = {f.name.split(".")[1].split("-")[0]: f for f in folder.rglob("*.nbc")}
+    assert {"check_packed", "clearance_bounds", "check_state"} <= set(data), sorted(data)
+    for how in ("random bytes", "valid but wrong", "truncated"):
+        _corrupt(data["check_packed"], how, data["clearance_bounds"].read_bytes())
+        rc, out, err = _numba_run(code, cache)
+        assert (rc, out) == (0, ref), (how, err[-3000:])
+        _one_warning(err)
+        data = {f.name.split(".")[1].split("-")[0]: f for f in folder.rglob("*.nbc")}
 
 
 @pytest.mark.slow
