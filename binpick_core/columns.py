@@ -7,6 +7,10 @@ Keys: ``unit`` (SI, ``1`` = dimensionless, ``-`` = not a quantity), ``frame`` (o
 
 from __future__ import annotations
 
+EFFORT = "n_checks"  # optional attempt column (older shards and hand-built tables may lack it)
+# weights["phi4"] -> the column φ4 normalizes (here, not in the reducer: the run's settings check it without pyarrow)
+PHI4_MODES = {"time": "planning_time", "checks": EFFORT}
+
 BASE = "robot base frame (cell.robot.base_frame, default base_link; z up)"
 QUAT = ("component of the TCP orientation quaternion in the base frame; order (qx, qy, qz, qw) = (x, y, z, w), "
         "scalar last, Hamilton convention, unit norm, qw >= 0")

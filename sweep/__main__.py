@@ -19,7 +19,7 @@ STARTED = time.time()  # the command's own clock: what the user waits for, start
 
 
 def main() -> int:
-    from sweep.signals import Terminated, install_sigterm, signalled, terminated
+    from sweep.signals import Terminated, install_sigterm, interrupted_line, report, signalled, terminated
     install_sigterm()  # first: a SIGTERM while the libraries load is the same one line and exit 143
     try:
         code = _main(terminated)
@@ -29,7 +29,7 @@ def main() -> int:
         if not (isinstance(e, KeyboardInterrupt) or signalled()) or isinstance(e, SystemExit):
             raise
         # (Python may wrap it: a KeyboardInterrupt inside a class body's __set_name__ becomes a RuntimeError)
-        print(f"\n{_interrupted_line(terminated(e), None)}", file=sys.stderr)
+        report(interrupted_line(terminated(e)))
         code = 143 if terminated(e) else 130
     if any(t.name == "storage-check" and t.is_alive() for t in threading.enumerate()):
         # a storage check that got no answer is still inside pyarrow, whose exit handlers would wait for it
@@ -39,14 +39,8 @@ def main() -> int:
     return code
 
 
-def _interrupted_line(term: bool, spec) -> str:
-    where = spec.root.partition("?")[0] if spec else "the output root"
-    what = "terminated (SIGTERM)" if term else "interrupted"
-    return f"{what}: complete shards are kept in {where}; rerun the same command to resume"
-
-
 def _main(terminated) -> int:
-    from sweep.signals import signalled
+    from sweep.signals import interrupted_line, report, signalled
     import hydra
     from omegaconf import DictConfig
 
@@ -61,6 +55,10 @@ def _main(terminated) -> int:
         return 2
     # --dry-run: the spelling of sweep.dry_run=true a lab types before a thesis-size run (Hydra has no such flag)
     sys.argv[1:] = ["sweep.dry_run=true" if a == "--dry-run" else a for a in sys.argv[1:]]
+    if "sweep.dry_run=true" in sys.argv[1:]:
+        code = _dry_run(sys.argv[1:])
+        if code is not None:
+            return code
 
     # Hydra reports a composition error (an override of a key that does not exist, an unknown group option) on
     # several lines and exits 1; hold stderr until the config is composed and turn such a report into one line.
@@ -79,12 +77,17 @@ def _main(terminated) -> int:
             from hydra.core.hydra_config import HydraConfig
 
             from tasks.config import to_plain
-            from sweep.run import run_sweep
+            from tasks.size import preflight
             from tasks.spec import SweepSpec
             raw = to_plain(cfg, HydraConfig.get())
             raw["_command"] = "`" + " ".join(["python -m sweep", *map(shlex.quote, HydraConfig.get().overrides.task)]) + "`"
             spec = SweepSpec.from_dict(raw)
-            out = run_sweep(spec, snapshot=_hydra_snapshot(cfg))
+            preflight(spec)  # the size first: a dry run or a refused sweep loads none of the driver's work
+            if spec.sweep.dry_run:
+                out = {"dry_run": True}
+            else:
+                from sweep.run import run_sweep
+                out = run_sweep(spec, snapshot=_hydra_snapshot(cfg), size_checked=True)
         except BinpickError as e:
             _debug()
             print(f"error: {e}", file=sys.stderr)
@@ -95,7 +98,7 @@ def _main(terminated) -> int:
             if isinstance(e, KeyboardInterrupt) or (signalled() and not isinstance(e, SystemExit)):
                 # shards are atomic: what finished is kept, a rerun computes the rest (a signal may reach us
                 # wrapped, e.g. as the RuntimeError of a class body's __set_name__ during an import)
-                print(f"\n{_interrupted_line(terminated(e), spec)}", file=sys.stderr)
+                report(interrupted_line(terminated(e), spec.root if spec else None))
                 status["code"] = 143 if terminated(e) else 130
                 return
             if not isinstance(e, OSError):
@@ -116,19 +119,60 @@ def _main(terminated) -> int:
             sys.stderr = real_stderr
             if signalled():  # Hydra reported the interruption as its own failure
                 raise KeyboardInterrupt from None
-            text = held.getvalue().split("Config search path:")[0]
-            if "Traceback (most recent call last)" in text:  # Hydra's own failure: its last exception, not its stack
-                text = _last_exception(text)
-            lines = [l.strip() for l in text.splitlines()
-                     if l.strip() and not l.strip().startswith(("Set the environment variable HYDRA_FULL_ERROR",
-                                                                "full_key:", "object_type="))]
-            print(f"error: {'; '.join(lines)}", file=sys.stderr)
+            print(f"error: {_one_line(held.getvalue())}", file=sys.stderr)
             return 2
         raise
     finally:
         release()
         _shutdown_ray()
     return status["code"]
+
+
+def _one_line(report: str) -> str:
+    """Hydra's report of a composition error as one line."""
+    text = report.split("Config search path:")[0]
+    if "Traceback (most recent call last)" in text:  # Hydra's own failure: its last exception, not its stack
+        text = _last_exception(text)
+    return "; ".join(l.strip() for l in text.splitlines()
+                     if l.strip() and not l.strip().startswith(("Set the environment variable HYDRA_FULL_ERROR",
+                                                                "full_key:", "object_type=")))
+
+
+def _dry_run(argv) -> int | None:
+    """``--dry-run`` without Hydra's app machinery, which composes the config twice and sets up a job: one compose
+    (tasks.config.compose), ~0.3 CPU s less of a command that must answer in seconds on a loaded machine. None:
+    an argument only Hydra's app knows (``-m``, ``--cfg``, ...), for the ordinary path."""
+    from binpick_core import BinpickError
+    from tasks.config import compose
+    from tasks.size import preflight
+    from tasks.spec import SweepSpec
+    overrides, config_dir, args = [], None, iter(argv)
+    for a in args:
+        if a in ("--config-dir", "-cd"):
+            config_dir = next(args, None)
+        elif a.startswith(("--config-dir=", "-cd=")):
+            config_dir = a.split("=", 1)[1]
+        elif a.startswith("-") or config_dir == "":
+            return None
+        else:
+            overrides.append(a)
+    try:
+        try:
+            raw = compose(overrides, config_dir)
+        except BinpickError:
+            raise
+        except Exception as e:  # noqa: BLE001 - Hydra's composition errors (unknown key, group option, ...)
+            cause = f"\n{e.__cause__}" if e.__cause__ else ""  # (Hydra's app prints the cause too)
+            print(f"error: {_one_line(f'{e}{cause}')}", file=sys.stderr)
+            return 2
+        raw["_command"] = "`" + " ".join(["python -m sweep", *map(shlex.quote, overrides)]) + "`"
+        preflight(SweepSpec.from_dict(raw))
+    except BinpickError as e:
+        _debug()
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    _print_result({"dry_run": True})
+    return 0
 
 
 def _check_config_files(argv) -> None:
@@ -200,10 +244,9 @@ def _shutdown_ray() -> None:
     try:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        if "ray" in sys.modules:
+        if "ray" in sys.modules:  # also when a signal cut ray.init short: its processes may be up, not connected
             import ray
-            if ray.is_initialized():
-                ray.shutdown()
+            ray.shutdown()
     except BaseException:
         pass
 

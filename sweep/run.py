@@ -26,7 +26,7 @@ from binpick_core.typed import to_dict
 from sweep.signals import install_sigterm, interrupt_if_signalled, raise_signal_exception, signals_installed
 from tasks.shards import SHARD_DIR, index_chunk, reuse_chunks, run_chunk, scan_shards, store_shard, summary
 from tasks.shipment import Shipment
-from tasks.size import check_cpus, check_size, sweep_size
+from tasks.size import preflight
 from tasks.spec import SweepSpec
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -382,21 +382,19 @@ def _point_latest(spec: SweepSpec) -> None:
             pass  # a file system without symlinks still has LATEST
 
 
-def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = None) -> dict:
+def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = None, size_checked: bool = False) -> dict:
     """Plan what is missing, reduce, report. ``snapshot``: files for ``<root>/.hydra/`` (the CLI passes Hydra's
-    composed config and the overrides, as a Hydra app keeps them next to its outputs)."""
+    composed config and the overrides, as a Hydra app keeps them next to its outputs). ``size_checked``: the caller
+    has run :func:`tasks.size.preflight` (the CLI, before it imports this module)."""
+    t0 = time.time()
+    if not size_checked:
+        preflight(spec)  # before anything big is built: a refused size costs a second, not the machine
+    if spec.sweep.dry_run:
+        return {"dry_run": True}
     from binpick_core.cell.build import build_cell, check_reach
     from binpick_core.collision.exact_filter import prepare
     from results.reduce import reduce_sweep, warn_extra
 
-    t0 = time.time()
-    size = sweep_size(spec)  # before anything big is built: a refused size costs a second, not the machine
-    print(f"sweep {spec.sweep_id} -> {spec.root.partition('?')[0]}\n{size.text()}" if spec.sweep.dry_run
-          else size.text(), file=sys.stdout if spec.sweep.dry_run else sys.stderr)
-    check_size(spec, size)
-    check_cpus(spec)
-    if spec.sweep.dry_run:
-        return {"dry_run": True}
     resume = spec.sweep.resume
     ray_cfg = to_dict(spec.settings.ray)
     if ray_cfg.get("address"):  # an unreachable or ambiguous cluster fails before anything is written

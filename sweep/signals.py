@@ -6,7 +6,9 @@ handlers before anything heavy is loaded.
 
 from __future__ import annotations
 
+import os
 import signal
+import sys
 import threading
 
 
@@ -14,7 +16,10 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM (what cluster schedulers send): the same path as Ctrl-C, exit 143."""
 
 
-_SIGNALS = {"installed": False, "received": None}
+_SIGNALS = {"installed": False, "received": None, "reported": False}
+# s: after the first signal, the longest the way out (cancelling Ray's tasks, ray.shutdown, the interpreter's exit
+# handlers) may take before the process leaves anyway with its code (1 Ctrl-C run in 80 hung in Ray's shutdown)
+EXIT_GRACE_S = 20.0
 
 
 def install_sigterm() -> None:
@@ -28,9 +33,51 @@ def install_sigterm() -> None:
 
 
 def raise_signal_exception(signum, frame=None):
-    """The handler: remember the signal, raise :class:`Terminated` (SIGTERM) or ``KeyboardInterrupt``."""
+    """The handler: remember the signal, bound the way out (:func:`exit_watchdog`), raise :class:`Terminated`
+    (SIGTERM) or ``KeyboardInterrupt``."""
+    if _SIGNALS["received"] is None:
+        exit_watchdog(signum)
     _SIGNALS["received"] = signum
     raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def exit_code(signum: int) -> int:
+    return 143 if signum == signal.SIGTERM else 130
+
+
+def interrupted_line(term: bool, root: str | None = None) -> str:
+    """The one line of an interrupted run (``root``: its output root, never the URI's query)."""
+    where = root.partition("?")[0] if root else "the output root"
+    what = "terminated (SIGTERM)" if term else "interrupted"
+    return f"{what}: complete shards are kept in {where}; rerun the same command to resume"
+
+
+def report(line: str) -> None:
+    """Print the interruption's line (once: the watchdog does not repeat it)."""
+    print(f"\n{line}", file=sys.stderr, flush=True)
+    _SIGNALS["reported"] = True
+
+
+def exit_watchdog(signum: int, seconds: float | None = None) -> threading.Timer:
+    """A daemon timer: if the process is still alive ``seconds`` after the signal, it leaves with the signal's
+    exit code (and its line, if not yet printed). Under ``python -X faulthandler`` it first prints every thread's
+    stack: where the way out hung."""
+    seconds = EXIT_GRACE_S if seconds is None else seconds
+
+    def leave():
+        import faulthandler
+        if faulthandler.is_enabled():
+            faulthandler.dump_traceback(all_threads=True)
+        if not _SIGNALS["reported"]:
+            report(interrupted_line(signum == signal.SIGTERM))
+        print(f"warning: shutdown did not finish within {seconds:g} s of the signal; left without it",
+              file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(exit_code(signum))
+    timer = threading.Timer(seconds, leave)
+    timer.daemon = True
+    timer.start()
+    return timer
 
 
 def terminated(e: BaseException) -> bool:

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from binpick_core import BinpickError
+from binpick_core.columns import PHI4_MODES
 from binpick_core.reachability.grasps import Region
 from binpick_core.planning.planner import MAX_TIME_LIMIT, PlanSettings, check_objective, check_planner
-from binpick_core.reachability.reduce import PHI4_MODES
 from binpick_core.typed import fail, option
 
 

@@ -126,3 +126,17 @@ def check_cpus(spec) -> None:
     if not ray.address and ray.num_cpus and ray.num_cpus > have and not ray.force_num_cpus:
         raise BinpickError(f"ray.num_cpus: {ray.num_cpus} workers on {have} cores plan slower and reach less "
                            f"within the time limit; give at most {have} or set ray.force_num_cpus=true")
+
+
+def preflight(spec) -> SweepSize:
+    """The driver's first act: print the size (stdout for a dry run, with the sweep id; else stderr) and refuse a
+    sweep above its limits. Light on imports, so a dry run or a refusal loads nothing the work needs."""
+    import sys
+    size = sweep_size(spec)
+    if spec.sweep.dry_run:
+        print(f"sweep {spec.sweep_id} -> {spec.root.partition('?')[0]}\n{size.text()}")
+    else:
+        print(size.text(), file=sys.stderr)
+    check_size(spec, size)
+    check_cpus(spec)
+    return size

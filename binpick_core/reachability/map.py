@@ -203,7 +203,7 @@ class ReachabilityMap:
 
     def phi4_source(self) -> str:
         """The planning effort φ4 normalises: ``n_checks`` (``weights.phi4: checks``) or ``planning_time``."""
-        from .reduce import PHI4_MODES
+        from ..columns import PHI4_MODES
         try:
             mode = (json.loads(self.meta.get("weights", "{}")) or {}).get("phi4", "time")
         except json.JSONDecodeError:

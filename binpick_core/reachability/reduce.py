@@ -17,14 +17,12 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from .. import BinpickError
-from ..columns import with_field_metadata
+from ..columns import EFFORT, PHI4_MODES, with_field_metadata
 
 KEYS = ["planner", "objective", "region"]
 GRASP_COLS = ["point_id", "orientation_id", "ix", "iy", "iz", "box", "x", "y", "z", "qx", "qy", "qz", "qw"]
 METRICS = ["path_length", "planning_time", "execution_time", "min_clearance", "waypoints"]
-EFFORT = "n_checks"  # optional attempt column (older shards and hand-built tables may lack it)
 PHI = {"phi3": "path_length", "phi4": "planning_time", "phi5": "execution_time"}
-PHI4_MODES = {"time": "planning_time", "checks": EFFORT}  # weights["phi4"] -> the column φ4 normalizes
 REP_METRICS = ("path_length", "planning_time", EFFORT, "execution_time", "goal")  # kept per successful repetition
 
 

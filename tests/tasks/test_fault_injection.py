@@ -68,6 +68,21 @@ def test_dry_run_prints_the_size_and_writes_nothing(tmp_path):
     assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()  # nothing built, nothing written
 
 
+@pytest.mark.parametrize("args", [["sweep=thesis_bin", "--dry-run"],
+                                  ["sweep=thesis_bin", "++sweep.region_overrides.bin.counts=[31623,31623]"]])
+def test_the_size_check_loads_nothing_the_work_needs(tmp_path, args):
+    """A dry run and a refused sweep end before the driver's work is imported: no Ray, OMPL, numba, pyarrow,
+    scipy or matplotlib (what kept a dry run at 8-12 s on a loaded machine, docs/robustness.md)."""
+    heavy = ("ray", "ompl", "numba", "pyarrow", "scipy", "matplotlib", "sweep.run", "tasks.shards")
+    code = ("import atexit, runpy, sys; atexit.register(lambda: print('loaded', *sorted(m for m in sys.modules "
+            f"if m in {heavy!r}))); sys.argv = ['sweep', *sys.argv[1:]]; runpy.run_module('sweep', run_name='__main__')")
+    p = subprocess.run([sys.executable, "-c", code, *args, f"output_root={tmp_path / 'out'}"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": ROOT, "BINPICK_CACHE": str(tmp_path / "cache")})
+    assert p.returncode == (0 if "--dry-run" in args else 2), p.stderr[-3000:]
+    assert [l for l in p.stdout.splitlines() if l.startswith("loaded")] == ["loaded"], p.stdout
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("args,needle", [
     (["sweep=thesis_bin", "++sweep.region_overrides.bin.counts=[31623,31623]"], "sweep.max_attempts"),
@@ -260,6 +275,7 @@ def test_ctrl_c_and_sigterm_twenty_times_end_in_their_line(tmp_path, warm_cache)
     import time
 
     from sweep_helpers import SMALL
+    hung = []
     for i in range(20):
         sig, code, word = ((signal.SIGINT, 130, "interrupted:") if i % 2 == 0
                            else (signal.SIGTERM, 143, "terminated (SIGTERM):"))
@@ -278,10 +294,47 @@ def test_ctrl_c_and_sigterm_twenty_times_end_in_their_line(tmp_path, warm_cache)
         err = "\n".join(l for l in err.splitlines() if "leaked" not in l and "nanobind" not in l)
         if p.returncode == 0:  # finished before the signal: nothing to check
             continue
+        if "shutdown did not finish within" in err:  # the watchdog ended a hung way out: right code and line,
+            hung.append(f"run {i} ({sig.name}):\n{err[-6000:]}")  # and its stacks (-X faulthandler) for a report
         assert p.returncode == code, (i, p.returncode, err[-3000:])
         assert not any(m in err for m in CRASH_MARKS), (i, err[-3000:])
         lines = [l for l in err.splitlines() if l.startswith(word)]
         assert len(lines) == 1 and len(lines[0]) <= MAX_LINE, (i, err[-3000:])
+    if hung:  # bounded by the watchdog, so not a failure; shown in pytest's summary with where it hung
+        import warnings
+        warnings.warn("shutdown hung, ended by the exit watchdog:\n" + "\n".join(hung))
+
+
+_HANGS_AFTER_A_SIGNAL = """
+import os, signal, time
+from sweep import signals
+signals.EXIT_GRACE_S = {grace}
+signals.install_sigterm()
+try:
+    os.kill(os.getpid(), signal.{sig})
+    time.sleep(5)
+except KeyboardInterrupt:
+    {report}
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    time.sleep(60)  # a way out that hangs (1 Ctrl-C run in 80 hung in Ray's shutdown)
+"""
+
+
+@pytest.mark.parametrize("sig,code,word,reported", [("SIGINT", 130, "interrupted:", True),
+                                                    ("SIGTERM", 143, "terminated (SIGTERM):", False)])
+def test_a_way_out_that_hangs_is_ended_by_the_watchdog(sig, code, word, reported):
+    """After a signal, a process still alive EXIT_GRACE_S later leaves with the signal's code and its one line
+    (printed by the watchdog if the driver had not yet), plus one warning line."""
+    import time
+    report = ("signals.report(signals.interrupted_line(False, '/x'))" if reported else "pass")
+    t = time.monotonic()
+    p = subprocess.run([sys.executable, "-c", _HANGS_AFTER_A_SIGNAL.format(grace=1.0, sig=sig, report=report)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=30, env={**os.environ, "PYTHONPATH": ROOT})
+    assert p.returncode == code and time.monotonic() - t < 20, (p.returncode, p.stderr)
+    lines = [l for l in p.stderr.splitlines() if l.strip()]
+    assert [l for l in lines if l.startswith(word)] == [lines[0]] and len(lines) == 2, p.stderr
+    assert lines[1].startswith("warning: shutdown did not finish within 1 s") and "Traceback" not in p.stderr
 
 
 # ---- 4. no hang, no escape -------------------------------------------------------------------------------------
