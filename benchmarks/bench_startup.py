@@ -1,12 +1,15 @@
-"""Where a `sweep=tiny` rerun's time goes when every chunk is already computed (start-up, reduce, report), and the
-cell picture's geometry before/after vectorising its face normals and hidden-face test (A/B interleaved in one run).
+"""Where a `sweep=tiny` rerun's time goes when every chunk is already computed (start-up, reduce, report), the
+cell picture's geometry before/after vectorising its face normals and hidden-face test, and the report drawn afresh
+vs reusing the figures drawn for the same map (A/B interleaved in one run).
 
-    python benchmarks/bench_startup.py [--cell kinova] [--reps 3]
+    python benchmarks/bench_startup.py [--cell kinova] [--reps 3] [--report-only]
 
 Part 1 profiles ``python -m sweep cell=<cell> sweep=tiny`` in-process (cProfile) on an output root where the
 sweep has been computed once (so 0 chunks are planned): the driver's phases and the report's sections, cumulative
 seconds. Part 2 times ``results.cell_figure.scene_faces`` as it was at commit BEFORE (loaded from git) and as it is,
-interleaved, and checks both give the same faces and colours.
+interleaved, and checks both give the same faces and colours. Part 3 builds the report of the rerun's sweep with
+``reuse=False`` (every figure drawn, as before results/report_cache.py) and ``reuse=True`` in turn, and checks
+both pages are the same but for the line that says when and how fast they were made.
 """
 
 from __future__ import annotations
@@ -46,7 +49,8 @@ def module_at(commit: str, path: str, name: str):
     return mod
 
 
-def profile_rerun(cell: str, out: str) -> None:
+def profile_rerun(cell: str, out: str) -> str:
+    """Profile a rerun of sweep=tiny in ``out`` (run once first, not measured); returns the sweep's folder."""
     from sweep.__main__ import main
     args = ["sweep", f"cell={cell}", "sweep=tiny", f"output_root={out}"]
     sys.argv = args
@@ -65,6 +69,29 @@ def profile_rerun(cell: str, out: str) -> None:
         rows = [(k, v) for k, v in st.stats.items() if re.search(pat, f"{k[0]}:{k[1]}({k[2]})")]
         cum = sum(v[3] for _, v in rows)
         print(f"  {pat.split(':')[-1].strip('()').replace(chr(92), ''):32s} {cum:8.1f} s")
+    (root,) = [os.path.join(out, d) for d in os.listdir(out)
+               if not os.path.islink(os.path.join(out, d)) and os.path.isfile(os.path.join(out, d, "map.parquet"))]
+    return root
+
+
+def ab_report(root: str, reps: int) -> None:
+    import re
+
+    from results.report import build_report
+    pages, times = {}, {"redraw": [], "reuse": []}
+    build_report(root)  # the rerun above drew and kept them: warm either way
+    for _ in range(reps):
+        for name in times:
+            t = time.perf_counter()
+            path = build_report(root, reuse=name == "reuse")
+            times[name].append(time.perf_counter() - t)
+            pages[name] = re.sub(r"Report generated .*? in [0-9.]+ s", "", open(path).read())
+    print(f"\n# results.report.build_report of that sweep ({root}); {reps} interleaved runs each; redraw = every "
+          f"figure drawn (before results/report_cache.py), reuse = the figures kept for this map")
+    for name, ts in times.items():
+        print(f"  {name:7s} median {np.median(ts):6.2f} s   runs {', '.join(f'{t:.2f}' for t in ts)}")
+    print(f"  ratio redraw/reuse {np.median(times['redraw']) / np.median(times['reuse']):.1f}x; "
+          f"same page: {pages['redraw'] == pages['reuse']}")
 
 
 def ab_scene_faces(cell_name: str, reps: int) -> None:
@@ -97,9 +124,12 @@ if __name__ == "__main__":
     ap.add_argument("--cell", default="kinova")
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--no-profile", action="store_true")
+    ap.add_argument("--report-only", action="store_true", help="part 1 (its profile) and part 3")
     a = ap.parse_args()
-    print(f"# {time.strftime('%Y-%m-%d %H:%M')} {os.cpu_count()} CPUs (shared)")
+    print(f"# {time.strftime('%Y-%m-%d %H:%M')} {os.cpu_count()} CPUs (shared), load {os.getloadavg()[0]:.1f}")
     if not a.no_profile:
         with tempfile.TemporaryDirectory() as d:
-            profile_rerun(a.cell, d)
-    ab_scene_faces(a.cell, a.reps)
+            root = profile_rerun(a.cell, d)
+            ab_report(root, a.reps)
+    if not a.report_only:
+        ab_scene_faces(a.cell, a.reps)

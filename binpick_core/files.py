@@ -61,6 +61,18 @@ def source_hash(paths: Iterable[str | os.PathLike], digits: int = 16, root: Path
     return h.hexdigest()[:digits]
 
 
+def version_stamp(packages: Iterable[str]) -> str:
+    """``name=version`` of each installed package (``name=absent`` if not): the libraries part of a cache key."""
+    from importlib import metadata
+    out = []
+    for pkg in packages:
+        try:
+            out.append(f"{pkg}={metadata.version(pkg)}")
+        except metadata.PackageNotFoundError:
+            out.append(f"{pkg}=absent")
+    return " ".join(out)
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)

@@ -1,13 +1,15 @@
 """One self-contained HTML report of a sweep: every thesis figure and table its data supports.
 
     python -m results.report <sweep root> [--out report.html] [--ik-seed-study auto|on|off] [--ik-path PLANNER]
+                                          [--redraw]
 
 Reads ``config.json``, ``run.json``, ``map.parquet`` and the shards of ``<sweep root>``, writes the PNGs to
 ``<out dir>/report_assets/`` and embeds them (base64) in ONE page (default ``<sweep root>/report.html``), then
 prints its path. Sections the data cannot support are listed as skipped with the reason (e.g. Table 7.2 needs
 a boxes region with 2 boxes, Fig 7.13 ≥ 2 repetitions); a section that fails is listed as failed with the
 error, and the rest of the report is still written. ``build_report(root, out=None)`` is the same for callers
-(the sweep driver); ``report_assets/report.json`` lists the sections made, skipped and failed.
+(the sweep driver); ``report_assets/report.json`` lists the sections made, skipped and failed. Figures and
+tables drawn for the same map, config and code are reused (results/report_cache.py; ``--redraw``: draw all).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from results import thesis as th
 from results import thesis_ch7 as ch7
 from results import thesis_ch8 as ch8
 from results.cli import run_checked
+from results.report_cache import ReportCache, report_key
 from results.view import report_link
 
 
@@ -75,7 +78,8 @@ pre{background:#f7f7f7;padding:.6em;overflow-x:auto;font-size:.8em} .cap{color:#
 
 
 class _Report:
-    def __init__(self):
+    def __init__(self, cache=None):
+        self.cache = cache  # results.report_cache.ReportCache: what run() made for this map before
         self.parts: list[str] = []
         self.toc: list[tuple[str, str]] = []
         self.skipped: list[tuple[str, str]] = []
@@ -105,7 +109,20 @@ class _Report:
         self.parts.append(f'<p class="skip"><b>{html.escape(title)}</b>: skipped — {html.escape(reason)}</p>')
 
     def run(self, title, fn, heading=None):
-        """Call fn() -> Artifact | None; a failure is reported, not raised."""
+        """Call fn() -> Artifact | None (or take what it made for this map from the cache); a failure is reported,
+        not raised."""
+        kept = self.cache.get(title) if self.cache else None
+        if kept:
+            a, parts = kept
+            self.parts += parts
+        else:
+            a = self._call(title, fn)
+        if a is not None:
+            self.artifact(a, heading)
+        return a
+
+    def _call(self, title, fn):
+        start, before = len(self.parts), self.cache.files() if self.cache else {}
         try:
             a = fn()
         except Exception as e:  # noqa: BLE001 - the report must still be written
@@ -114,8 +131,8 @@ class _Report:
             self.parts.append(f'<p class="fail"><b>{html.escape(title)}</b>: failed — {html.escape(msg)}</p>')
             print(f"report: {title} failed:\n{traceback.format_exc()}", file=sys.stderr)
             return None
-        if a is not None:
-            self.artifact(a, heading)
+        if self.cache:
+            self.cache.put(title, a, self.parts[start:], before)
         return a
 
 
@@ -430,19 +447,21 @@ def _skipped_and_failed(R: _Report) -> None:
 
 
 def build_report(root, out: str | None = None, ik_seed_study: str = "auto", ik_max_grasps: int = 3000,
-                 ik_path_planner: str | None = None, cell_picture: bool = True, allow_partial: bool | None = None) -> str:
+                 ik_path_planner: str | None = None, cell_picture: bool = True, allow_partial: bool | None = None,
+                 reuse: bool = True) -> str:
     """Write the HTML report of the sweep in ``root``; returns its path. ``ik_seed_study``: ``on``, ``off`` or
     ``auto`` (on when the first region has ≤ ``ik_max_grasps`` test grasps; otherwise every k-th grasp is used
-    when ``on``). ``ik_path_planner`` adds the IK + Path row of Table 7.1 (plans, slower)."""
+    when ``on``). ``ik_path_planner`` adds the IK + Path row of Table 7.1 (plans, slower). ``reuse``: take the
+    figures and tables drawn for this very map, config and code before (results/report_cache.py)."""
     t0 = time.time()
     root = os.fspath(root)
     out = os.path.abspath(out or os.path.join(root, "report.html"))
     assets = os.path.join(os.path.dirname(out), "report_assets")
     os.makedirs(assets, exist_ok=True)
-    s = Sweep.load(root, assets, {"ik_seed_study": ik_seed_study, "ik_max_grasps": ik_max_grasps,
-                                  "ik_path_planner": ik_path_planner, "cell_picture": cell_picture,
-                                  "allow_partial": allow_partial})
-    R = _Report()
+    options = {"ik_seed_study": ik_seed_study, "ik_max_grasps": ik_max_grasps, "ik_path_planner": ik_path_planner,
+               "cell_picture": cell_picture, "allow_partial": allow_partial}
+    s = Sweep.load(root, assets, options)
+    R = _Report(ReportCache(assets, report_key(root, options)) if reuse else None)
     for section in SECTIONS:
         if section.applies(s):
             R.h2(section.title)
@@ -472,6 +491,8 @@ def main(argv=None) -> int:
     ap.add_argument("--ik-path", default=None, metavar="PLANNER", help="add the IK + Path row of Table 7.1")
     ap.add_argument("--no-cell", action="store_true", help="leave out the cell picture")
     ap.add_argument("--allow-partial", action="store_true", help="report a sweep with missing shards anyway")
+    ap.add_argument("--redraw", action="store_true", help="draw every figure again (default: reuse those drawn "
+                                                          "for this map, config and code)")
     a = ap.parse_args(argv)
 
     def run(a):
@@ -485,7 +506,7 @@ def main(argv=None) -> int:
             except BinpickError as e:
                 raise BinpickError(f"--ik-path: {str(e).split(': ', 1)[1]}") from None
         return build_report(a.root, a.out, a.ik_seed_study, a.ik_max_grasps, a.ik_path, not a.no_cell,
-                            a.allow_partial or None)
+                            a.allow_partial or None, reuse=not a.redraw)
 
     path, code = run_checked(run, a)
     if path:

@@ -16,13 +16,12 @@ import hashlib
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
 from .. import BinpickError
-from ..files import core_sources, source_hash, write_text_atomic
+from ..files import core_sources, source_hash, version_stamp, write_text_atomic
 
 
 CONSTANT_SAMPLES = 100  # of the ACM's samples, the first this many also measure robot–environment distances
@@ -264,11 +263,7 @@ ACM_PACKAGES = ("pin", "coal")
 def acm_version() -> str:
     """8 hex digits naming the ACM's code and library versions (part of the cache file's name)."""
     h = hashlib.sha256(source_hash([*core_sources(*ACM_CODE), Path(__file__).resolve()]).encode())
-    for pkg in ACM_PACKAGES:
-        try:
-            h.update(f"{pkg}={metadata.version(pkg)}".encode())
-        except metadata.PackageNotFoundError:
-            h.update(f"{pkg}=absent".encode())
+    h.update(version_stamp(ACM_PACKAGES).encode())
     return h.hexdigest()[:8]
 
 

@@ -28,7 +28,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from ..files import source_hash, write_text_atomic
+from ..files import source_hash, version_stamp, write_text_atomic
 
 MANIFEST = "manifest.json"
 CACHE_SUFFIXES = (".nbi", ".nbc")  # numba's index and data files
@@ -38,14 +38,9 @@ LIBRARIES = ("numba", "llvmlite", "numpy")
 def cache_key(sources) -> str:
     """16 hex digits naming the sources (by their names and contents) and the compiling libraries."""
     import platform
-    from importlib import metadata
     sources = [Path(p).resolve() for p in sources]
     h = hashlib.sha256(source_hash(sources, root=Path(os.path.commonpath([p.parent for p in sources]))).encode())
-    for pkg in LIBRARIES:
-        try:
-            h.update(f"{pkg}={metadata.version(pkg)}".encode())
-        except metadata.PackageNotFoundError:
-            h.update(f"{pkg}=absent".encode())
+    h.update(version_stamp(LIBRARIES).encode())
     h.update(f"{sys.version_info[:2]} {platform.machine()}".encode())
     return h.hexdigest()[:16]
 

@@ -297,19 +297,24 @@ def test_report_of_the_boxes_sweep_via_the_cli(boxes_sweep, tmp_path):
     assert sorted(os.listdir(boxes_sweep["root"])) == before  # nothing written
 
 
+def _hand_built_sweep(root, length0=1.0):
+    """A one-repetition sweep of 9 grasps, RRTConnect and IK, without config.json (no Ray)."""
+    from binpick_core.reachability.reduce import build_map
+    from results.reduce import load_attempts, write_parquet_atomic
+    from sweep_helpers import row, write_shards
+    rows = [row(g, "success" if g % 3 else "not_found", length=length0 + g, ptime=0.01 * (g + 1),
+                etime=0.5 + 0.3 * g, oid=g % 3, ix=g // 3, iy=0) for g in range(9)]
+    write_shards(str(root), {0: rows}, planner="RRTConnect", objective="length", region="R")
+    write_shards(str(root), {0: [dict(r, outcome="success") for r in rows]}, planner="IK", objective="length",
+                 region="R")
+    write_parquet_atomic(build_map(load_attempts(str(root)), {}), str(root / "map.parquet"))
+
+
 def test_report_skips_what_the_data_cannot_support(tmp_path):
     """A hand-built one-repetition sweep without config.json (no Ray): the report is still written, and says
     which sections it skipped and why."""
-    from binpick_core.reachability.reduce import build_map
-    from results.reduce import load_attempts, write_parquet_atomic
     from results.report import build_report
-    from sweep_helpers import row, write_shards
-    rows = [row(g, "success" if g % 3 else "not_found", length=1.0 + g, ptime=0.01 * (g + 1), etime=0.5 + 0.3 * g,
-                oid=g % 3, ix=g // 3, iy=0) for g in range(9)]
-    write_shards(str(tmp_path), {0: rows}, planner="RRTConnect", objective="length", region="R")
-    write_shards(str(tmp_path), {0: [dict(r, outcome="success") for r in rows]}, planner="IK", objective="length",
-                 region="R")
-    write_parquet_atomic(build_map(load_attempts(str(tmp_path)), {}), str(tmp_path / "map.parquet"))
+    _hand_built_sweep(tmp_path)
     path = build_report(str(tmp_path), cell_picture=False)
     idx = _report_index(path)
     assert idx["failed"] == []
@@ -317,3 +322,30 @@ def test_report_skips_what_the_data_cannot_support(tmp_path):
     assert "≥ 2 repetitions" in skipped and "2 boxes" in skipped and "Table 7.1" in skipped
     made = " ".join(idx["made"])
     assert "Fig 8.1" in made and "Fig 7.21" in made and "Fig 7.13" not in made
+
+
+def test_a_rerun_reuses_the_figures_of_the_same_map_and_only_those(tmp_path, monkeypatch):
+    """The report of an unchanged map takes its figures from the cache (results/report_cache.py): the same page
+    without drawing; a new map, a damaged cached figure or a damaged entry is drawn afresh, never trusted."""
+    import re
+
+    from results.report import build_report
+    _hand_built_sweep(tmp_path)
+    page = lambda p: re.sub(r"Report generated .*? in [0-9.]+ s", "", open(p, encoding="utf-8").read())  # noqa: E731
+    first = page(build_report(str(tmp_path), cell_picture=False))
+    drawn = []
+    real = ch8.reachability_bars
+    monkeypatch.setattr(ch8, "reachability_bars", lambda *a, **k: (drawn.append(1), real(*a, **k))[1])
+    assert page(build_report(str(tmp_path), cell_picture=False)) == first and drawn == []  # reused
+    assert page(build_report(str(tmp_path), cell_picture=False, reuse=False)) == first and len(drawn) == 1
+    cache = tmp_path / "report_assets" / ".cache"
+    (folder,) = cache.iterdir()
+    index = json.loads((folder / "index.json").read_text())
+    png = tmp_path / "report_assets" / next(iter(index["Fig 8.1"]["files"]))
+    png.write_bytes(png.read_bytes()[:100])  # a damaged figure: drawn again
+    assert page(build_report(str(tmp_path), cell_picture=False)) == first and len(drawn) == 2
+    (folder / index["Fig 8.1"]["entry"]).write_bytes(os.urandom(64))  # a damaged entry: drawn again
+    assert page(build_report(str(tmp_path), cell_picture=False)) == first and len(drawn) == 3
+    _hand_built_sweep(tmp_path, length0=2.0)  # another map: another key, the old entries removed
+    assert page(build_report(str(tmp_path), cell_picture=False)) != first and len(drawn) == 4
+    assert [f.name for f in cache.iterdir()] != [folder.name] and len(list(cache.iterdir())) == 1
