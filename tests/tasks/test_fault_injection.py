@@ -83,6 +83,16 @@ def test_the_size_check_loads_nothing_the_work_needs(tmp_path, args):
     assert [l for l in p.stdout.splitlines() if l.startswith("loaded")] == ["loaded"], p.stdout
 
 
+def test_the_dry_run_without_hydras_app_prints_the_apps_sweep_id(tmp_path):
+    """--dry-run composes with Hydra's compose API (once); with an argument only the app knows (--config-name)
+    it takes the app's path: both print the same sweep id and size, for a cell whose paths are relative to its
+    YAML (the Kinova's MoveIt config package)."""
+    args = ["cell=kinova", "sweep=tiny", "--dry-run", f"output_root={tmp_path / 'out'}"]
+    fast, app = run(args, tmp_path), run(["--config-name=config", *args], tmp_path)
+    assert fast[0] == app[0] == 0, (fast[2][-2000:], app[2][-2000:])
+    assert fast[1] == app[1] and fast[1].startswith("sweep ") and "attempts" in fast[1], (fast[1], app[1])
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("args,needle", [
     (["sweep=thesis_bin", "++sweep.region_overrides.bin.counts=[31623,31623]"], "sweep.max_attempts"),
