@@ -11,9 +11,9 @@ from pathlib import Path
 from binpick_core.log import error, log, note, warn
 
 ROOT = Path(__file__).resolve().parents[1]
-# the only direct writes to stderr: the progress bar (tqdm's) and the interruption's exit line, printed after
-# everything else has stopped (sweep/__main__.py)
-ALLOWED = {"sweep/run.py": 1, "sweep/__main__.py": 2}
+# the only direct writes to stderr: the progress bar (tqdm's) and the interruption's exit line (tasks.signals.report,
+# printed from a signal's way out, where logging's lock may be held)
+ALLOWED = {"sweep/run.py": 1, "tasks/signals.py": 1}
 
 
 def test_one_format_to_the_current_stderr(capsys):

@@ -28,6 +28,7 @@ from ..log import note
 from .grid_tables import MARGIN, Certificates
 from .checker import CollisionChecker, motion_states
 from .acm import cache_root
+from .kernel_cache import KERNELS
 from .sphere_covers import _cluster, sphere_cover
 
 TABLE_SAMPLES = 400  # uniform states to decide which tables pay
@@ -325,4 +326,5 @@ def prepare(cell, n_attempts: int, checker: str = "filtered", cache_dir=None, wo
         note(f"exact filter: proving {todo} grid cells of the certificate tables of robot cell {cell.hash} once "
              f"(~40 CPU s on the thesis cell; cached by the cell's hash)")
         c.fill()
+    KERNELS.seal()  # the workers load what was compiled here only once it is proven
     return {"tables": "filled" if todo else "complete", "cells": todo, "cpu_s": round(time.process_time() - t0, 1)}

@@ -16,9 +16,11 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 MAX_LINE = 200
 
 
-# the child reports its own peak RSS at exit (RUSAGE_SELF: the driver process, not Ray's workers)
-_REPORT_RSS = ("import atexit, resource, runpy, sys; atexit.register(lambda: print('peak-rss-kb', "
-               "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)); "
+# the child reports its own peak RSS at exit: VmHWM, the high-water mark of its own address space. Not
+# getrusage's ru_maxrss: Linux carries that across exec, and subprocess starts the child with vfork, so it begins
+# at the peak RSS of the parent (the pytest process: 566 MB inside the whole suite, 1.3 GB in CI's fresh venv)
+_REPORT_RSS = ("import atexit, runpy, sys; atexit.register(lambda: print('peak-rss-kb', "
+               "[l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM:')][0], file=sys.stderr)); "
                "sys.argv = [sys.argv[1], *sys.argv[2:]]; runpy.run_module(sys.argv[0], run_name='__main__')")
 
 
@@ -66,6 +68,31 @@ def test_dry_run_prints_the_size_and_writes_nothing(tmp_path):
     assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()  # nothing built, nothing written
 
 
+@pytest.mark.parametrize("args", [["sweep=thesis_bin", "--dry-run"],
+                                  ["sweep=thesis_bin", "++sweep.region_overrides.bin.counts=[31623,31623]"]])
+def test_the_size_check_loads_nothing_the_work_needs(tmp_path, args):
+    """A dry run and a refused sweep end before the driver's work is imported: no Ray, OMPL, numba, pyarrow,
+    scipy or matplotlib (what kept a dry run at 8-12 s on a loaded machine, docs/robustness.md)."""
+    heavy = ("ray", "ompl", "numba", "pyarrow", "scipy", "matplotlib", "sweep.run", "tasks.shards")
+    code = ("import atexit, runpy, sys; atexit.register(lambda: print('loaded', *sorted(m for m in sys.modules "
+            f"if m in {heavy!r}))); sys.argv = ['sweep', *sys.argv[1:]]; runpy.run_module('sweep', run_name='__main__')")
+    p = subprocess.run([sys.executable, "-c", code, *args, f"output_root={tmp_path / 'out'}"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": ROOT, "BINPICK_CACHE": str(tmp_path / "cache")})
+    assert p.returncode == (0 if "--dry-run" in args else 2), p.stderr[-3000:]
+    assert [l for l in p.stdout.splitlines() if l.startswith("loaded")] == ["loaded"], p.stdout
+
+
+def test_the_dry_run_without_hydras_app_prints_the_apps_sweep_id(tmp_path):
+    """--dry-run composes with Hydra's compose API (once); with an argument only the app knows (--config-name)
+    it takes the app's path: both print the same sweep id and size, for a cell whose paths are relative to its
+    YAML (the Kinova's MoveIt config package)."""
+    args = ["cell=kinova", "sweep=tiny", "--dry-run", f"output_root={tmp_path / 'out'}"]
+    fast, app = run(args, tmp_path), run(["--config-name=config", *args], tmp_path)
+    assert fast[0] == app[0] == 0, (fast[2][-2000:], app[2][-2000:])
+    assert fast[1] == app[1] and fast[1].startswith("sweep ") and "attempts" in fast[1], (fast[1], app[1])
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("args,needle", [
     (["sweep=thesis_bin", "++sweep.region_overrides.bin.counts=[31623,31623]"], "sweep.max_attempts"),
@@ -75,11 +102,20 @@ def test_dry_run_prints_the_size_and_writes_nothing(tmp_path):
 ])
 def test_a_huge_sweep_is_refused_before_anything_is_built(tmp_path, args, needle):
     line, rss = refused(tmp_path, args, needle)
-    # MB: the 10⁹-point grid was 22 GB and a kernel kill. 143 MB when run alone in a used venv; 566 MB inside the
-    # whole suite and 1301 MB in CI's fresh venv (2026-12-21, cause not yet found: issue 23): the bound catches the
-    # unbounded growth, not the last GB
-    assert rss is not None and rss < 3000, rss
+    # MB: the 10⁹-point grid was 22 GB and a kernel kill; refused, the driver stays at what its imports take
+    # (143 MB measured)
+    assert rss is not None and rss < 500, rss
     assert not (tmp_path / "out").exists()
+
+
+def test_the_peak_rss_is_the_childs_own(tmp_path):
+    """The bound above measures the refused sweep, not the test process: a parent holding 600 MB starts a child
+    that reports ~10 MB (ru_maxrss reported the 600 MB: Linux keeps it across vfork + exec)."""
+    held = bytearray(600 << 20)
+    held[::4096] = b"x" * len(held[::4096])  # touched: resident
+    code, _, err, rss = run(["-h"], tmp_path, module="json.tool")
+    assert code == 0 and rss is not None and rss < 100, (rss, err)
+    del held
 
 
 @pytest.mark.slow
@@ -249,6 +285,7 @@ def test_ctrl_c_and_sigterm_twenty_times_end_in_their_line(tmp_path, warm_cache)
     import time
 
     from sweep_helpers import SMALL
+    hung = []
     for i in range(20):
         sig, code, word = ((signal.SIGINT, 130, "interrupted:") if i % 2 == 0
                            else (signal.SIGTERM, 143, "terminated (SIGTERM):"))
@@ -267,10 +304,47 @@ def test_ctrl_c_and_sigterm_twenty_times_end_in_their_line(tmp_path, warm_cache)
         err = "\n".join(l for l in err.splitlines() if "leaked" not in l and "nanobind" not in l)
         if p.returncode == 0:  # finished before the signal: nothing to check
             continue
+        if "shutdown did not finish within" in err:  # the watchdog ended a hung way out: right code and line,
+            hung.append(f"run {i} ({sig.name}):\n{err[-6000:]}")  # and its stacks (-X faulthandler) for a report
         assert p.returncode == code, (i, p.returncode, err[-3000:])
         assert not any(m in err for m in CRASH_MARKS), (i, err[-3000:])
         lines = [l for l in err.splitlines() if l.startswith(word)]
         assert len(lines) == 1 and len(lines[0]) <= MAX_LINE, (i, err[-3000:])
+    if hung:  # bounded by the watchdog, so not a failure; shown in pytest's summary with where it hung
+        import warnings
+        warnings.warn("shutdown hung, ended by the exit watchdog:\n" + "\n".join(hung))
+
+
+_HANGS_AFTER_A_SIGNAL = """
+import os, signal, time
+from sweep import signals
+signals.EXIT_GRACE_S = {grace}
+signals.install_sigterm()
+try:
+    os.kill(os.getpid(), signal.{sig})
+    time.sleep(5)
+except KeyboardInterrupt:
+    {report}
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    time.sleep(60)  # a way out that hangs (1 Ctrl-C run in 80 hung in Ray's shutdown)
+"""
+
+
+@pytest.mark.parametrize("sig,code,word,reported", [("SIGINT", 130, "interrupted:", True),
+                                                    ("SIGTERM", 143, "terminated (SIGTERM):", False)])
+def test_a_way_out_that_hangs_is_ended_by_the_watchdog(sig, code, word, reported):
+    """After a signal, a process still alive EXIT_GRACE_S later leaves with the signal's code and its one line
+    (printed by the watchdog if the driver had not yet), plus one warning line."""
+    import time
+    report = ("signals.report(signals.interrupted_line(False, '/x'))" if reported else "pass")
+    t = time.monotonic()
+    p = subprocess.run([sys.executable, "-c", _HANGS_AFTER_A_SIGNAL.format(grace=1.0, sig=sig, report=report)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=30, env={**os.environ, "PYTHONPATH": ROOT})
+    assert p.returncode == code and time.monotonic() - t < 20, (p.returncode, p.stderr)
+    lines = [l for l in p.stderr.splitlines() if l.strip()]
+    assert [l for l in lines if l.startswith(word)] == [lines[0]] and len(lines) == 2, p.stderr
+    assert lines[1].startswith("warning: shutdown did not finish within 1 s") and "Traceback" not in p.stderr
 
 
 # ---- 4. no hang, no escape -------------------------------------------------------------------------------------
@@ -456,35 +530,108 @@ def test_cell_from_yaml_reports_file_line_and_column(tmp_path):
 
 
 _TINY_KERNEL = '''
-from numba import njit
-@njit(cache=True)
+from binpick_core.collision.kernel_cache import KernelCache
+CACHE = KernelCache([__file__])
+CACHE.open()
+@CACHE.njit()
 def twice(x):
-    return 2 * x
+    return {k} * x
 '''
+NUMBA_WARNING = "warning: numba kernel cache "
+
+
+def _numba_run(code, cache):
+    """(exit code, stdout, stderr without nanobind's exit noise) of ``python -c code`` on the numba cache."""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=ROOT,
+                       env={**os.environ, "PYTHONPATH": ROOT, "NUMBA_CACHE_DIR": str(cache)})
+    err = "\n".join(l for l in p.stderr.splitlines() if "leaked" not in l and "nanobind" not in l)
+    return p.returncode, p.stdout.strip(), err
+
+
+def _cache_folder(cache, sources):
+    from binpick_core.collision.kernel_cache import KernelCache
+    return KernelCache(sources, base=cache).dir
+
+
+def _resign(folder):
+    """What numba alone would do with a swapped file: the manifest re-signed over it, so nothing is checked."""
+    import hashlib
+    import json
+    manifest = folder / "manifest.json"
+    listed = json.loads(manifest.read_text())["files"]
+    manifest.write_text(json.dumps({"files": {n: hashlib.sha256((folder / n).read_bytes()).hexdigest()
+                                              for n in listed}}))
+
+
+def _one_warning(err):
+    lines = err.splitlines()
+    assert "Traceback" not in err and len(lines) == 1 and lines[0].startswith(NUMBA_WARNING), err[-3000:]
+    assert len(lines[0]) <= MAX_LINE, lines[0]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("how", ["random bytes", "truncated"])
-def test_an_unreadable_numba_cache_is_dropped_and_recompiled(tmp_path, how):
-    """numba trusts its cache files: a damaged one is a traceback in every worker. The kernels' module drops such
-    files at import (``drop_unreadable_cache``), here on a small kernel of its own with numba's real cache."""
-    import glob
-    (tmp_path / "tinyk.py").write_text(_TINY_KERNEL)
-    call = [sys.executable, "-c", "import tinyk; print(tinyk.twice(21))"]
-    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
-    assert subprocess.run(call, env=env, capture_output=True, text=True).stdout.strip() == "42"
-    data = glob.glob(str(tmp_path / "__pycache__" / "tinyk.*.nbc"))
-    assert data  # numba wrote its cache
-    for f in data:
-        good = open(f, "rb").read()
-        open(f, "wb").write(os.urandom(len(good)) if how == "random bytes" else good[:len(good) // 2])
-    broken = subprocess.run(call, env=env, capture_output=True, text=True)
-    assert broken.returncode != 0 and "Traceback" in broken.stderr  # what numba does with it
-    from binpick_core.collision.kernels import drop_unreadable_cache
-    dropped = drop_unreadable_cache(str(tmp_path / "tinyk.py"))
-    assert set(data) <= set(dropped) and not glob.glob(str(tmp_path / "__pycache__" / "tinyk.*.nb[ci]"))
-    assert subprocess.run(call, env=env, capture_output=True, text=True).stdout.strip() == "42"  # recompiled
-    assert drop_unreadable_cache(str(tmp_path / "tinyk.py")) == []  # and the new files read back
+@pytest.mark.parametrize("how", ["random bytes", "valid but wrong", "truncated"])
+def test_numba_trusts_a_wrong_cache_file_the_kernel_cache_does_not(tmp_path, how):
+    """numba loads what its cache holds: the data file of another version of the kernel (3·x) swapped in gives
+    63 for twice(21), silently. The kernel cache (binpick_core/collision/kernel_cache.py) checks every file
+    against its manifest first: one warning line, the folder wiped, recompiled, 42; the next run loads quietly."""
+    cache, call, data = tmp_path / "numba", {}, {}
+    for k, d in ((2, "a"), (3, "b")):  # the same module, function and line: another version of its source
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "tinyk.py").write_text(_TINY_KERNEL.format(k=k))
+        call[d] = f"import sys; sys.path.insert(0, {str(tmp_path / d)!r}); import tinyk; print(tinyk.twice(21))"
+        assert _numba_run(call[d], cache)[1:] == (str(21 * k), "")
+        (data[d],) = _cache_folder(cache, [tmp_path / d / "tinyk.py"]).rglob("*.nbc")
+    folder = _cache_folder(cache, [tmp_path / "a" / "tinyk.py"])
+    assert data["a"].name == data["b"].name and data["a"].relative_to(folder).as_posix() in \
+        (folder / "manifest.json").read_text()  # sealed at the compiling process's exit
+    _corrupt(data["a"], how, data["b"].read_bytes())
+    if how == "valid but wrong":
+        good = (folder / "manifest.json").read_bytes()
+        _resign(folder)
+        assert _numba_run(call["a"], cache)[1:] == ("63", "")  # numba alone: silently wrong
+        (folder / "manifest.json").write_bytes(good)
+    code, out, err = _numba_run(call["a"], cache)
+    assert (code, out) == (0, "42"), err[-3000:]
+    _one_warning(err)
+    assert _numba_run(call["a"], cache)[1:] == ("42", "")  # recompiled, sealed, loaded without a word
+
+
+# the collision kernels themselves: a checker's verdicts, clearances and the compiled state check's cfunc
+_KERNEL_RUN = """
+import numpy as np, sys
+sys.path.insert(0, {tests!r})
+from binpick_core.cell.build import build_cell
+from binpick_core.collision.exact_filter import FilteredChecker
+from binpick_core.collision import state_kernel
+from sweep_helpers import tiny_spec
+cell = build_cell(tiny_spec({tmp!r}).cell_spec(), cache_dir={tmp!r})
+f = FilteredChecker(cell, {tmp!r}, lazy=True)
+lo, hi = cell.model.lowerPositionLimit, cell.model.upperPositionLimit
+Q = np.random.default_rng(0).uniform(np.maximum(lo, -np.pi), np.minimum(hi, np.pi), (300, len(lo)))
+print(''.join('1' if f.in_collision(q) else '0' for q in Q), round(f.clearance_along(Q[:20]), 9),
+      state_kernel.check_state.address != 0)
+"""
+
+
+@pytest.mark.slow
+def test_a_damaged_or_swapped_kernel_cache_file_is_recompiled_with_the_same_results(tmp_path):
+    """The real kernels on a fresh numba cache, then their cache damaged three ways: each run warns once, recompiles
+    and gives the verdicts and clearance of the first; no traceback."""
+    from binpick_core.collision.kernel_cache import KERNELS
+    cache = tmp_path / "numba"
+    code = _KERNEL_RUN.format(tests=os.path.join(ROOT, "tests"), tmp=str(tmp_path))
+    rc, ref, err = _numba_run(code, cache)
+    assert rc == 0 and "Traceback" not in err, err[-3000:]
+    folder = _cache_folder(cache, KERNELS.sources)
+    data = {f.name.split(".")[1].split("-")[0]: f for f in folder.rglob("*.nbc")}
+    assert {"check_packed", "clearance_bounds", "check_state"} <= set(data), sorted(data)
+    for how in ("random bytes", "valid but wrong", "truncated"):
+        _corrupt(data["check_packed"], how, data["clearance_bounds"].read_bytes())
+        rc, out, err = _numba_run(code, cache)
+        assert (rc, out) == (0, ref), (how, err[-3000:])
+        _one_warning(err)
+        data = {f.name.split(".")[1].split("-")[0]: f for f in folder.rglob("*.nbc")}
 
 
 @pytest.mark.slow
