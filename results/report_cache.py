@@ -80,8 +80,8 @@ class ReportCache:
             self.index[title] = {"entry": name, "sha256": hashlib.sha256(blob).hexdigest(),
                                  "files": {n: _sha256(self.assets / n) for n in wrote}}
             write_text_atomic(self.dir / INDEX, json.dumps(self.index, indent=1, sort_keys=True))
-        except (OSError, pickle.PicklingError, TypeError, AttributeError):
-            pass  # not kept: the next report draws it again
+        except Exception:  # noqa: BLE001 - an artifact that does not pickle, a full disk: not kept, drawn next time
+            pass
 
 
 def _sha256(path) -> str:
