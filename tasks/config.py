@@ -4,7 +4,8 @@ The run model's one door to Hydra: the CLI (``sweep``), the presentation command
 compose the same config the same way; below this, everything takes plain data.
 
 Importing this module registers the domain's defaults in Hydra's ConfigStore: ``planning/default`` (the
-defaults of ``binpick_core.planning.planner.PlanSettings`` but the two fields other keys set) and ``regions/thesis``
+defaults of ``binpick_core.planning.planner.PlanSettings``, with ``time_limit: ${sweep.time_limit}`` and
+``keep_path: ${store_waypoints}``) and ``regions/thesis``
 (``binpick_core.reachability.grasps.THESIS_REGIONS``), which ``conf/config.yaml``'s defaults list composes. So the defaults
 have one home (the dataclasses the Python API uses directly), ``--cfg job`` still prints every one of them and
 ``planning.resolution=0.05`` overrides without ``++``.
@@ -12,7 +13,6 @@ have one home (the dataclasses the Python API uses directly), ``--cfg job`` stil
 
 from __future__ import annotations
 
-import dataclasses
 import os
 
 from hydra.core.config_store import ConfigStore
@@ -23,14 +23,13 @@ from binpick_core.typed import to_dict
 from tasks.spec import SweepSpec
 
 
-def _defaults_without_set_by(section) -> dict:
-    d = to_dict(section)
-    return {f.name: d[f.name] for f in dataclasses.fields(section) if not f.metadata.get("set_by")}
+# planning keys whose value is another key's: one place to set them (tasks.settings.RunSettings refuses another)
+PLANNING_INTERPOLATIONS = {"time_limit": "${sweep.time_limit}", "keep_path": "${store_waypoints}"}
 
 
 def register_schema_defaults() -> None:
     cs = ConfigStore.instance()
-    cs.store(group="planning", name="default", node=_defaults_without_set_by(PlanSettings()))
+    cs.store(group="planning", name="default", node={**to_dict(PlanSettings()), **PLANNING_INTERPOLATIONS})
     cs.store(group="regions", name="thesis", node={k: to_dict(v) for k, v in THESIS_REGIONS.items()})
 
 

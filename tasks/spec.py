@@ -81,7 +81,7 @@ def _resolve_regions(cfg: dict, sw: dict) -> dict:
 class SweepSpec:
     settings: RunSettings  # the run-level sections (sweep, ray, weights, reduce, seed, scan, ...)
     cell: CellSpec
-    planning: PlanSettings  # with time_limit and keep_path from sweep.time_limit and store_waypoints
+    planning: PlanSettings  # its time_limit and keep_path are sweep.time_limit and store_waypoints
     regions: dict  # name -> Region (binpick_core.reachability.grasps): the sweep's regions, overrides applied
     output_root: str  # absolute on the driver, or a URI
     sweep_id: str  # stamped by the driver: every worker writes under the same id
@@ -106,15 +106,14 @@ class SweepSpec:
             except BinpickError as e:
                 if name not in (sw.get("region_overrides") or {}):
                     raise
-                fail(e.field, f"{str(e).split(': ', 1)[1]} (as set by sweep.region_overrides.{name})")
+                fail(e.field, f"{e.cause} (as set by sweep.region_overrides.{name})")
         cfg["regions"] = plain
         sw.pop("region_overrides", None)
         cell = CellSpec.from_dict(cfg.get("cell"))  # errors name cell.<field>
         if settings.scan is not None and settings.scan not in cell.scan_configurations:
             fail("scan", f"unknown scan configuration {settings.scan!r}; the cell has "
                  f"{list(cell.scan_configurations)}")
-        planning = replace(settings.planning, time_limit=settings.sweep.time_limit,
-                           keep_path=settings.store_waypoints)
+        planning = settings.planning  # time_limit, keep_path: ${sweep.time_limit}, ${store_waypoints}
         # the resolved cell, with its files' paths and hashes: config.json and the map's metadata record it (a
         # record keeps its own: its files may be elsewhere now, the sweep folder keeps copies, tasks.shipment)
         if sweep_id is None or not isinstance(cfg.get("_cell"), dict) or "hash" not in cfg["_cell"]:
@@ -136,6 +135,9 @@ class SweepSpec:
             if isinstance(cfg.get(section), dict):
                 for k, v in keys.items():
                     cfg[section].setdefault(k, v)
+        if isinstance(cfg.get("planning"), dict) and isinstance(cfg.get("sweep"), dict):  # before the interpolation
+            cfg["planning"].setdefault("time_limit", cfg["sweep"].get("time_limit"))
+            cfg["planning"].setdefault("keep_path", cfg.get("store_waypoints"))
         return SweepSpec.from_dict(cfg, sweep_id=cfg.get("_sweep_id"))
 
     # ---- views ----------------------------------------------------------------------------------------

@@ -1,9 +1,9 @@
-"""The cell section of the config, as typed sections (``binpick_core.typed``): every field documented here.
+"""The cell section of the config, as pydantic sections (``binpick_core.typed``): every field documented here.
 
 The thesis cell is ``conf/cell/sintef_ur5.yaml`` (complete, every number cited); these classes hold only
 generic defaults (frames ``base_link``/``tool0``, MoveIt's acceleration fallback, ACM sampling, zero poses).
 A cell YAML that does not start from another with Hydra's ``defaults: [sintef_ur5, _self_]`` inherits nothing
-else. docs/bring-your-own-cell.md renders this module with :func:`binpick_core.typed.reference`.
+else. docs/bring-your-own-cell.md renders these models' JSON schema (:func:`binpick_core.typed.reference`).
 
 Frames: every pose of an obstacle, the bin, the scene and the regions is in the robot's *base frame*
 (``robot.base_frame``, z up), as the thesis gives its poses; tool parts and the TCP are in ``robot.tip_frame``;
@@ -12,32 +12,37 @@ a shape with ``link`` set is in that link's frame and moves with it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field, model_validator
 
 from ..geometry import pose_matrix
-from ..typed import fail, option
+from ..typed import Bool, Float, Int, Text, fail, from_dict, section, to_dict
 
 THESIS_CELL = Path(__file__).resolve().parents[2] / "conf" / "cell" / "sintef_ur5.yaml"
-SHAPE_TYPES = ("box", "cylinder", "sphere", "plane", "mesh")
 _SHAPE_FIELDS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",), "plane": (),
                  "mesh": ("file",)}
 
 
-@dataclass(frozen=True)
+Vec3 = Annotated[tuple[Float, ...], Field(min_length=3, max_length=3)]
+Positive = Annotated[Float, Field(gt=0)]
+Names = tuple[Text, ...]
+
+
+@section(path="pose")
 class PoseSpec:
     """A pose: translation [m] and URDF roll-pitch-yaw [rad] (R = Rz(yaw)·Ry(pitch)·Rx(roll))."""
-    xyz: tuple[float, ...] = option((0.0, 0.0, 0.0), "translation [m]", length=3)
-    rpy: tuple[float, ...] = option((0.0, 0.0, 0.0), "roll, pitch, yaw [rad]", length=3)
+    xyz: Vec3 = Field((0.0, 0.0, 0.0), description="translation [m]")
+    rpy: Vec3 = Field((0.0, 0.0, 0.0), description="roll, pitch, yaw [rad]")
 
     @property
     def matrix(self) -> np.ndarray:
         return pose_matrix(self.xyz, self.rpy)
 
 
-@dataclass(frozen=True)
+@section(path="shape")
 class ShapeSpec:
     """One collision shape (obstacle or tool part). Give only the dimensions its ``type`` uses.
 
@@ -45,30 +50,34 @@ class ShapeSpec:
     plane: the half-space below the local xy-plane (z ≤ 0; an infinite floor); mesh: ``file`` (STL, OBJ, DAE,
     anything coal's assimp loader reads; a path or ``package://``) times ``scale``. Meshes collide as surfaces
     (triangles), as in MoveIt/FCL: a robot link entirely inside a closed mesh does not touch it."""
-    name: str = option(doc="unique name (also the label in the cell figure)")
-    type: str = option(doc="box, cylinder, sphere, plane or mesh", choices=SHAPE_TYPES)
-    size: tuple[float, ...] | None = option(None, "box: edge lengths x, y, z [m]", length=3, above=0)
-    radius: float | None = option(None, "cylinder, sphere: radius [m]", above=0)
-    length: float | None = option(None, "cylinder: length along its local z [m]", above=0)
-    file: str | None = option(None, "mesh: file path or package:// URI")
-    scale: tuple[float, ...] = option((1.0, 1.0, 1.0), "mesh: scale per axis", length=3, above=0)
-    xyz: tuple[float, ...] = option((0.0, 0.0, 0.0), "position of the shape's centre/origin [m]", length=3)
-    rpy: tuple[float, ...] = option((0.0, 0.0, 0.0), "orientation, roll-pitch-yaw [rad]", length=3)
-    link: str | None = option(None, "robot link/frame it is fixed to (null: the world for obstacles, "
-                                    "robot.tip_frame for tool parts)")
-    touches: tuple[str, ...] = option((), "obstacles: fixed bodies it may overlap (joined parts, one standing in "
-                                          "another); any other overlap of fixed bodies is an error")
+    name: Text = Field(description="unique name (also the label in the cell figure)")
+    type: Literal["box", "cylinder", "sphere", "plane", "mesh"] = Field(description="the shape")
+    size: Annotated[tuple[Positive, ...], Field(min_length=3, max_length=3)] | None = Field(
+        None, description="box: edge lengths x, y, z [m]")
+    radius: Positive | None = Field(None, description="cylinder, sphere: radius [m]")
+    length: Positive | None = Field(None, description="cylinder: length along its local z [m]")
+    file: Text | None = Field(None, description="mesh: file path or package:// URI")
+    scale: Annotated[tuple[Positive, ...], Field(min_length=3, max_length=3)] = Field(
+        (1.0, 1.0, 1.0), description="mesh: scale per axis")
+    xyz: Vec3 = Field((0.0, 0.0, 0.0), description="position of the shape's centre/origin [m]")
+    rpy: Vec3 = Field((0.0, 0.0, 0.0), description="orientation, roll-pitch-yaw [rad]")
+    link: Text | None = Field(None, description="robot link/frame it is fixed to (null: the world for obstacles, "
+                                                "robot.tip_frame for tool parts)")
+    touches: Names = Field((), description="obstacles: fixed bodies it may overlap (joined parts, one standing "
+                                           "in another); any other overlap of fixed bodies is an error")
 
-    def validate(self, path: str) -> None:
+    @model_validator(mode="after")
+    def _dimensions(self):
         used = _SHAPE_FIELDS[self.type]
         for f in ("size", "radius", "length", "file"):
             value = getattr(self, f)
             if f in used and value is None:
-                fail(f"{path}.{f}", f"a {self.type} needs {f}")
+                fail(f, f"a {self.type} needs {f}")
             if f not in used and value is not None:
-                fail(f"{path}.{f}", f"a {self.type} has no {f}; it uses {', '.join(used) or 'only its pose'}")
+                fail(f, f"a {self.type} has no {f}; it uses {', '.join(used) or 'only its pose'}")
         if self.type != "mesh" and self.scale != (1.0, 1.0, 1.0):
-            fail(f"{path}.scale", "only meshes are scaled")
+            fail("scale", "only meshes are scaled")
+        return self
 
     @property
     def pose(self) -> np.ndarray:
@@ -80,109 +89,116 @@ class ShapeSpec:
                 "sphere": lambda: (self.radius,)}.get(self.type, lambda: ())()
 
 
-@dataclass(frozen=True)
+@section(path="tool")
 class ToolSpec:
     """The tool: collision parts fixed to the tip frame (unless they name a ``link``) and the TCP."""
-    parts: tuple[ShapeSpec, ...] = option((), "collision shapes of the tool")
-    tcp: PoseSpec = option(PoseSpec(), "tool centre point in robot.tip_frame (grasp poses are TCP poses)")
+    parts: tuple[ShapeSpec, ...] = Field((), description="collision shapes of the tool")
+    tcp: PoseSpec = Field(PoseSpec(), description="tool centre point in robot.tip_frame (grasp poses are TCP "
+                                                  "poses)")
 
 
-@dataclass(frozen=True)
+@section(path="joint")
 class JointLimitSpec:
     """Overrides for one joint (null: the URDF's value; acceleration: ``robot.limits.acceleration``)."""
-    lower: float | None = option(None, "lower position limit [rad or m]")
-    upper: float | None = option(None, "upper position limit [rad or m]")
-    velocity: float | None = option(None, "maximum velocity [rad/s or m/s]", above=0)
-    acceleration: float | None = option(None, "maximum acceleration [rad/s² or m/s²]", above=0)
+    lower: Float | None = Field(None, description="lower position limit [rad or m]")
+    upper: Float | None = Field(None, description="upper position limit [rad or m]")
+    velocity: Positive | None = Field(None, description="maximum velocity [rad/s or m/s]")
+    acceleration: Positive | None = Field(None, description="maximum acceleration [rad/s² or m/s²]")
 
 
-@dataclass(frozen=True)
+Scaling = Annotated[Float, Field(gt=0, le=1)]
+
+
+@section(path="limits")
 class LimitsSpec:
     """Joint limits as MoveIt's joint_limits.yaml gives them: position and velocity from the URDF, acceleration
     from here (the URDF has none), each overridable per joint, then scaled by the two scaling factors."""
-    velocity: float | None = option(None, "maximum velocity of every joint [rad/s] (null: the URDF's per joint)",
-                                    above=0)
-    acceleration: float = option(1.0, "maximum acceleration of every joint [rad/s²]; 1.0 is MoveIt's value for "
-                                      "joints whose joint_limits.yaml gives none", above=0)
-    velocity_scaling: float | None = option(None, "MoveIt's max_velocity_scaling_factor (0, 1] (null: the "
-                                                  "joint_limits.yaml's default, else 1.0)", above=0)
-    acceleration_scaling: float | None = option(None, "MoveIt's max_acceleration_scaling_factor (0, 1] (null: "
-                                                      "the joint_limits.yaml's default, else 1.0)", above=0)
-    joints: dict[str, JointLimitSpec] = option(factory=dict, doc="per-joint overrides, by URDF joint name")
-
-    def validate(self, path: str) -> None:
-        for f in ("velocity_scaling", "acceleration_scaling"):
-            if getattr(self, f) is not None and getattr(self, f) > 1:
-                fail(f"{path}.{f}", f"must be in (0, 1], got {getattr(self, f)}")
+    velocity: Positive | None = Field(None, description="maximum velocity of every joint [rad/s] (null: the "
+                                                        "URDF's per joint)")
+    acceleration: Positive = Field(1.0, description="maximum acceleration of every joint [rad/s²]; 1.0 is "
+                                                    "MoveIt's value for joints whose joint_limits.yaml gives none")
+    velocity_scaling: Scaling | None = Field(None, description="MoveIt's max_velocity_scaling_factor (0, 1] "
+                                                               "(null: the joint_limits.yaml's default, else 1.0)")
+    acceleration_scaling: Scaling | None = Field(None, description="MoveIt's max_acceleration_scaling_factor (0, "
+                                                                   "1] (null: the joint_limits.yaml's default, "
+                                                                   "else 1.0)")
+    joints: dict[str, JointLimitSpec] = Field({}, description="per-joint overrides, by URDF "
+                                                                               "joint name")
 
 
-@dataclass(frozen=True)
+@section(path="robot")
 class RobotSpec:
     """The robot: its description files, frames, planning group, IK method and limits.
 
     Planning group: ``group`` (an SRDF group), or ``joints`` (URDF joint names), or ``chain`` (base and tip
     link: the joints between them); none: every joint. Only those joints are planned, IK'd and counted in the
     path length; every other joint is locked at its value in ``locked`` or else in the SRDF ``locked_state``."""
-    urdf: str | None = option(None, "URDF (or .xacro) file: a path or package://<package>/<path> (found in "
-                                    "package_dirs and example-robot-data); null: the moveit_config's")
-    srdf: str | None = option(None, "SRDF file: groups, group states, disable_collisions (used in the ACM); "
-                                    "null: the moveit_config's, if any")
-    moveit_config: str | None = option(None, "a MoveIt config package (folder or package://<package>): its "
-                                             ".setup_assistant names the URDF/xacro and the SRDF, its "
-                                             "config/joint_limits.yaml the limits")
-    xacro_args: dict[str, str] = option(factory=dict, doc="xacro arguments (name: value), over the "
-                                                          ".setup_assistant's xacro_args")
-    joint_limits: str | None = option(None, "a MoveIt joint_limits.yaml (null: the moveit_config's "
-                                            "config/joint_limits.yaml, if any)")
-    package_dirs: tuple[str, ...] = option((), "extra folders holding the packages that package:// URIs name")
-    base_frame: str = option("base_link", "frame every pose of the cell is given in")
-    tip_frame: str = option("tool0", "frame the tool is fixed to (the IK's tip)")
-    ik: str = option("auto", "auto: analytic for UR arms whose FK matches ur-analytic-ik, numeric otherwise",
-                     choices=("auto", "analytic", "numeric"))
-    ik_seeds: int = option(32, "numeric IK: random restarts per pose (plus the start configuration)", minimum=1)
-    group: str | None = option(None, "planning group: an SRDF <group> name (needs srdf)")
-    joints: tuple[str, ...] | None = option(None, "planning group: URDF joint names")
-    chain: tuple[str, ...] | None = option(None, "planning group: [base link, tip link]", length=2)
-    locked: dict[str, float] = option(factory=dict, doc="values of joints outside the group")
-    locked_state: str | None = option(None, "SRDF <group_state> giving the values of joints outside the group")
-    projection: tuple[str, ...] | None = option(None, "joints KPIECE/SBL project on (null: the group's first two)")
-    limits: LimitsSpec = option(LimitsSpec(), "velocity/acceleration (and position) limits")
+    urdf: Text | None = Field(None, description="URDF (or .xacro) file: a path or package://<package>/<path> "
+                                                "(found in package_dirs and example-robot-data); null: the "
+                                                "moveit_config's")
+    srdf: Text | None = Field(None, description="SRDF file: groups, group states, disable_collisions (used in "
+                                                "the ACM); null: the moveit_config's, if any")
+    moveit_config: Text | None = Field(None, description="a MoveIt config package (folder or "
+                                                         "package://<package>): its .setup_assistant names the "
+                                                         "URDF/xacro and the SRDF, its config/joint_limits.yaml "
+                                                         "the limits")
+    xacro_args: dict[str, Text] = Field({}, description="xacro arguments (name: value), over "
+                                                                         "the .setup_assistant's xacro_args")
+    joint_limits: Text | None = Field(None, description="a MoveIt joint_limits.yaml (null: the moveit_config's "
+                                                        "config/joint_limits.yaml, if any)")
+    package_dirs: Names = Field((), description="extra folders holding the packages that package:// URIs name")
+    base_frame: Text = Field("base_link", description="frame every pose of the cell is given in")
+    tip_frame: Text = Field("tool0", description="frame the tool is fixed to (the IK's tip)")
+    ik: Literal["auto", "analytic", "numeric"] = Field(
+        "auto", description="auto: analytic for UR arms whose FK matches ur-analytic-ik, numeric otherwise")
+    ik_seeds: Int = Field(32, ge=1, description="numeric IK: random restarts per pose (plus the start "
+                                                "configuration)")
+    group: Text | None = Field(None, description="planning group: an SRDF <group> name (needs srdf)")
+    joints: Names | None = Field(None, description="planning group: URDF joint names")
+    chain: Annotated[Names, Field(min_length=2, max_length=2)] | None = Field(
+        None, description="planning group: [base link, tip link]")
+    locked: dict[str, Float] = Field({}, description="values of joints outside the group")
+    locked_state: Text | None = Field(None, description="SRDF <group_state> giving the values of joints outside "
+                                                        "the group")
+    projection: Names | None = Field(None, description="joints KPIECE/SBL project on (null: the group's first "
+                                                       "two)")
+    limits: LimitsSpec = Field(LimitsSpec(), description="velocity/acceleration (and position) limits")
 
-    def validate(self, path: str) -> None:
+    @model_validator(mode="after")
+    def _files_and_group(self):
         if self.urdf is None and self.moveit_config is None:
-            fail(f"{path}.urdf", "give the robot's URDF (robot.urdf) or a MoveIt config package "
-                                 "(robot.moveit_config)")
+            fail("urdf", "give the robot's URDF (robot.urdf) or a MoveIt config package (robot.moveit_config)")
         given = [f for f in ("group", "joints", "chain") if getattr(self, f) is not None]
         if len(given) > 1:
-            fail(f"{path}.{given[1]}", f"give one of group, joints, chain (also given: {given[0]})")
+            fail(given[1], f"give one of group, joints, chain (also given: {given[0]})")
         if self.group is not None and self.srdf is None and self.moveit_config is None:
-            fail(f"{path}.group", "an SRDF group needs robot.srdf")
+            fail("group", "an SRDF group needs robot.srdf")
         if self.locked_state is not None and self.srdf is None and self.moveit_config is None:
-            fail(f"{path}.locked_state", "an SRDF group state needs robot.srdf")
+            fail("locked_state", "an SRDF group state needs robot.srdf")
+        return self
 
 
-@dataclass(frozen=True)
+@section(path="bin")
 class BinSpec:
     """The bin: floor and four walls (boxes) around an inner bottom. The defaults are the thesis bin (seed
     Fig 7.25), the bin the detector and ranking use when none is given; a cell has a bin only with a ``bin:``
     section (``enabled: false`` keeps its numbers but removes it from the scene)."""
-    enabled: bool = option(True, "part of the collision scene")
-    center: tuple[float, ...] = option((0.55, 0.0, -0.035), "centre of the inner bottom, base frame [m]", length=3)
-    yaw: float = option(0.0, "rotation about base z [rad]; bin x = short side, bin y = long side")
-    inner: tuple[float, ...] = option((0.26, 0.36), "inner bottom, short × long side [m]", length=2, above=0)
-    wall_height: float = option(0.10, "wall height above the inner bottom [m]", above=0)
-    wall_thickness: float = option(0.01, "[m]", above=0)
-    floor_thickness: float = option(0.01, "[m]", above=0)
-    rests_on: str | None = option(None, "the fixed body the bin stands on (e.g. table): their contact is "
-                                        "declared, an overlap is accepted")
+    enabled: Bool = Field(True, description="part of the collision scene")
+    center: Vec3 = Field((0.55, 0.0, -0.035), description="centre of the inner bottom, base frame [m]")
+    yaw: Float = Field(0.0, description="rotation about base z [rad]; bin x = short side, bin y = long side")
+    inner: Annotated[tuple[Positive, ...], Field(min_length=2, max_length=2)] = Field(
+        (0.26, 0.36), description="inner bottom, short × long side [m]")
+    wall_height: Positive = Field(0.10, description="wall height above the inner bottom [m]")
+    wall_thickness: Positive = Field(0.01, description="[m]")
+    floor_thickness: Positive = Field(0.01, description="[m]")
+    rests_on: Text | None = Field(None, description="the fixed body the bin stands on (e.g. table): their "
+                                                    "contact is declared, an overlap is accepted")
 
     @staticmethod
     def from_dict(d: dict | None, where: str = "bin") -> "BinSpec":
-        from ..typed import from_dict
         return from_dict(BinSpec, d, where)
 
     def to_dict(self) -> dict:
-        from ..typed import to_dict
         return to_dict(self)
 
     @property
@@ -214,55 +230,55 @@ class BinSpec:
         return out
 
 
-@dataclass(frozen=True)
+@section(path="scene")
 class SceneSpec:
     """A MoveIt ``.scene`` file (what "Export scene" writes: boxes, cylinders, spheres, planes, meshes), imported
     as world obstacles named ``<scene object>`` (``<object>_<k>`` for its k-th shape when it has several)."""
-    file: str = option(doc="the .scene file (path or package://)")
-    pose: PoseSpec = option(PoseSpec(), "the scene's frame in the base frame")
+    file: Text = Field(description="the .scene file (path or package://)")
+    pose: PoseSpec = Field(PoseSpec(), description="the scene's frame in the base frame")
 
 
-@dataclass(frozen=True)
+@section(path="acm")
 class AcmSpec:
     """Sampling of the allowed-collision matrix (as MoveIt's setup assistant does)."""
-    samples: int = option(10000, "random configurations", minimum=100)
-    seed: int = option(0, "their seed", minimum=0)
+    samples: Int = Field(10000, ge=100, description="random configurations")
+    seed: Int = Field(0, ge=0, description="their seed")
 
 
-@dataclass(frozen=True)
+@section(path="cell")
 class CellSpec:
     """The whole cell: ``cell:`` in the config."""
-    name: str = option(doc="the cell's name (in figures, reports, the ACM file)")
-    robot: RobotSpec = option(doc="the robot")
-    scan_configurations: dict[str, tuple[float, ...] | str] = option(
-        doc="named start configurations: values of the group's joints, or an SRDF group_state name; the first "
-            "is the default start")
-    tool: ToolSpec = option(ToolSpec(), "tool parts and TCP")
-    obstacles: tuple[ShapeSpec, ...] = option((), "static obstacles (world) or parts fixed to robot links")
-    scene: SceneSpec | None = option(None, "a MoveIt .scene file imported as more obstacles")
-    bin: BinSpec = option(BinSpec(enabled=False), "the bin (no bin: section, no bin)")
-    acm: AcmSpec = option(AcmSpec(), "allowed-collision matrix sampling")
+    name: Text = Field(description="the cell's name (in figures, reports, the ACM file)")
+    robot: RobotSpec = Field(description="the robot")
+    scan_configurations: dict[str, tuple[Float, ...] | Text] = Field(
+        min_length=1, description="named start configurations: values of the group's joints, or an SRDF "
+                                  "group_state name; the first is the default start")
+    tool: ToolSpec = Field(ToolSpec(), description="tool parts and TCP")
+    obstacles: tuple[ShapeSpec, ...] = Field((), description="static obstacles (world) or parts fixed to robot "
+                                                             "links")
+    scene: SceneSpec | None = Field(None, description="a MoveIt .scene file imported as more obstacles")
+    bin: BinSpec = Field(BinSpec(enabled=False), description="the bin (no bin: section, no bin)")
+    acm: AcmSpec = Field(AcmSpec(), description="allowed-collision matrix sampling")
 
-    def validate(self, path: str) -> None:
-        if not self.scan_configurations:
-            fail(f"{path}.scan_configurations", "give at least one named joint configuration")
+    @model_validator(mode="after")
+    def _shapes(self):
         names = [s.name for s in self.tool.parts + self.obstacles]
         dup = next((n for n in names if names.count(n) > 1), None)
         if dup is not None:
-            fail(path, f"shape name {dup!r} is used twice; tool parts and obstacles need unique names")
+            fail("", f"shape name {dup!r} is used twice; tool parts and obstacles need unique names")
         for i, s in enumerate(self.obstacles):
             if s.type == "plane" and s.link is not None:
-                fail(f"{path}.obstacles[{i}].link", "a plane (infinite half-space) can only be fixed in the world")
+                fail(f"obstacles[{i}].link", "a plane (infinite half-space) can only be fixed in the world")
         for i, s in enumerate(self.tool.parts):
             if s.type == "plane":
-                fail(f"{path}.tool.parts[{i}].type", "a tool part cannot be an infinite plane")
+                fail(f"tool.parts[{i}].type", "a tool part cannot be an infinite plane")
             if s.touches:
-                fail(f"{path}.tool.parts[{i}].touches", "only fixed obstacles declare contacts")
+                fail(f"tool.parts[{i}].touches", "only fixed obstacles declare contacts")
+        return self
 
     # ---- reading -------------------------------------------------------------------------------------------
     @staticmethod
     def from_dict(d) -> "CellSpec":
-        from ..typed import from_dict
         return from_dict(CellSpec, d, "cell")
 
     @staticmethod
@@ -280,7 +296,6 @@ class CellSpec:
         return CellSpec.from_yaml(THESIS_CELL)
 
     def to_dict(self) -> dict:
-        from ..typed import to_dict
         return to_dict(self)
 
     # ---- files ---------------------------------------------------------------------------------------------

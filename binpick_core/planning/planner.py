@@ -31,8 +31,10 @@ import gc
 import time
 import weakref
 from dataclasses import dataclass, field
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field
 
 from .. import BinpickError
 from ..collision.compiled_check import compiled_check, joint_space
@@ -43,7 +45,7 @@ from .ik import IKSolver
 from ..collision.sweep_bounds import first_collision, joint_sweep_radii, min_clearance
 from .metrics import execution_time, moveit_waypoint_count, path_length
 from .objectives import OBJECTIVES, make_objective
-from ..typed import check, option
+from ..typed import Bool, Float, Int, section
 
 OUTCOMES = ("success", "no_ik", "goal_in_collision", "not_found", "path_invalid", "error")
 
@@ -139,55 +141,62 @@ def check_objective(name: str) -> None:
 MAX_TIME_LIMIT = 86400.0
 
 
-@dataclass(frozen=True)
+Seconds = Annotated[Float, Field(gt=0, le=MAX_TIME_LIMIT)]
+Millimetres = Annotated[Float, Field(ge=0)]
+
+
+@section(path="planning")
 class PlanSettings:
     """How one attempt is planned and its path checked (``planning:`` in the config). These defaults are the
     config's: ``tasks/config.py`` registers them as Hydra's ``planning`` node, so ``--cfg job`` shows them and
-    ``planning.<field>=...`` overrides them. ``time_limit`` and ``keep_path`` are set by ``sweep.time_limit``
-    and ``store_waypoints``."""
-    time_limit: float = option(5.0, "planning budget per solve [s] (the thesis's 5 s): OMPL's wall clock under "
-                                    "budget=time, the reference machine's seconds of work under budget=checks",
-                               above=0, maximum=MAX_TIME_LIMIT, set_by="sweep.time_limit")
-    budget: str = option("checks", "what ends a solve: ``checks`` (a work budget of state-validity checks, "
-                                   "time_limit × the planner's reference pace: the same seed gives the same "
-                                   "outcome on any machine and under any load) or ``time`` (OMPL's wall clock, "
-                                   "the thesis's; outcomes vary with load)", choices=BUDGETS)
-    max_checks: int = option(0, "budget=checks: state-validity checks per solve; 0: time_limit × the planner's "
-                                "reference pace (``PlannerSpec.check_rate``)", minimum=0)
-    wall_cap: float = option(10.0, "budget=checks: a wall-clock safety net at this many × time_limit per solve "
-                                   "(simplify_time_cap per simplification, which converges by itself); an "
-                                   "attempt it stops is flagged ``wall_capped`` and counted in the sweep's "
-                                   "summary", above=1)
-    resolution: float = option(0.03, "longest joint-space segment of OMPL's discrete motion validation [rad]",
-                               above=0)
-    motion_check_mm: float = option(0.0, "> 0: swept-distance motion validation instead of ``resolution`` (no "
-                                         "robot point moves more than this between checks; slower) [mm]", minimum=0)
-    certify: bool = option(True, "certify every returned path continuously (``binpick_core.collision.path_certificate``, "
-                                 "docs/certification.md) instead of the dense re-check")
-    dense_check_mm: float = option(5.0, "(certify=false) dense re-check of every returned path: max robot point "
-                                        "motion between two checks [mm]", above=0)
-    repair_check_mm: float = option(5.0, "> 0: a path failing its check is re-simplified, then if need be "
-                                         "re-planned (same seed), with swept-distance motion checks at this "
-                                         "spacing (certified motions when certify is on); 0: report "
-                                         "path_invalid at once, as the thesis did [mm]", minimum=0)
-    simplify: bool = option(True, "simplify with OMPL's PathSimplifier as MoveIt does, to convergence (not to a "
-                                  "deadline) so that a seed replays exactly")
-    simplify_time_cap: float = option(30.0, "guard against pathological simplifications only [s]", above=0,
-                                      maximum=MAX_TIME_LIMIT)
-    min_waypoints: int = option(10, "MoveIt's minimum_waypoint_count of the interpolated path", minimum=2)
-    path_clearance: bool = option(True, "record the path's minimum robot-to-environment clearance (exact meshes)")
-    keep_path: bool = option(False, "return the waypoints", set_by="store_waypoints")
+    ``planning.<field>=...`` overrides them; there ``time_limit`` and ``keep_path`` are the interpolations
+    ``${sweep.time_limit}`` and ``${store_waypoints}`` (set them there)."""
+    time_limit: Seconds = Field(5.0, description="planning budget per solve [s] (the thesis's 5 s): OMPL's wall "
+                                                 "clock under budget=time, the reference machine's seconds of "
+                                                 "work under budget=checks")
+    budget: Literal[BUDGETS] = Field(
+        "checks", description="what ends a solve: ``checks`` (a work budget of state-validity checks, time_limit "
+                              "× the planner's reference pace: the same seed gives the same outcome on any "
+                              "machine and under any load) or ``time`` (OMPL's wall clock, the thesis's; "
+                              "outcomes vary with load)")
+    max_checks: Int = Field(0, ge=0, description="budget=checks: state-validity checks per solve; 0: time_limit "
+                                                 "× the planner's reference pace (``PlannerSpec.check_rate``)")
+    wall_cap: Annotated[Float, Field(gt=1)] = Field(
+        10.0, description="budget=checks: a wall-clock safety net at this many × time_limit per solve "
+                          "(simplify_time_cap per simplification, which converges by itself); an attempt it "
+                          "stops is flagged ``wall_capped`` and counted in the sweep's summary")
+    resolution: Annotated[Float, Field(gt=0)] = Field(0.03, description="longest joint-space segment of OMPL's "
+                                                                       "discrete motion validation [rad]")
+    motion_check_mm: Millimetres = Field(0.0, description="> 0: swept-distance motion validation instead of "
+                                                          "``resolution`` (no robot point moves more than this "
+                                                          "between checks; slower) [mm]")
+    certify: Bool = Field(True, description="certify every returned path continuously "
+                                            "(``binpick_core.collision.path_certificate``, docs/certification.md) "
+                                            "instead of the dense re-check")
+    dense_check_mm: Annotated[Float, Field(gt=0)] = Field(5.0, description="(certify=false) dense re-check of "
+                                                                          "every returned path: max robot point "
+                                                                          "motion between two checks [mm]")
+    repair_check_mm: Millimetres = Field(5.0, description="> 0: a path failing its check is re-simplified, then "
+                                                          "if need be re-planned (same seed), with swept-distance "
+                                                          "motion checks at this spacing (certified motions when "
+                                                          "certify is on); 0: report path_invalid at once, as the "
+                                                          "thesis did [mm]")
+    simplify: Bool = Field(True, description="simplify with OMPL's PathSimplifier as MoveIt does, to convergence "
+                                             "(not to a deadline) so that a seed replays exactly")
+    simplify_time_cap: Seconds = Field(30.0, description="guard against pathological simplifications only [s]")
+    min_waypoints: Int = Field(10, ge=2, description="MoveIt's minimum_waypoint_count of the interpolated path")
+    path_clearance: Bool = Field(True, description="record the path's minimum robot-to-environment clearance "
+                                                   "(exact meshes)")
+    keep_path: Bool = Field(False, description="return the waypoints")
     # ---- the collision checker (see docs/performance.md for the measured speeds) ----
-    checker: str = option("filtered", "``exact`` (coal) or ``filtered``: the exact filter in front of coal "
-                                      "(``binpick_core/collision/exact_filter.py``), same verdicts; compiled with numba on "
-                                      "first use", choices=tuple(CHECKERS))
-    per_motion: bool = option(True, "with checker=filtered: one validator call per motion (OMPL's states, same "
-                                    "verdicts) except for planners that use lastValid (KPIECE family: OMPL's "
-                                    "validator); no effect with checker=exact or the compiled state check "
-                                    "(OMPL's validator for every planner)")
-
-    def __post_init__(self):
-        check(self, "planning")  # the config's one rule, for settings built in Python too
+    checker: Literal[tuple(CHECKERS)] = Field(
+        "filtered", description="``exact`` (coal) or ``filtered``: the exact filter in front of coal "
+                                "(``binpick_core/collision/exact_filter.py``), same verdicts; compiled with numba "
+                                "on first use")
+    per_motion: Bool = Field(True, description="with checker=filtered: one validator call per motion (OMPL's "
+                                               "states, same verdicts) except for planners that use lastValid "
+                                               "(KPIECE family: OMPL's validator); no effect with checker=exact or "
+                                               "the compiled state check (OMPL's validator for every planner)")
 
 
 @dataclass

@@ -9,7 +9,7 @@ x, tool z along −z), tilt the approach about base x and base y by {−30°, 0,
 approach axis by {0°, 120°, 240°} — the spin matters because our TCP sits off the flange axis (L-shaped
 gripper), so the arm meets the same approach in different configurations.
 
-A region is a typed section (``binpick_core.typed``): :class:`BinRegion` (``type: bin``) or :class:`BoxesRegion`
+A region is a pydantic section (``binpick_core.typed``): :class:`BinRegion` (``type: bin``) or :class:`BoxesRegion`
 (``type: boxes``), each with its :class:`Orientations`. The thesis's named regions are :data:`THESIS_REGIONS`,
 the config's ``regions:`` node (``tasks/config.py`` registers them for Hydra, so ``--cfg job`` shows them).
 """
@@ -17,11 +17,13 @@ the config's ``regions:`` node (``tasks/config.py`` registers them for Hydra, so
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field, model_validator
 
 from ..geometry import rot_x, rot_y, rot_z
-from ..typed import check, convert, fail, option
+from ..typed import Float, Int, fail, from_dict, section
 
 DOWN = np.diag([1.0, -1.0, -1.0])
 
@@ -34,23 +36,26 @@ MAX_SPINS = 360
 MAX_COUNT = 100_000
 
 
-@dataclass(frozen=True)
+Count = Annotated[Int, Field(ge=1, le=MAX_COUNT)]
+
+
+@section(path="region.orientations")
 class Orientations:
     """The orientation set of a region: ``tilts`` × ``tilts`` approach directions (tilted about base x and base y
     by evenly spaced angles in [−tilt_deg, +tilt_deg] from straight down) × the spins about the approach axis."""
-    tilt_deg: float = option(30.0, "largest tilt of the approach from straight down [°] (< 90)", minimum=0)
-    tilts: int = option(3, "tilt angles per axis, an odd count (so 0° is included)", minimum=1, maximum=MAX_TILTS)
-    spins_deg: tuple[float, ...] = option((0.0, 120.0, 240.0), "spins about the approach axis [°]")
+    tilt_deg: Annotated[Float, Field(ge=0, lt=90)] = Field(30.0, description="largest tilt of the approach from "
+                                                                            "straight down [°] (< 90: the "
+                                                                            "approach must point down)")
+    tilts: Annotated[Int, Field(ge=1, le=MAX_TILTS)] = Field(3, description="tilt angles per axis, an odd count "
+                                                                           "(so 0° is included)")
+    spins_deg: tuple[Float, ...] = Field((0.0, 120.0, 240.0), min_length=1, max_length=MAX_SPINS,
+                                         description="spins about the approach axis [°] (at most a 1° step)")
 
-    def validate(self, path: str) -> None:
-        if self.tilt_deg >= 90:
-            fail(f"{path}.tilt_deg", f"must be < 90 (the approach must point down), got {self.tilt_deg}")
+    @model_validator(mode="after")
+    def _odd(self):
         if self.tilts % 2 == 0:
-            fail(f"{path}.tilts", f"must be an odd count ≥ 1 (so 0° is included), got {self.tilts}")
-        if not self.spins_deg:
-            fail(f"{path}.spins_deg", "give at least one spin angle")
-        if len(self.spins_deg) > MAX_SPINS:
-            fail(f"{path}.spins_deg", f"at most {MAX_SPINS} spin angles (a 1° step), got {len(self.spins_deg)}")
+            fail("tilts", f"must be an odd count ≥ 1 (so 0° is included), got {self.tilts}")
+        return self
 
     def __len__(self) -> int:
         """The number of orientations (without building them)."""
@@ -69,26 +74,25 @@ class Orientations:
 
 def orientation_set(tilt_deg: float = 30.0, tilts: int = 3, spins_deg=(0.0, 120.0, 240.0)) -> np.ndarray:
     """(n, 3, 3) rotations of :class:`Orientations` (checked by its rule)."""
-    o = Orientations(tilt_deg, tilts, tuple(spins_deg))
-    check(o, "region.orientations")
-    return o.rotations()
+    return Orientations(tilt_deg, tilts, tuple(spins_deg)).rotations()
 
 
-@dataclass(frozen=True)
+@section(path="region")
 class BinRegion:
     """``type: bin``: a cell-centred grid of ``counts`` points over a bin's inner bottom (no point on the rim),
     ``height`` above it; the bin is the cell's unless ``center``/``yaw``/``inner`` place another rectangle (the
     placement study emits these)."""
-    type: str = option(doc="``bin``", choices=("bin",))
-    counts: tuple[int, ...] = option((14, 20), "points along the short × long side (the thesis: 14 × 20, §7.5.1)",
-                                     length=2, minimum=1, maximum=MAX_COUNT)
-    height: float = option(0.035, "grasp points this far above the inner bottom [m]", minimum=0)
-    center: tuple[float, ...] | None = option(None, "centre of the inner bottom, base frame [m] (null: the "
-                                                    "cell's bin)", length=3)
-    yaw: float | None = option(None, "rotation about base z [rad] (null: the cell's bin)")
-    inner: tuple[float, ...] | None = option(None, "inner bottom, short × long side [m] (null: the cell's bin)",
-                                             length=2, above=0)
-    orientations: Orientations = option(Orientations(), "the orientation set")
+    type: Literal["bin"] = Field(description="``bin``")
+    counts: Annotated[tuple[Count, ...], Field(min_length=2, max_length=2)] = Field(
+        (14, 20), description="points along the short × long side (the thesis: 14 × 20, §7.5.1)")
+    height: Annotated[Float, Field(ge=0)] = Field(0.035, description="grasp points this far above the inner "
+                                                                    "bottom [m]")
+    center: Annotated[tuple[Float, ...], Field(min_length=3, max_length=3)] | None = Field(
+        None, description="centre of the inner bottom, base frame [m] (null: the cell's bin)")
+    yaw: Float | None = Field(None, description="rotation about base z [rad] (null: the cell's bin)")
+    inner: Annotated[tuple[Annotated[Float, Field(gt=0)], ...], Field(min_length=2, max_length=2)] | None = Field(
+        None, description="inner bottom, short × long side [m] (null: the cell's bin)")
+    orientations: Orientations = Field(Orientations(), description="the orientation set")
 
     @property
     def n_points(self) -> int:
@@ -96,27 +100,26 @@ class BinRegion:
         return self.counts[0] * self.counts[1]
 
 
-@dataclass(frozen=True)
+Corner = Annotated[tuple[Float, ...], Field(min_length=3, max_length=3)]
+
+
+@section(path="region.boxes")
 class BoxSpec:
     """A grid including both corners of an axis-aligned box, row-major (ix, iy, iz)."""
-    lo: tuple[float, ...] = option(doc="lower corner, base frame [m]", length=3)
-    hi: tuple[float, ...] = option(doc="upper corner, base frame [m]", length=3)
-    counts: tuple[int, ...] = option(doc="points per axis (the thesis: 6 × 6 × 11 in a 1 m voxel)", length=3,
-                                     minimum=1, maximum=MAX_COUNT)
-    index_offset: tuple[int, ...] = option((0, 0, 0), "places the box in a common grid, so that boxes sharing a "
-                                                      "face share grid indices", length=3)
+    lo: Corner = Field(description="lower corner, base frame [m]")
+    hi: Corner = Field(description="upper corner, base frame [m]")
+    counts: Annotated[tuple[Count, ...], Field(min_length=3, max_length=3)] = Field(
+        description="points per axis (the thesis: 6 × 6 × 11 in a 1 m voxel)")
+    index_offset: Annotated[tuple[Int, ...], Field(min_length=3, max_length=3)] = Field(
+        (0, 0, 0), description="places the box in a common grid, so that boxes sharing a face share grid indices")
 
 
-@dataclass(frozen=True)
+@section(path="region")
 class BoxesRegion:
     """``type: boxes``: the grids of one or more boxes, numbered in the order given."""
-    type: str = option(doc="``boxes``", choices=("boxes",))
-    boxes: tuple[BoxSpec, ...] = option(doc="the boxes")
-    orientations: Orientations = option(Orientations(), "the orientation set")
-
-    def validate(self, path: str) -> None:
-        if not self.boxes:
-            fail(f"{path}.boxes", "give a list of at least one box (lo, hi, counts)")
+    type: Literal["boxes"] = Field(description="``boxes``")
+    boxes: tuple[BoxSpec, ...] = Field(min_length=1, description="the boxes (at least one: lo, hi, counts)")
+    orientations: Orientations = Field(Orientations(), description="the orientation set")
 
     @property
     def n_points(self) -> int:
@@ -124,7 +127,8 @@ class BoxesRegion:
         return sum(b.counts[0] * b.counts[1] * b.counts[2] for b in self.boxes)
 
 
-Region = BinRegion | BoxesRegion
+# a region's ``type`` picks its class (pydantic's discriminated union)
+Region = Annotated[BinRegion | BoxesRegion, Field(discriminator="type")]
 
 _RIGHT = BoxSpec((0.0, -1.0, -1.0), (1.0, 0.0, 0.0), (6, 6, 11), (0, 0, 0))
 _LEFT = BoxSpec((0.0, 0.0, -1.0), (1.0, 1.0, 0.0), (6, 6, 11), (0, 5, 0))
@@ -136,13 +140,11 @@ THESIS_REGIONS = {
 }
 
 
-def region_from_dict(d, path: str = "region") -> Region:
+def region_from_dict(d, path: str = "region"):
     """A region section from its plain form (``type`` picks the class; errors name ``<path>.<field>``)."""
     if not isinstance(d, dict):
         fail(path, f"expected a mapping with a type (bin, boxes), got {d!r}")
-    if "type" not in d:
-        fail(f"{path}.type", "required field is missing (bin or boxes)")
-    return convert(Region, d, path)
+    return from_dict(Region, d, path)
 
 
 @dataclass(frozen=True)
