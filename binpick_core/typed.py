@@ -70,7 +70,10 @@ def _cause(err: dict) -> str:
     if kind in ("extra_forbidden", "unexpected_keyword_argument"):
         return "unknown field (docs/configuration.md and docs/bring-your-own-cell.md list every field)"
     if kind == "union_tag_invalid":
-        return f"{ctx['tag']!r} is not one of {ctx['expected_tags']}"
+        return f"{ctx['tag']!r} is not one of {ctx['expected_tags'].replace(chr(39), '')}"
+    if kind == "literal_error":
+        choices = ctx["expected"].replace(" or ", ", ").replace("'", "")
+        return f"{err['input']!r} is not one of {choices}"
     msg = err["msg"].replace("Input should be", "must be")
     return f"{msg[0].lower()}{msg[1:]}, got {err['input']!r}"
 
@@ -108,11 +111,22 @@ def _adapter_of(tp) -> TypeAdapter:
         return TypeAdapter(tp)
 
 
+def plain(value):
+    """numpy's scalars and arrays as Python numbers and lists (the Python API takes them; strict types would
+    refuse an ``np.int64`` count)."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(plain(v) for v in value)
+    if hasattr(value, "tolist") and type(value).__module__ == "numpy":
+        return value.tolist()
+    return value
+
+
 def from_dict(tp, data, path: str):
-    """``data`` (plain: YAML, JSON, Hydra's resolved config) validated as section or annotation ``tp``; ``path``
-    names it in errors. A missing section (None) is an empty mapping: its defaults."""
-    if data is None and dataclasses.is_dataclass(tp):
-        data = {}
+    """``data`` (plain: YAML, JSON, Hydra's resolved config, keyword arguments) validated as section or
+    annotation ``tp``; ``path`` names it in errors. A missing section (None) is an empty mapping: its defaults."""
+    data = {} if data is None and dataclasses.is_dataclass(tp) else plain(data)
     try:
         return _adapter_of(tp).validate_python(data)
     except ValidationError as e:
@@ -130,6 +144,7 @@ def section(cls=None, *, path: str | None = None):
 
     @functools.wraps(init)
     def __init__(self, *args, **kwargs):
+        args, kwargs = plain(args), plain(kwargs)
         try:
             init(self, *args, **kwargs)
         except ValidationError as e:

@@ -32,7 +32,7 @@ import yaml  # PyYAML comes with hydra-core
 from binpick_core import BinpickError, checked_number
 from binpick_core.cell.build import CellSpec, build_cell
 from binpick_core.files import write_text_atomic
-from binpick_core.reachability.placement import DEFAULT_INNER, check_bin, place_from_map
+from binpick_core.reachability.placement import DEFAULT_INNER, PlacementSettings, check_bin, place_from_map
 from results import thesis as th
 from results.cli import run_checked
 from results.export import sweep_config
@@ -170,9 +170,11 @@ def main(argv=None) -> int:
                          "(default 0.035, the bin region's height)")
     ap.add_argument("--planner"), ap.add_argument("--objective"), ap.add_argument("--region")
     ap.add_argument("--counts", default="14,20", help="test points of the printed bin sweep (default %(default)s)")
-    ap.add_argument("--min-base-distance", type=float, default=0.30, help="keep-away rule [m] (default %(default)s)")
-    ap.add_argument("--step", type=float, default=0.01, help="centre search step [m] (default %(default)s)")
-    ap.add_argument("--yaw-step", type=float, default=5.0, help="yaw search step [deg] (default %(default)s)")
+    search = PlacementSettings.__pydantic_fields__  # the search's defaults have their home in the model
+    for flag, key, what in (("--min-base-distance", "min_base_distance", "keep-away rule [m]"),
+                            ("--step", "step", "centre search step [m]"), ("--yaw-step", "yaw_step_deg",
+                                                                           "yaw search step [deg]")):
+        ap.add_argument(flag, type=float, dest=key, help=f"{what} (default {search[key].default:g})")
     ap.add_argument("--out", default=None, help="folder (default <root>/placement)")
     ap.add_argument("--name", default=DEFAULT_NAME, help="name of the written cell and region (default %(default)s)")
     a = ap.parse_args(argv)
@@ -180,9 +182,8 @@ def main(argv=None) -> int:
     def run(a):
         return place(a.root, _pair(a.inner, "--inner"), a.height, a.planner, a.objective, a.region, a.out, a.name,
                      _pair(a.counts, "--counts", integer=True),
-                     min_base_distance=checked_number(a.min_base_distance, "--min-base-distance", minimum=0),
-                     step=checked_number(a.step, "--step", above=0),
-                     yaw_step_deg=checked_number(a.yaw_step, "--yaw-step", above=0))
+                     **{k: getattr(a, k) for k in ("min_base_distance", "step", "yaw_step_deg")
+                        if getattr(a, k) is not None})
 
     r, code = run_checked(run, a)
     if r:

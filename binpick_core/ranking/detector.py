@@ -30,10 +30,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from typing import Annotated
+
 import numpy as np
+from pydantic import Field
 
 from .. import BinpickError
 from ..cell.build import BinSpec
+from ..typed import Float, Int, from_dict, section
 from .grasp_io import QUADRANTS, Grasps, quadrant_of
 
 DIAMETER = 0.032  # m, the seed's parts (§9.2: "the objects are 3.2cm in diameter")
@@ -77,18 +81,45 @@ class Scene:
         return out
 
 
-def make_scene(seed: int, n_parts: int = 30, length: float = 0.06, diameter: float = DIAMETER,
-               standing_fraction: float = 0.25, bin_spec: BinSpec | None = None,
-               resolution: float = 0.002, max_height: float = 0.07) -> Scene:
-    """A seeded pile of cylinders in the bin (module doc). Parts whose top would be above ``max_height`` (default
-    7 cm: two layers of 3.2 cm parts, or one standing 6 cm part) or above the rim are re-placed, up to 50 tries
-    each, then skipped."""
+Positive = Annotated[Float, Field(gt=0)]
+
+
+@section(path="detector")
+class SceneSettings:
+    """The seeded pile of parts (:func:`make_scene`'s keyword arguments)."""
+    n_parts: Annotated[Int, Field(ge=1)] = Field(30, description="parts dropped into the bin")
+    length: Positive = Field(0.06, description="part length [m]")
+    diameter: Positive = Field(DIAMETER, description="part diameter [m] (the seed's 3.2 cm, §9.2)")
+    standing_fraction: Annotated[Float, Field(ge=0, le=1)] = Field(0.25, description="share of standing parts")
+    resolution: Positive = Field(0.002, description="height map cell [m]")
+    max_height: Positive = Field(0.07, description="parts whose top would be higher are re-placed [m] (7 cm: two "
+                                                   "layers of 3.2 cm parts, or one standing 6 cm part)")
+
+
+@section(path="detector")
+class DetectSettings:
+    """The synthetic detector (:func:`detect`'s keyword arguments)."""
+    per_quadrant: Annotated[Int, Field(ge=1)] = Field(100, description="candidates kept per quadrant")
+    camera: Annotated[tuple[Float, ...], Field(min_length=3, max_length=3)] | None = Field(
+        None, description="camera position, base frame [m] (null: 0.55 m above the bin centre, seed §7.1.1)")
+    spacing: Positive = Field(0.006, description="surface sample spacing [m]")
+    edge_margin: Annotated[Float, Field(ge=0)] = Field(
+        0.01, description="grasps outside the bin or this close to its walls are removed [m]")
+    approach_clearance: Annotated[Float, Field(ge=0)] = Field(
+        0.05, description="the first this many metres along the approach stay above the height map and inside "
+                          "the walls [m]")
+    normal_noise_deg: Annotated[Float, Field(ge=0)] = Field(
+        2.0, description="seeded noise of the normals, as a network's estimate would have [°]")
+    seed: Annotated[Int, Field(ge=0)] | None = Field(None, description="the noise's seed (null: the scene's)")
+
+
+def make_scene(seed: int, bin_spec: BinSpec | None = None, **settings) -> Scene:
+    """A seeded pile of cylinders in the bin (module doc), ``settings`` those of :class:`SceneSettings`. Parts
+    whose top would be above ``max_height`` or above the rim are re-placed, up to 50 tries each, then skipped."""
     b = bin_spec or BinSpec()
-    for name, v in (("n_parts", n_parts), ("length", length), ("diameter", diameter), ("resolution", resolution)):
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise BinpickError(f"detector.{name}: must be a positive number, got {v!r}")
-    if not 0 <= standing_fraction <= 1:
-        raise BinpickError(f"detector.standing_fraction: must be in [0, 1], got {standing_fraction!r}")
+    s = from_dict(SceneSettings, settings, "detector")
+    n_parts, length, diameter, standing_fraction, resolution, max_height = (
+        s.n_parts, s.length, s.diameter, s.standing_fraction, s.resolution, s.max_height)
     w, l = b.inner
     r = diameter / 2
     if max(length, diameter) >= min(w, l):
@@ -185,18 +216,16 @@ def _clear(scene: Scene, start, direction, dist, step, tol, walls: bool):
     return ok.all(1)
 
 
-def detect(scene: Scene, per_quadrant: int = 100, camera=None, spacing: float = 0.006,
-           edge_margin: float = 0.01, approach_clearance: float = 0.05, normal_noise_deg: float = 2.0,
-           seed: int | None = None) -> Grasps:
-    """Grasp candidates on the scene (module doc), the best ``per_quadrant`` per quadrant in the base frame.
-    ``camera``: camera position in the base frame (default 0.55 m above the bin centre, seed §7.1.1). The
-    normal noise is seeded by ``seed`` (default: the scene's seed)."""
+def detect(scene: Scene, **settings) -> Grasps:
+    """Grasp candidates on the scene (module doc), the best ``per_quadrant`` per quadrant in the base frame;
+    ``settings`` those of :class:`DetectSettings`."""
+    s = from_dict(DetectSettings, settings, "detector")
+    per_quadrant, camera, spacing, edge_margin, approach_clearance, normal_noise_deg, seed = (
+        s.per_quadrant, s.camera, s.spacing, s.edge_margin, s.approach_clearance, s.normal_noise_deg, s.seed)
     b = scene.bin
     P = b.pose
     Pinv = np.linalg.inv(P)
     cam = (P @ np.array([0, 0, 0.55, 1.0]))[:3] if camera is None else np.asarray(camera, float)
-    if cam.shape != (3,) or not np.all(np.isfinite(cam)):
-        raise BinpickError(f"detector.camera: expected a finite 3-vector, got {camera!r}")
     cam_local = Pinv[:3, :3] @ cam + Pinv[:3, 3]
     rng = np.random.default_rng(scene.seed if seed is None else seed)
     pts, nrm, kind, part = [], [], [], []

@@ -37,10 +37,13 @@ import csv
 import math
 import os
 from dataclasses import dataclass, field, replace
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field, Strict, model_validator
 
-from .. import BinpickError, checked_number
+from .. import BinpickError
+from ..typed import Float, Int, fail, section
 from ..files import write_atomic
 from .goal_check import GOAL_OK, GOAL_UNCHECKED, GoalCheck  # noqa: F401  (GoalCheck: imported from here in docs)
 from .grasp_io import (_X_REF, QUADRANTS, Grasps, bin_transform, read_grasps,  # noqa: F401  (the last three:
@@ -51,67 +54,62 @@ from ..reachability.map import ReachabilityMap, matrix_to_quat, quat_angle
 ESTIMATES = ("nearest", "kernel", "branch")  # a grasp's path cost from the map (RankSettings.estimate, estimate.py)
 
 
-@dataclass(frozen=True)
-class RankSettings:
-    """Weights and trust rules. ``alpha``/``beta``/``delta`` None → the map's weights (1 when absent)."""
-    chi: float = 0.0
-    psi: float = 0.0
-    alpha: float | None = None
-    beta: float | None = None
-    delta: float | None = None
-    tolerance: float = 0.05  # m: φ1 beyond this → untrusted
-    angle_tolerance: float | str | None = "auto"  # rad: φ2 beyond this → untrusted (auto: the map's spacing)
-    goal_check: str = "auto"  # on | off | auto (on when the map carries its cell config)
-    checker: str = "filtered"  # the goal check's collisions: filtered (faster a call, ~1 s to build) | exact
-    phi1_max: float | None = None  # m: φ1 normaliser of J'; None → tolerance
-    match: str = "auto"  # auto (joint iff χ or ψ > 0) | sequential | joint
-    untrusted: str = "demote"  # demote | keep | drop
-    candidates: int = 16  # test points considered by the joint match
-    x_ref: tuple = _X_REF  # frame completion reference axis
-    estimate: str = "branch"  # the path cost at a grasp (binpick_core/ranking/estimate.py): branch (kernel
-    # neighbours per IK branch of the grasp's pose; needs the goal check, else kernel) | kernel | nearest (the thesis's)
-    kernel_position: float | None = None  # m: the kernel's h_pos; None → the map's grid step
-    kernel_angle: float | None = None  # rad: the kernel's h_ang; None → the map's orientation spacing
-    neighbours: int = 4  # test points whose test grasps the kernel weighs (9: rho +0.008, twice the time)
-    samples: int = 32  # the heaviest repetitions kept per estimate
-    branch_radius: float = 1.0  # rad: a repetition's goal farther from every branch of the pose is left out
-    path_threshold: float = 0.5  # with the goal check: a free goal is unreachable when the free-goal test grasps
-    # around it succeeded less often than this (estimate.py's p_path; 0: the goal check alone decides)
+Weight = Annotated[Float, Field(ge=0)]
+Positive = Annotated[Float, Field(gt=0)]
+Count = Annotated[Int, Field(ge=1)]
 
-    def __post_init__(self):
-        for f in ("chi", "psi", "alpha", "beta", "delta"):  # the project's one rule for numbers (no booleans)
-            if getattr(self, f) is not None:
-                checked_number(getattr(self, f), f"ranking.{f}", minimum=0)
-        t = self.tolerance
-        if isinstance(t, bool) or not (isinstance(t, (int, float)) and t > 0):  # inf allowed: trust every match
-            raise BinpickError(f"ranking.tolerance: must be > 0 m (inf: trust every match), got {t!r}")
-        if self.angle_tolerance not in (None, "auto"):
-            checked_number(self.angle_tolerance, "ranking.angle_tolerance", above=0)
-        if self.goal_check not in ("auto", "on", "off"):
-            raise BinpickError(f"ranking.goal_check: {self.goal_check!r} is not one of auto, on, off")
-        if self.checker not in ("filtered", "exact"):
-            raise BinpickError(f"ranking.checker: {self.checker!r} is not one of filtered, exact")
-        if self.phi1_max is not None:
-            checked_number(self.phi1_max, "ranking.phi1_max", above=0)
+
+@section(path="ranking")
+class RankSettings:
+    """Weights and trust rules of the ranking (``results.rank``'s options). ``alpha``/``beta``/``delta`` None:
+    the map's weights (1 when absent)."""
+    chi: Weight = Field(0.0, description="weight of φ1, the distance to the matched test point")
+    psi: Weight = Field(0.0, description="weight of φ2, the angle to the matched test orientation")
+    alpha: Weight | None = Field(None, description="weight of φ3, the path length (null: the map's)")
+    beta: Weight | None = Field(None, description="weight of φ4, the planning effort (null: the map's)")
+    delta: Weight | None = Field(None, description="weight of φ5, the execution time (null: the map's)")
+    tolerance: Annotated[float, Strict(), Field(gt=0)] = Field(
+        0.05, description="φ1 beyond this is untrusted [m] (inf: trust every match)")
+    angle_tolerance: Positive | Literal["auto"] | None = Field(
+        "auto", description="φ2 beyond this is untrusted [rad] (auto: the map's orientation spacing)")
+    goal_check: Literal["auto", "on", "off"] = Field("auto", description="on when the map carries its cell "
+                                                                        "config (auto)")
+    checker: Literal["filtered", "exact"] = Field("filtered", description="the goal check's collisions: filtered "
+                                                                         "(faster a call, ~1 s to build) or exact")
+    phi1_max: Positive | None = Field(None, description="φ1 normaliser of J' [m] (null: tolerance)")
+    match: Literal["auto", "sequential", "joint"] = Field("auto", description="auto: joint iff χ or ψ > 0")
+    untrusted: Literal["demote", "keep", "drop"] = Field("demote", description="what happens to untrusted "
+                                                                              "matches")
+    candidates: Count = Field(16, description="test points considered by the joint match")
+    x_ref: Annotated[tuple[Float, ...], Field(min_length=3, max_length=3)] = Field(
+        _X_REF, description="frame completion reference axis (non-zero)")
+    estimate: Literal[ESTIMATES] = Field(
+        "branch", description="the path cost at a grasp (binpick_core/ranking/estimate.py): branch (kernel "
+                              "neighbours per IK branch of the grasp's pose; needs the goal check, else kernel), "
+                              "kernel or nearest (the thesis's)")
+    kernel_position: Positive | None = Field(None, description="the kernel's h_pos [m] (null: the map's grid "
+                                                               "step)")
+    kernel_angle: Positive | None = Field(None, description="the kernel's h_ang [rad] (null: the map's "
+                                                            "orientation spacing)")
+    neighbours: Count = Field(4, description="test points whose test grasps the kernel weighs (9: rho +0.008, "
+                                             "twice the time)")
+    samples: Count = Field(32, description="the heaviest repetitions kept per estimate")
+    branch_radius: Positive = Field(1.0, description="a repetition's goal farther from every branch of the pose "
+                                                     "is left out [rad]")
+    path_threshold: Annotated[Float, Field(ge=0)] = Field(
+        0.5, description="with the goal check: a free goal is unreachable when the free-goal test grasps around "
+                         "it succeeded less often than this (estimate.py's p_path; 0: the goal check alone "
+                         "decides)")
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if math.isnan(self.tolerance):
+            fail("tolerance", "must be > 0 m (inf: trust every match), got nan")
         if self.phi1_max is None and not math.isfinite(self.tolerance) and self.chi > 0:
-            raise BinpickError("ranking.phi1_max: with an infinite tolerance and χ > 0, give phi1_max")
-        if self.match not in ("auto", "sequential", "joint"):
-            raise BinpickError(f"ranking.match: {self.match!r} is not one of auto, sequential, joint")
-        if self.untrusted not in ("demote", "keep", "drop"):
-            raise BinpickError(f"ranking.untrusted: {self.untrusted!r} is not one of demote, keep, drop")
-        checked_number(self.candidates, "ranking.candidates", integer=True, minimum=1)
-        for f in ("kernel_position", "kernel_angle"):
-            if getattr(self, f) is not None:
-                checked_number(getattr(self, f), f"ranking.{f}", above=0)
-        checked_number(self.neighbours, "ranking.neighbours", integer=True, minimum=1)
-        checked_number(self.samples, "ranking.samples", integer=True, minimum=1)
-        checked_number(self.branch_radius, "ranking.branch_radius", above=0)
-        checked_number(self.path_threshold, "ranking.path_threshold", minimum=0)
-        if self.estimate not in ESTIMATES:
-            raise BinpickError(f"ranking.estimate: {self.estimate!r} is not one of {', '.join(ESTIMATES)}")
-        xr = np.asarray(self.x_ref, float)
-        if xr.shape != (3,) or not np.all(np.isfinite(xr)) or np.linalg.norm(xr) < 1e-9:
-            raise BinpickError(f"ranking.x_ref: must be a non-zero 3-vector, got {self.x_ref!r}")
+            fail("phi1_max", "with an infinite tolerance and χ > 0, give phi1_max")
+        if np.linalg.norm(self.x_ref) < 1e-9:
+            fail("x_ref", f"must be a non-zero 3-vector, got {self.x_ref!r}")
+        return self
 
     @property
     def mode(self) -> str:

@@ -46,14 +46,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field
 
 from .. import BinpickError
 from ..cell.overlaps import OVERLAP_TOL
 from ..geometry import bin_transform, rot_z  # noqa: F401  (bin_transform: placement.bin_transform in docs)
 from .levels import LevelMap, best_level, highest_level, level_averages  # noqa: F401  (best_level: docs)
 from .orientation_tables import DEFAULT_ORIENTATIONS, orientation_table  # noqa: F401  (orientation_table: docs)
+from ..typed import Float, Int, from_dict, section
 
 DEFAULT_INNER = (0.26, 0.36)
 
@@ -125,17 +128,36 @@ RULE = ("score = mean path reachability over the bin's inner rectangle ({method}
         "base (then higher score, then smaller |yaw|)")
 
 
-def place_bin(level: LevelMap, inner=DEFAULT_INNER, min_base_distance: float = 0.30, tie_tol: float = 0.5,
-              step: float = 0.01, yaw_step_deg: float = 5.0, yaws=None, samples=(7, 10), method: str = "interp",
-              grasp_height: float = 0.035) -> Placement:
-    """Search centre and yaw of the bin's inner rectangle on one level (see the module doc for the rule)."""
-    if method not in ("interp", "points"):
-        raise BinpickError(f"placement.method: {method!r} is not one of interp, points")
-    inner = tuple(float(v) for v in inner)
-    if len(inner) != 2 or min(inner) <= 0:
-        raise BinpickError(f"placement.inner: two positive side lengths, got {inner}")
-    if not step > 0:
-        raise BinpickError(f"placement.step: must be > 0, got {step}")
+Metres = Annotated[Float, Field(ge=0)]
+
+
+@section(path="placement")
+class PlacementSettings:
+    """The bin placement search (:func:`place_bin`'s keyword arguments; the rule: the module doc)."""
+    inner: Annotated[tuple[Annotated[Float, Field(gt=0)], ...], Field(min_length=2, max_length=2)] = Field(
+        DEFAULT_INNER, description="the bin's inner rectangle, short × long side [m]")
+    min_base_distance: Metres = Field(0.30, description="the rectangle's nearest point at least this far from the "
+                                                        "base z axis [m]")
+    tie_tol: Annotated[Float, Field(ge=0)] = Field(0.5, description="scores within this many percentage points "
+                                                                    "of the best tie (the farthest wins)")
+    step: Annotated[Float, Field(gt=0)] = Field(0.01, description="centre grid step [m]")
+    yaw_step_deg: Annotated[Float, Field(gt=0, le=180)] = Field(5.0, description="yaw step over [−90°, 90°) [°]")
+    yaws: tuple[Float, ...] | None = Field(None, description="the yaws to try [rad] (null: by yaw_step_deg)")
+    samples: Annotated[tuple[Annotated[Int, Field(ge=1)], ...], Field(min_length=2, max_length=2)] = Field(
+        (7, 10), description="interp: the rectangle's sample grid, short × long side")
+    method: Literal["interp", "points"] = Field("interp", description="interp (bilinear interpolation at the "
+                                                                      "samples) or points (the map's points "
+                                                                      "inside the rectangle)")
+    grasp_height: Metres = Field(0.035, description="the level's grasps this far above the bin's inner bottom [m]")
+
+
+def place_bin(level: LevelMap, **settings) -> Placement:
+    """Search centre and yaw of the bin's inner rectangle on one level (see the module doc for the rule);
+    ``settings`` those of :class:`PlacementSettings`."""
+    s = from_dict(PlacementSettings, settings, "placement")
+    inner, min_base_distance, tie_tol, step, yaw_step_deg, yaws, samples, method, grasp_height = (
+        s.inner, s.min_base_distance, s.tie_tol, s.step, s.yaw_step_deg, s.yaws, s.samples, s.method,
+        s.grasp_height)
     if yaws is None:
         n = max(1, int(round(180.0 / yaw_step_deg)))
         yaws = np.deg2rad(-90.0 + np.arange(n) * 180.0 / n)

@@ -507,7 +507,7 @@ def test_cli_errors_exit_2_and_write_nothing(tmp_path, capsys):
     assert capsys.readouterr().err.startswith("error: --out: ")
     assert rank_main(["--map", mp, "--grasps", write_csv(tmp_path / "ok.csv", GOOD), "--out", str(out),
                       "--tolerance", "-1"]) == 2
-    assert capsys.readouterr().err.startswith("error: --tolerance: must be > 0") and not out.exists()
+    assert capsys.readouterr().err.startswith("error: --tolerance: must be greater than 0") and not out.exists()
     assert rank_main(["--map", mp, "--grasps", write_csv(tmp_path / "ok.csv", GOOD), "--out", str(out),
                       "--phi1-max", "0"]) == 2
     assert capsys.readouterr().err.startswith("error: --phi1-max: ") and not out.exists()
