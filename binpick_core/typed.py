@@ -237,6 +237,24 @@ def _para(text: str) -> str:
     return "\n\n".join(" ".join(par.split()) for par in (text or "").strip().split("\n\n"))
 
 
+def defaults(cls) -> dict:
+    """Every default of section ``cls`` as plain data, nested sections without a default of their own included
+    (their fields' defaults); required fields are left out. What a config node needs so that a YAML states only
+    what differs and every field still takes a plain override."""
+    schema = _adapter_of(cls).json_schema(mode="serialization")
+    defs = schema.get("$defs", {})
+
+    def walk(node):
+        out = {}
+        for name, s in node.get("properties", {}).items():
+            if "default" in s:
+                out[name] = s["default"]
+            elif "$ref" in s:
+                out[name] = walk(defs[_ref(s)])
+        return out
+    return walk(schema)
+
+
 def reference(cls, path: str, values: dict | None = None) -> str:
     """Markdown reference of section ``cls`` and every section it contains (one table per section), from its JSON
     schema. ``values`` (a composed config of that section) fills the default column where the value lives in

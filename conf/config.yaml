@@ -33,6 +33,7 @@ sweep:                         # (the grid is the sweep preset's, conf/sweep/; t
   max_attempts: 10000000       # a larger sweep is refused before anything is built (22 x thesis_bin)
   max_memory_gb: null          # the driver's estimated memory above this is refused (null: half of the RAM)
   dry_run: false               # true (or --dry-run): print the sweep's size and time estimate, then exit
+  region_overrides: {}         # per region, keys replacing its own (a preset's are merged over this)
 
 reduce:
   allow_partial: false         # true: reduce a sweep with missing shards anyway (the map is labelled partial=true)

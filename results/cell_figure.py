@@ -15,7 +15,6 @@ each, which draws e.g. the table over the robot from some viewpoints.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 
@@ -389,7 +388,7 @@ Draw a cell and the regions a sweep tests, from the same config `python -m sweep
 def _figure(args) -> str:
     from binpick_core.cell.build import build_cell
     from tasks.config import compose
-    from tasks.spec import SweepSpec
+    from tasks.spec import SweepRecord, SweepSpec
     out, config_dir, sweep_dir, overrides = None, None, None, []
     it = iter(args)
     for a in it:
@@ -404,17 +403,16 @@ def _figure(args) -> str:
         else:
             overrides.append(a)
     if sweep_dir is not None:
-        try:
-            with open(os.path.join(sweep_dir, "config.json")) as f:
-                cfg = json.load(f)
-        except OSError as e:
-            raise BinpickError(f"--sweep: cannot read {sweep_dir}/config.json ({e.strerror})") from None
+        record = SweepRecord.read(sweep_dir) if os.path.isdir(sweep_dir) else None
+        if record is None:
+            raise BinpickError(f"--sweep: cannot read {sweep_dir}/config.json (no such sweep folder or file)")
+        spec = record.spec
     else:
         try:
             cfg = compose(overrides, config_dir)
         except Exception as e:  # Hydra's composition errors: unknown option or key
             raise BinpickError(f"config: {str(e).splitlines()[0]}") from None
-    spec = SweepSpec.from_dict(cfg)
+        spec = SweepSpec.from_dict(cfg)
     cell = build_cell(spec.cell_spec())
     regions = {r: spec.region(r) for r in spec.sweep.regions}
     return render_cell(cell, q=cell.scan(spec.settings.scan), out=out, regions=regions)

@@ -54,7 +54,7 @@ from results.evaluation_planning import PlanPool, cached_json, log
 from results.evaluation_report import plot_fig810, plot_gt, plot_scene, plot_validation, summary_md, write_html
 from results.evaluation_stats import binary_metrics, first_grasps_stats, gt_diagnostics, summarize_gt
 from tasks.provenance import derived_seed, git_head, planning_code_hash
-from tasks.spec import SweepSpec
+from tasks.spec import SweepRecord, SweepSpec
 
 __all__ = ["main", "run", "random_bin_poses", "derived_seed", "cached_json", "PlanPool", "binary_metrics"]
 
@@ -65,8 +65,8 @@ def _hash(obj) -> str:
 
 # ---- parts of the evaluation ----------------------------------------------------------------------------------
 def map_label(rmap) -> str:
-    reg = (rmap.config.get("regions") or {}).get(rmap.region) or {}
-    c = reg.get("counts")
+    reg = rmap.region_spec()
+    c = getattr(reg, "counts", None)  # (a bin region's grid; boxes: the points)
     grid = f"{c[0]}×{c[1]}" if c and len(c) == 2 else f"{rmap.n_points} points"
     return f"{grid} × {len(rmap) // max(rmap.n_points, 1)} ({len(rmap)} test grasps)"
 
@@ -177,17 +177,17 @@ class Evaluation:
 
 def open_evaluation(args) -> Evaluation:
     rmap = load_map(args.map, args.planner, args.objective, args.region)
-    raw = rmap.config
-    if not raw:
+    record = SweepRecord.of_map(rmap) if rmap.config else None
+    if record is None:
         raise BinpickError("map: no config metadata; the evaluation needs a map written by the sweep")
     if rmap.bin_spec() is None:
         raise BinpickError("map: the evaluation needs a bin region map")
-    spec = SweepSpec.from_record(raw)
+    spec = record.spec
     settings = RankSettings(chi=args.chi, psi=args.psi, alpha=args.alpha, beta=args.beta, delta=args.delta,
                             tolerance=args.tolerance, untrusted=args.untrusted, goal_check=args.goal_check,
                             estimate=args.estimate)
     other = "on" if args.goal_check == "off" else "off"
-    alt = Ranker(rmap, RankSettings(**{**asdict(settings), "goal_check": other})) if raw.get("cell") else None
+    alt = Ranker(rmap, RankSettings(**{**asdict(settings), "goal_check": other}))  # (the record holds its cell)
     map_dir = os.path.dirname(os.path.abspath(args.map if args.map.endswith(".parquet")
                                               else os.path.join(args.map, "map.parquet")))
     out = args.out or os.path.join(map_dir, "evaluation")
@@ -302,7 +302,7 @@ def validate_map(ev: Evaluation) -> None:
         val["maps"][lab] = {"all": binary_metrics(pred, truth), "trusted": binary_metrics(pred[tr], truth[tr]),
                             "by_phi2": by_phi2, "grid_spacing_m": m.grid_spacing(), "sweep_id": m.meta.get("sweep_id"),
                             "mean_phi1_m": float(sc.phi1.mean()), "mean_phi2_deg": float(np.degrees(sc.phi2).mean())}
-        if ev.alt is not None and m.config.get("cell"):
+        if ev.alt is not None and m.cell_spec() is not None:
             sa = Ranker(m, ev.alt.settings).score_poses(T)
             val["maps"][lab]["alt"] = {"all": binary_metrics(sa.reachable, truth),
                                        "trusted": binary_metrics(sa.reachable[sa.trusted], truth[sa.trusted])}

@@ -33,8 +33,10 @@ from binpick_core import BinpickError
 from binpick_core.columns import with_field_metadata
 from binpick_core.files import write_text_atomic
 from binpick_core.planning.planner import IK_ONLY, OUTCOMES
+from binpick_core.typed import to_dict
 from results.cli import run_checked
 from results.reduce import load_attempts
+from tasks.spec import SweepRecord, plain_region
 
 # OMPL's ompl::base::PlannerStatus, in enum order (the log's "status" enum).
 OMPL_STATUS = ("Unknown status", "Invalid start", "Invalid goal", "Unrecognized goal type", "Timeout",
@@ -77,18 +79,12 @@ def ompl_benchmark_script() -> str:
     return path
 
 
-def sweep_config(root: str) -> dict:
-    """``config.json`` of a sweep root, else the map's ``config`` metadata."""
-    path = os.path.join(root, "config.json")
-    if os.path.isfile(path):
-        with open(path) as f:
-            return json.load(f)
-    mp = os.path.join(root, "map.parquet")
-    if os.path.isfile(mp):
-        meta = pq.read_schema(mp).metadata or {}
-        if b"config" in meta:
-            return json.loads(meta[b"config"])
-    return {}
+def sweep_record(root: str) -> SweepRecord:
+    """The sweep's record (``config.json``, else the map's ``config`` metadata); one error when it has none."""
+    record = SweepRecord.read(root)
+    if record is None:
+        raise BinpickError(f"root: {root} has no config.json; give a sweep folder (<output_root>/<sweep id>)")
+    return record
 
 
 def check_root(root: str, need=("shards",)) -> None:
@@ -113,13 +109,13 @@ def _block(lines: list[str]) -> list[str]:
 def write_ompl_logs(root: str, out: str) -> list[str]:
     """One OMPL benchmark log per (region, objective) under ``out``; returns their paths."""
     check_root(root)
-    cfg = sweep_config(root)
+    record = sweep_record(root)
     at = load_attempts(root)
     if at.num_rows == 0:
         raise BinpickError(f"ompl-benchmark: {root} has no attempts in its shards")
     c = {k: at[k].to_numpy(zero_copy_only=False) for k in at.column_names}
-    sw = cfg.get("sweep") or {}
-    planning = cfg.get("planning") or {}
+    # (time_limit and keep_path are sweep.time_limit and store_waypoints: written once, as before)
+    planning = {k: v for k, v in to_dict(record.settings.planning).items() if k not in ("time_limit", "keep_path")}
     host = socket.gethostname().split()[0] or "localhost"
     os.makedirs(out, exist_ok=True)
     paths = []
@@ -129,8 +125,9 @@ def write_ompl_logs(root: str, out: str) -> list[str]:
             planners = sorted(set(c["planner"][exp]))
             runs = {p: int((exp & (c["planner"] == p)).sum()) for p in planners}
             setup = json.dumps({"sweep_id": os.path.basename(os.path.abspath(root)), "region": region,
-                                "objective": objective, "regions": (cfg.get("regions") or {}).get(region),
-                                "planning": planning, "cell": (cfg.get("cell") or {}).get("name")}, default=str)
+                                "objective": objective,
+                                "regions": plain_region(record.regions[region]) if region in record.regions
+                                else None, "planning": planning, "cell": record.cell.name}, default=str)
             lines = [f"OMPL version {_ompl_version()}",
                      f"Experiment {region}_{objective}",
                      "4 experiment properties",
@@ -142,8 +139,8 @@ def write_ompl_logs(root: str, out: str) -> list[str]:
                      f"Starting at {time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(os.path.getmtime(root)))}",
                      *_block(["binpick path-reachability sweep (one run = one planning attempt to one test grasp "
                               "from the scan configuration)", setup]),
-                     f"{int(cfg.get('seed', 0))} is the random seed",
-                     f"{float(sw.get('time_limit', 0.0))} seconds per run",
+                     f"{record.settings.seed} is the random seed",
+                     f"{float(record.settings.sweep.time_limit)} seconds per run",
                      "0 MB per run",
                      *([f"{runs[planners[0]]} runs per planner"] if len(set(runs.values())) == 1 else []),
                      f"{float(np.sum(c['attempt_time'][exp]))} seconds spent to collect the data",
@@ -155,7 +152,7 @@ def write_ompl_logs(root: str, out: str) -> list[str]:
                 s = exp & (c["planner"] == p)
                 order = np.lexsort((c["grasp_id"][s], c["rep"][s]))
                 sc = {k: np.asarray(v)[s][order] for k, v in c.items()}
-                common = [f"time_limit = {sw.get('time_limit')}", f"objective = {objective}",
+                common = [f"time_limit = {record.settings.sweep.time_limit}", f"objective = {objective}",
                           *(f"{k} = {v}" for k, v in sorted(planning.items()))]
                 lines += [p if p == IK_ONLY else f"geometric_{p}", f"{len(common)} common properties", *common,
                           f"{len(RUN_PROPERTIES)} properties for each run",

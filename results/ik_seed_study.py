@@ -22,11 +22,11 @@ solution. Per method: ``ik_pct`` (a solution inside the joint limits, collisions
 
 from __future__ import annotations
 
-import json
 import os
 
 import numpy as np
 
+from binpick_core import BinpickError
 from results.thesis import Artifact
 
 METHODS = {"scan": "scan config. as seed", "first": "first solution as seed",
@@ -109,25 +109,24 @@ def ik_seed_study(cell, grasp_set, scan=None, grasp_ids=None, methods=tuple(METH
                           "grasp_ids": ids, "first_seed": None if first_seed is None else list(map(float, first_seed))})
 
 
-def ik_seed_study_for_sweep(root_or_config, region: str | None = None, max_grasps: int | None = None,
+def ik_seed_study_for_sweep(root_or_record, region: str | None = None, max_grasps: int | None = None,
                             **kw) -> Artifact:
-    """The study on a sweep's region (``root_or_config``: a sweep folder with config.json, or the config dict);
-    ``max_grasps`` takes every k-th test grasp so that at most that many are used."""
-    from binpick_core.cell.build import CellSpec, build_cell
-    from binpick_core.reachability.grasps import make_grasp_set
-    cfg = root_or_config
-    if not isinstance(cfg, dict):
-        with open(os.path.join(os.fspath(cfg), "config.json")) as f:
-            cfg = json.load(f)
-    regions = cfg.get("regions") or {}
-    names = (cfg.get("sweep") or {}).get("regions") or sorted(regions)
-    region = region or names[0]
-    cell = build_cell(CellSpec.from_dict(cfg.get("cell") or {}))
-    gs = make_grasp_set(regions[region], cell.spec)
+    """The study on a sweep's region (``root_or_record``: a sweep folder with config.json, or its
+    ``tasks.spec.SweepRecord``); ``max_grasps`` takes every k-th test grasp so that at most that many are used."""
+    from binpick_core.cell.build import build_cell
+    from tasks.spec import SweepRecord
+    record = root_or_record
+    if not isinstance(record, SweepRecord):
+        record = SweepRecord.read(os.fspath(record))
+        if record is None:
+            raise BinpickError(f"root: {root_or_record} has no config.json; give a sweep folder")
+    region = region or record.settings.sweep.regions[0]
+    cell = build_cell(record.cell)
+    gs = record.spec.grasp_set(region)
     ids = np.arange(len(gs))
     if max_grasps and len(ids) > max_grasps:
         ids = ids[:: int(np.ceil(len(ids) / max_grasps))]
-    art = ik_seed_study(cell, gs, scan=cfg.get("scan"), grasp_ids=ids, **kw)
+    art = ik_seed_study(cell, gs, scan=record.settings.scan, grasp_ids=ids, **kw)
     art.caption = f"Region {region}: " + art.caption
     art.data["region"] = region
     return art

@@ -35,7 +35,8 @@ from binpick_core.files import write_text_atomic
 from binpick_core.reachability.placement import DEFAULT_INNER, PlacementSettings, check_bin, place_from_map
 from results import thesis as th
 from results.cli import run_checked
-from results.export import sweep_config
+from results.export import sweep_record
+from tasks.spec import SweepRecord
 
 DEFAULT_NAME = "placed"
 
@@ -71,20 +72,22 @@ def _pair(text: str, flag: str, integer=False) -> tuple:
     return v
 
 
-def choose_group(m, cfg: dict, planner=None, objective=None, region=None) -> tuple[str, str, str]:
+def choose_group(m, record: SweepRecord, planner=None, objective=None, region=None) -> tuple[str, str, str]:
     """(planner, objective, region) to place from: a boxes region with a path-planner map."""
     regions = th.regions(m)
+
+    def kind(r):
+        return record.regions[r].type if r in record.regions else "boxes"
     if region is None:
-        boxes = [r for r in regions if ((cfg.get("regions") or {}).get(r) or {}).get("type", "boxes") == "boxes"]
+        boxes = [r for r in regions if kind(r) == "boxes"]
         if not boxes:
             raise BinpickError(f"map: regions {regions} are bin regions (they map only the bin's own area); sweep a "
                                f"workspace region (region=workspace) to place the bin")
         region = boxes[0]
     elif region not in regions:
         raise BinpickError(f"--region: {region!r} is not in the map; it has {regions}")
-    kind = ((cfg.get("regions") or {}).get(region) or {}).get("type", "boxes")
-    if kind != "boxes":
-        raise BinpickError(f"--region: {region!r} is a {kind} region (it maps only the bin's own area); give a "
+    if kind(region) != "boxes":
+        raise BinpickError(f"--region: {region!r} is a {kind(region)} region (it maps only the bin's own area); give a "
                            f"boxes region (e.g. region=workspace)")
     paths = th.groups(m, region)
     if not paths:
@@ -107,18 +110,17 @@ def place(root: str, inner=DEFAULT_INNER, height: float | None = None, planner=N
     if not os.path.isfile(mp):
         raise BinpickError(f"root: {root} has no map.parquet; give a sweep folder (<output_root>/<sweep id>)")
     m = pq.read_table(mp)
-    cfg = sweep_config(root)
-    g = choose_group(m, cfg, planner, objective, region)
+    record = sweep_record(root)
+    g = choose_group(m, record, planner, objective, region)
     kw = dict(search)
     if height is not None:
         kw["grasp_height"] = checked_number(height, "--height", above=0)
     placement, levels = place_from_map(m, *g, inner=inner, **kw)
-    old = CellSpec.from_dict(cfg.get("cell") or {})
-    d = old.to_dict()
+    d = record.cell.to_dict()
     d["name"] = name
     d["bin"] = {**d["bin"], **placement.cell_bin(), "enabled": True}
     cell = build_cell(CellSpec.from_dict(d))  # also refuses a scan configuration in collision (ACM-filtered)
-    q = cell.scan(cfg.get("scan"))
+    q = cell.scan(record.settings.scan)
     checks = check_bin(cell, q)
     if checks["collisions"]:
         part, other, dist = min(checks["collisions"], key=lambda c: c[2])

@@ -131,10 +131,12 @@ def run(args) -> dict:
         grasps = grasps.with_quadrants(b)
     checker = None  # the goal check's cell from the files the sweep folder keeps (tasks.shipment.recorded_cell)
     folder = args.map if os.path.isdir(args.map) else os.path.dirname(os.path.abspath(args.map))
-    if settings.goal_check != "off" and rmap.config.get("cell") and os.path.isdir(os.path.join(folder, "cell")):
+    from tasks.spec import SweepRecord
+    record = SweepRecord.of_map(rmap) if os.path.isdir(os.path.join(folder, "cell")) and rmap.config else None
+    if settings.goal_check != "off" and record is not None:
         from binpick_core.ranking.goal_check import GoalCheck
         from tasks.shipment import recorded_cell
-        checker = GoalCheck(recorded_cell(folder, rmap.config), settings.checker)
+        checker = GoalCheck(recorded_cell(folder, record.cell), settings.checker)
     ranker = Ranker(rmap, settings, goal_checker=checker)
     ranking = ranker.rank(grasps, by_quadrant=not args.no_quadrants)
     write_ranking(ranking, args.out)

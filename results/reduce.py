@@ -185,9 +185,9 @@ def reduce_sweep(spec: SweepSpec, figures: bool = True, allow_partial: bool | No
     attempts, info = read_attempts(root, allow_partial, spec, warn_extra_files)
     attempts = attempts.select([c for c in attempts.column_names if c != "path"])  # (goals: the map's rep_goal)
     m = build_map(attempts, to_dict(spec.settings.weights))
-    meta = {"sweep_id": spec.sweep_id, "cell_hash": spec.cell_spec().content_hash(),
-            "weights": json.dumps(spec.raw["weights"]), "versions": json.dumps(package_versions()),
-            "config": json.dumps(spec.raw, default=str, sort_keys=True),  # the record (tasks.spec)
+    meta = {"sweep_id": spec.sweep_id, "cell_hash": spec.resolved_cell["hash"],
+            "weights": json.dumps(to_dict(spec.settings.weights)), "versions": json.dumps(package_versions()),
+            "config": json.dumps(spec.record().to_json(), default=str, sort_keys=True),  # tasks.spec.SweepRecord
             "partial": json.dumps(info["partial"]), "missing_chunks": str(info["missing_chunks"]),
             "chunks": str(info["chunks"])}
     m = m.replace_schema_metadata(meta)

@@ -119,9 +119,10 @@ class _Report:
         return a
 
 
-def _region_info(cfg, region):
-    r = (cfg.get("regions") or {}).get(region) or {}
-    return r.get("type"), len(r.get("boxes") or []), r
+def _region_kind(record, region) -> tuple:
+    """(type, number of boxes) of a recorded region ((None, 0): not recorded)."""
+    r = record.regions.get(region) if record is not None else None
+    return (None, 0) if r is None else (r.type, len(getattr(r, "boxes", ())))
 
 
 @dataclass
@@ -129,7 +130,7 @@ class Sweep:
     """What the report's sections read: the sweep's files, loaded once, and what earlier sections found."""
     root: str
     assets: str
-    cfg: dict
+    record: object  # tasks.spec.SweepRecord, None for a hand-built folder without config.json
     run: dict
     m: object  # the map table
     attempts: object
@@ -142,20 +143,29 @@ class Sweep:
         import pyarrow.parquet as pq
 
         from results.reduce import load_attempts
-        cfg_path, run_path = os.path.join(root, "config.json"), os.path.join(root, "run.json")
-        cfg = json.load(open(cfg_path)) if os.path.isfile(cfg_path) else {}
+        from tasks.spec import SweepRecord
+        run_path = os.path.join(root, "run.json")
+        record = SweepRecord.read(root)  # config.json, else the map's metadata
         run = json.load(open(run_path)) if os.path.isfile(run_path) else {}
         m = pq.read_table(os.path.join(root, "map.parquet"))
         meta = table_metadata(m)
-        if not cfg and "config" in meta:
-            cfg = json.loads(meta["config"])
         partial = options.get("allow_partial")  # default: a map reduced with reduce.allow_partial reports so too
         partial = meta.get("partial") == "true" if partial is None else partial
-        return Sweep(root, assets, cfg, run, m, load_attempts(root, allow_partial=partial), meta, options)
+        return Sweep(root, assets, record, run, m, load_attempts(root, allow_partial=partial), meta, options)
 
     @property
-    def sw(self) -> dict:
-        return self.cfg.get("sweep") or {}
+    def sw(self):
+        """The grid section (``tasks.settings.SweepSection``), None without a record."""
+        return self.record.settings.sweep if self.record is not None else None
+
+    def weights(self) -> dict | None:
+        """The reducer's weights as recorded (None without a record: the map's)."""
+        from binpick_core.typed import to_dict
+        return to_dict(self.record.settings.weights) if self.record is not None else None
+
+    def regions(self) -> list:
+        """The sweep's regions (without a record: the map's)."""
+        return list(self.sw.regions) if self.sw is not None else th.regions(self.m)
 
     @property
     def reps(self) -> list:
@@ -177,19 +187,12 @@ class Section:
         raise NotImplementedError
 
 
-def _budget(cfg: dict) -> str:
-    """The budget label of a recorded config (sweeps recorded before ``planning.budget`` ran on the wall clock)."""
-    from dataclasses import replace
-
-    from binpick_core.planning.planner import PlanSettings, budget_label
-    from binpick_core.typed import from_dict
-    planning, sw = dict(cfg.get("planning") or {}), cfg.get("sweep") or {}
-    planning.setdefault("budget", "time")
-    try:
-        settings = replace(from_dict(PlanSettings, planning, "planning"), time_limit=float(sw["time_limit"]))
-        return budget_label(settings, sw.get("planners") or [])
-    except Exception as e:  # an old or hand-edited record: say what is there
-        return f"{planning.get('budget')} ({type(e).__name__})"
+def _budget(record) -> str:
+    """The budget label of a recorded sweep."""
+    from binpick_core.planning.planner import budget_label
+    if record is None:
+        return "unknown (no config.json)"
+    return budget_label(record.settings.planning, record.settings.sweep.planners)
 
 
 class SweepFacts(Section):
@@ -198,9 +201,9 @@ class SweepFacts(Section):
     def render(self, s, R):
         sw, run = s.sw, s.run
         facts = [("sweep id", s.meta.get("sweep_id", os.path.basename(s.root.rstrip("/")))),
-                 ("root", os.path.abspath(s.root)), ("planners", ", ".join(sw.get("planners", []))),
-                 ("objectives", ", ".join(sw.get("objectives", []))), ("regions", ", ".join(sw.get("regions", []))),
-                 ("repetitions", str(len(s.reps))), ("planning budget", _budget(s.cfg)),
+                 ("root", os.path.abspath(s.root)), ("planners", ", ".join(sw.planners if sw else ())),
+                 ("objectives", ", ".join(sw.objectives if sw else ())), ("regions", ", ".join(s.regions())),
+                 ("repetitions", str(len(s.reps))), ("planning budget", _budget(s.record)),
                  ("attempts", str(s.attempts.num_rows)), ("map rows", str(s.m.num_rows)),
                  ("complete", f"NO: PARTIAL map, {s.meta.get('missing_chunks')} of {s.meta.get('chunks')} chunks "
                   f"missing" if s.meta.get("partial") == "true" else "yes")]
@@ -280,11 +283,11 @@ class ReachabilityMaps(Section):
                       lambda: ch7.nondeterminism(attempts, A(f"fig7_13_nondeterminism_{reg}.png"), *g),
                       f"Fig 7.13 / 7.14: non-determinism, {label}")
                 R.run(f"Fig 7.26 ({reg})", lambda: ch7.saturation(attempts, A(f"fig7_26_saturation_{reg}.png"), *g,
-                                                                  weights=s.cfg.get("weights")),
+                                                                  weights=s.weights()),
                       f"Fig 7.26: 1 vs {len(s.reps)} repetitions, {label}")
             else:
                 R.skip(f"Fig 7.13/7.14, Fig 7.26 ({reg})", "need ≥ 2 repetitions; the sweep has 1")
-            kind, nbox, _ = _region_info(s.cfg, reg)
+            kind, nbox = _region_kind(s.record, reg)
             if kind == "boxes" and nbox == 2:
                 R.run(f"Table 7.2 ({reg})", lambda: ch7.level_table(m, attempts, *g))
             else:
@@ -300,7 +303,7 @@ class BinPlacement(Section):
 
     def render(self, s, R):
         for reg in th.regions(s.m):
-            kind, _, _ = _region_info(s.cfg, reg)
+            kind, _ = _region_kind(s.record, reg)
             if kind != "boxes":
                 R.skip(f"Placement ({reg})", "needs a boxes region that maps more than the bin (a bin region maps "
                                              "only the bin's own area)")
@@ -339,17 +342,12 @@ class IKSeedStudy(Section):
     title = "IK seed study (Table 7.1)"
 
     def render(self, s, R):
-        from binpick_core.cell.build import CellSpec
-        from binpick_core.reachability.grasps import make_grasp_set
         mode, max_grasps = s.options["ik_seed_study"], s.options["ik_max_grasps"]
-        names = s.sw.get("regions") or th.regions(s.m)
-        if not s.cfg or not names:
+        names = s.regions()
+        if s.record is None or not names:
             R.skip("Table 7.1", "no config.json in the sweep root")
             return
-        try:
-            n = len(make_grasp_set(s.cfg["regions"][names[0]], CellSpec.from_dict(s.cfg.get("cell") or {})))
-        except Exception:  # noqa: BLE001 - an unreadable region only means the size is unknown
-            n = None
+        n = s.record.spec.n_grasps(names[0])
         if mode == "off":
             R.skip("Table 7.1", "disabled (--ik-seed-study off)")
         elif mode == "auto" and (n is None or n > max_grasps):
@@ -357,16 +355,16 @@ class IKSeedStudy(Section):
                                 f"(uses every k-th grasp)")
         else:
             from results.ik_seed_study import ik_seed_study_for_sweep
-            R.run("Table 7.1", lambda: ik_seed_study_for_sweep(s.cfg, names[0], max_grasps=max_grasps,
+            R.run("Table 7.1", lambda: ik_seed_study_for_sweep(s.record, names[0], max_grasps=max_grasps,
                                                                planner=s.options["ik_path_planner"],
-                                                               time_limit=float(s.sw.get("time_limit", 1.0))))
+                                                               time_limit=s.sw.time_limit))
 
 
 class CellPicture(Section):
     title = "Cell"
 
     def render(self, s, R):
-        if not s.cfg.get("cell"):
+        if s.record is None:
             R.skip("3-D viewer, cell picture", "the sweep records no cell (no config.json): nothing to draw")
             return
         R.run("3-D viewer", lambda: R.add(report_link(s.root, s.asset("viewer.html"))))  # static meshcat page, offline
@@ -377,10 +375,9 @@ class CellPicture(Section):
         def cell_fig():
             from results.cell_figure import render_cell
             from tasks.shipment import recorded_cell
-            cell = recorded_cell(s.root, s.cfg)
-            names = s.sw.get("regions") or th.regions(s.m)
-            p = render_cell(cell, q=cell.scan(s.cfg.get("scan")), out=s.asset("cell.png"), dpi=80,
-                            regions={r: s.cfg["regions"][r] for r in names if r in (s.cfg.get("regions") or {})})
+            cell = recorded_cell(s.root, s.record.cell)
+            p = render_cell(cell, q=cell.scan(s.record.settings.scan), out=s.asset("cell.png"), dpi=80,
+                            regions=s.record.regions)
             return th.Artifact(title="The cell at its scan configuration", path=p,
                                caption=f"{cell.spec.name}, cell hash {cell.hash}, drawn from the collision model.")
         R.run("Cell picture", cell_fig)
@@ -390,7 +387,8 @@ class Configuration(Section):
     title = "Configuration"
 
     def render(self, s, R):
-        R.add(_pre(json.dumps(s.cfg, indent=1, sort_keys=True, default=str)))
+        R.add(_pre(json.dumps(s.record.to_json() if s.record is not None else {}, indent=1, sort_keys=True,
+                              default=str)))
 
 
 class PackageVersions(Section):

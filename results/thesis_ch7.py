@@ -20,7 +20,7 @@ import os
 import numpy as np
 
 from binpick_core.geometry import bin_transform
-from binpick_core.reachability.map import group_mask, table_columns, table_config
+from binpick_core.reachability.map import group_mask, recorded_cell, recorded_regions, table_columns, table_config
 from results.figures import _plt, draw_heatmap, level_grid
 from results.place import hydra_overrides
 from results.thesis import IK, Artifact, _boxplot, _default_group, _save, groups
@@ -137,7 +137,8 @@ def level_table(m, attempts, planner=None, objective=None, region=None) -> Artif
         planner, objective, region = planner or p, objective or o, region or r
     c = table_columns(m)
     s = group_mask(c, planner, objective, region)
-    boxes_cfg = ((table_config(m).get("regions") or {}).get(region) or {}).get("boxes")
+    recorded = recorded_regions(table_config(m)).get(region)
+    boxes_cfg = getattr(recorded, "boxes", None)  # (a boxes region's boxes; None: not recorded)
     a = attempts.filter(pc.and_(pc.and_(pc.equal(attempts["planner"], planner),
                                         pc.equal(attempts["objective"], objective)),
                                 pc.equal(attempts["region"], region)))
@@ -262,7 +263,8 @@ def placement_study(m, out: str, planner=None, objective=None, region=None, curr
         p, o, r = _default_group(m, region)
         planner, objective, region = planner or p, objective or o, region or r
     if current_bin is None:
-        current_bin = BinSpec.from_dict((table_config(m).get("cell") or {}).get("bin"), "cell.bin")
+        cell = recorded_cell(table_config(m))
+        current_bin = cell.bin if cell is not None else BinSpec()  # (no record: the thesis bin)
     pl, levels = placement.place_from_map(m, planner, objective, region, **kw)
     tr = bin_transform(current_bin, pl)
     lm = placement.LevelMap.from_map(m, planner, objective, region, pl.level_iz)

@@ -140,13 +140,13 @@ def min_execution_time(L, nq: int = 6, vmax=math.pi, amax=math.pi) -> np.ndarray
 def _robot_limits(m):
     """The planned joints' velocity and acceleration limits from the map's resolved cell (``_cell.joints``);
     maps from before per-joint limits: their single ``max_velocity``/``max_acceleration``, else 180 °/s, 180 °/s²."""
-    cfg = table_config(m)
-    joints = (cfg.get("_cell") or {}).get("joints")
+    from tasks.spec import SweepRecord
+    record = SweepRecord.of_map(m) if table_config(m) else None
+    joints = record.resolved_cell.get("joints") if record is not None else None
     if joints:
         planned = [j for j in joints if j["planned"]]
         return np.array([j["velocity"] for j in planned]), np.array([j["acceleration"] for j in planned])
-    rob = (cfg.get("cell") or {}).get("robot") or {}
-    return float(rob.get("max_velocity", math.pi)), float(rob.get("max_acceleration", math.pi))
+    return math.pi, math.pi  # a map without a record of its joints: the thesis's 180 °/s and 180 °/s²
 
 
 def exec_vs_length(source, out: str, region=None, planner=None, objective=None, nq: int = 6,

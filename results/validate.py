@@ -35,11 +35,14 @@ import math
 import os
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from binpick_core import BinpickError
+from binpick_core.typed import to_dict
 from results.cli import run_checked
+from tasks.spec import SweepRecord
 
 PHI1_BINS = ((0.0, 0.01), (0.01, 0.02), (0.02, math.inf))  # m
 
@@ -50,9 +53,8 @@ def held_out_poses(rmap, n: int, seed: int) -> np.ndarray:
     b = rmap.bin_spec()
     if b is None or not rmap.has_region:
         raise BinpickError("--map: validation needs a bin map written by the sweep (a region and its config)")
-    reg = (rmap.config.get("regions") or {}).get(rmap.region) or {}
-    tilt = float((reg.get("orientations") or {}).get("tilt_deg", 30.0))
-    h = float(reg.get("height", 0.035))
+    reg = rmap.region_spec()  # (a bin map: bin_spec above found its region)
+    tilt, h = reg.orientations.tilt_deg, reg.height
     out, k = [], 0
     while sum(len(t) for t in out) < n:  # draw in the inner bin at the grid's height, keep the region's cells
         T = random_bin_poses(b, 4 * n, seed + k, height=(h, h), tilt_deg=tilt)
@@ -75,7 +77,7 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def plan_poses(rmap, raw: dict, T, seeds: dict, workers: int) -> dict:
+def plan_poses(rmap, spec, T, seeds: dict, workers: int) -> dict:
     """{name: one plan per pose with seeds[name][i], in pose order}: every set on one pool of ``workers`` Ray
     actors (their start, building the cell and its filter, is paid once)."""
     from results.evaluate import PlanPool
@@ -83,7 +85,7 @@ def plan_poses(rmap, raw: dict, T, seeds: dict, workers: int) -> dict:
     chunks = [[(j, T[i], seeds[name][i]) for j, (name, i) in enumerate(tasks[k:k + 10], k)]
               for k in range(0, len(tasks), 10)]
     t0, recs = time.time(), [None] * len(tasks)
-    pool = PlanPool(raw, rmap.planner, rmap.objective, workers)
+    pool = PlanPool(spec, rmap.planner, rmap.objective, workers)
     try:
         for k, batch in enumerate(pool.imap_unordered("plan_batch", chunks)):
             for j, r in batch:
@@ -118,23 +120,26 @@ def run(args) -> dict:
     checked_number(args.time_limit, "--time-limit", above=0)
     checked_number(args.workers, "--workers", integer=True, minimum=1)
     rmap = load_map(args.map, args.planner, args.objective, args.region)
-    raw = rmap.config
-    if not raw:
+    record = SweepRecord.of_map(rmap)
+    if record is None:
         raise BinpickError("--map: no config metadata; validation needs a map written by the sweep")
     T = held_out_poses(rmap, args.n, derived_seed(args.seed, "held-out"))
-    raw = dict(raw, sweep={**(raw.get("sweep") or {}), "time_limit": args.time_limit},
-               planning={**(raw.get("planning") or {}), "certify": True})  # ground truth: certified paths only
+    s = record.settings
+    planning = replace(s.planning, time_limit=args.time_limit, certify=True)  # ground truth: certified paths only
+    spec = replace(record.spec, planning=planning, settings=replace(
+        s, planning=planning, sweep=replace(s.sweep, time_limit=args.time_limit)))
     seeds = {"test": [derived_seed(args.seed, "held-out", i) for i in range(len(T))],
              "retest": [derived_seed(args.seed, "held-out", i, "retest") for i in range(len(T))]}
     out = args.out or os.path.join(os.path.dirname(os.path.abspath(
         args.map if args.map.endswith(".parquet") else os.path.join(args.map, "map.parquet"))),
         f"validation_{len(T)}.json")
-    key = hashlib.sha256(json.dumps([raw.get("cell"), raw.get("planning"), raw.get("sweep"), rmap.planner,
+    key = hashlib.sha256(json.dumps([record.cell.to_dict(), to_dict(planning), to_dict(spec.settings.sweep),
+                                     rmap.planner,
                                      rmap.objective, args.seed, args.n, planning_code_hash()],
                                     sort_keys=True, default=str).encode()).hexdigest()[:12]
     t0 = time.time()
     plans = cached_json(os.path.join(os.path.dirname(out), f"validation_plans_{key}.json"),
-                        lambda: plan_poses(rmap, raw, T, seeds, args.workers),
+                        lambda: plan_poses(rmap, spec, T, seeds, args.workers),
                         args.fresh, "held-out plans")
     recs = plans["test"]
     truth = np.array([r["outcome"] == "success" for r in recs])

@@ -32,7 +32,7 @@ from tasks.shipment import recorded_cell
 from binpick_core.files import write_text_atomic
 from binpick_core.reachability.map import matrix_to_quat, quat_to_matrix
 from results.cli import run_checked
-from results.export import sweep_config
+from results.export import sweep_record
 
 BACKGROUND = (1.0, 1.0, 1.0)
 REACHABLE = (0.0, 0.75, 0.0)
@@ -196,9 +196,9 @@ def draw(vis, root: str, max_markers: int = DEFAULT_MAX_MARKERS, grasps: str | N
     if not os.path.isfile(mp):
         raise BinpickError(f"root: {root} has no map.parquet; give a sweep folder (<output_root>/<sweep id>)")
     layers = map_layers(pq.read_table(mp), max_markers)  # bad map: one error before the cell is built
-    cfg = sweep_config(root)
-    cell = recorded_cell(root, cfg)
-    q = cell.scan(cfg.get("scan"))
+    record = sweep_record(root)
+    cell = recorded_cell(root, record.cell)
+    q = cell.scan(record.settings.scan)
     spec = cell.spec
     kinds = {**{s.name: "tool" for s in spec.tool_parts}, **{s.name: "obstacle" for s in spec.obstacles},
              **{cell.geom_links[i]: "obstacle" for i in cell.environment},  # scene objects too

@@ -82,8 +82,8 @@ def _main(terminated) -> int:
             from sweep.run import run_sweep
             from tasks.spec import SweepSpec
             raw = to_plain(cfg, HydraConfig.get())
-            raw["_command"] = "`" + " ".join(["python -m sweep", *map(shlex.quote, HydraConfig.get().overrides.task)]) + "`"
-            spec = SweepSpec.from_dict(raw)
+            command = "`" + " ".join(["python -m sweep", *map(shlex.quote, HydraConfig.get().overrides.task)]) + "`"
+            spec = SweepSpec.from_dict(raw, command=command)
             out = run_sweep(spec, snapshot=_hydra_snapshot(cfg))
         except BinpickError as e:
             _debug()

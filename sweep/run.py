@@ -423,7 +423,8 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
     try:
         try:
             _clean_storage(storage)
-            storage.write_text("config.json", json.dumps(spec.raw, indent=2, sort_keys=True, default=str))
+            storage.write_text("config.json", json.dumps(spec.record().to_json(), indent=2, sort_keys=True,
+                                                         default=str))
             shipment.save(storage)  # the cell's files travel with the sweep folder (tasks.shipment.recorded_cell)
             for name, text in (snapshot or {}).items():
                 storage.write_text(f".hydra/{name}", text)

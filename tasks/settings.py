@@ -60,7 +60,7 @@ class SweepSection:
                     "machine's RAM)")
     dry_run: Bool = Field(description="print the sweep's size and time estimate and exit (``--dry-run``)")
     region_overrides: dict[str, dict[str, Any]] = Field(
-        {}, description="per region: keys that replace the region's own (e.g. a smaller grid "
+        description="per region: keys that replace the region's own (e.g. a smaller grid "
                                           "for a smoke run)")
 
     @model_validator(mode="after")

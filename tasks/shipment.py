@@ -157,13 +157,13 @@ class Shipment:
         return build_cell(self.install(cache_dir), cache_dir, content_hash=self.cell_hash)
 
 
-def recorded_cell(root: str, cfg: dict):
+def recorded_cell(root: str, cell: CellSpec):
     """The cell a sweep was made with: from the files its folder keeps (``<root>/cell/``, local or a URI; the
     same bytes as the originals, wherever those are now), else — a folder written before it kept them — from the
-    paths its config records."""
+    paths its record's ``cell`` names."""
     from binpick_core.cell.build import build_cell
     from binpick_core.files import Storage
     shipment = Shipment.load(Storage(root))
     if shipment is not None:
         return shipment.build_cell()
-    return build_cell(CellSpec.from_dict(cfg.get("cell") or {}))
+    return build_cell(cell)

@@ -2,8 +2,8 @@
 
 :class:`SweepSpec` is what the driver builds once from the composed config and what every worker receives: the
 typed sections (run settings, cell, planner settings, the sweep's regions) and the provenance fields (sweep id,
-command). ``raw`` is the resolved plain config as it is *recorded* (``config.json``, the map's ``config``
-metadata, which ``binpick_core.reachability.map`` and the ranking read back); nothing reads settings from it.
+command). :class:`SweepRecord` is what is *recorded* of it (``config.json``, the map's ``config`` metadata,
+which ``binpick_core.reachability.map`` and the ranking read back) and the one reader of such a record.
 
 The sweep id is the provenance of every shard: it covers the resolved config (minus where and how it runs),
 the cell's content (URDF/SRDF bytes included), every source file of ``binpick_core`` and ``tasks`` and the
@@ -19,6 +19,7 @@ import copy
 import functools
 import hashlib
 import json
+import os
 from dataclasses import dataclass, replace
 
 from binpick_core import BinpickError
@@ -26,7 +27,7 @@ from binpick_core.cell.build import CellSpec, joint_table
 from binpick_core.files import STORAGE_TIMEOUT, join_root, normalize_root
 from binpick_core.reachability.grasps import GraspSet, Region, make_grasp_set, region_from_dict
 from binpick_core.planning.planner import PlanSettings
-from binpick_core.typed import fail, from_dict
+from binpick_core.typed import fail, from_dict, to_dict
 from tasks.provenance import code_hash, planning_versions
 from tasks.settings import RunSettings
 
@@ -86,59 +87,46 @@ class SweepSpec:
     output_root: str  # absolute on the driver, or a URI
     sweep_id: str  # stamped by the driver: every worker writes under the same id
     command: str | None  # the command line that made the sweep (the reducer's hint to rerun it)
-    raw: dict  # the record (module doc): config.json and the map's metadata
+    resolved_cell: dict  # the cell's spec, its files' paths and hashes, the joint table (CellSpec.resolved)
 
     # ---- construction & validation --------------------------------------------------------------------
     @staticmethod
-    def from_dict(cfg: dict, sweep_id: str | None = None) -> "SweepSpec":
-        """Check the composed config by the one rule (errors name the field) and resolve it. ``sweep_id``: the
-        id a recorded config was made under (:meth:`from_record`); None computes it."""
-        cfg = copy.deepcopy(cfg)
-        settings = from_dict(RunSettings, {k: v for k, v in cfg.items() if not k.startswith("_") and k != "hydra"},
-                             "")
-        sw = cfg["sweep"]
-        cfg["output_root"] = normalize_root(settings.output_root)  # absolute, on the driver
-        plain = _resolve_regions(cfg, sw)
+    def from_dict(cfg: dict, sweep_id: str | None = None, command: str | None = None,
+                  resolved_cell: dict | None = None) -> "SweepSpec":
+        """Check the composed config by the one rule (errors name the field) and resolve it. ``sweep_id`` and
+        ``resolved_cell``: those a record was made under (:meth:`SweepRecord.from_json`); None computes them."""
+        cfg = copy.deepcopy({k: v for k, v in cfg.items() if k != "hydra"})
+        settings = from_dict(RunSettings, cfg, "")
+        plain = _resolve_regions(cfg, cfg["sweep"])
         regions = {}
         for name, r in plain.items():
             try:
                 regions[name] = region_from_dict(r, f"regions.{name}")
             except BinpickError as e:
-                if name not in (sw.get("region_overrides") or {}):
+                if name not in settings.sweep.region_overrides:
                     raise
                 fail(e.field, f"{e.cause} (as set by sweep.region_overrides.{name})")
-        cfg["regions"] = plain
-        sw.pop("region_overrides", None)
         cell = CellSpec.from_dict(cfg.get("cell"))  # errors name cell.<field>
         if settings.scan is not None and settings.scan not in cell.scan_configurations:
             fail("scan", f"unknown scan configuration {settings.scan!r}; the cell has "
                  f"{list(cell.scan_configurations)}")
-        planning = settings.planning  # time_limit, keep_path: ${sweep.time_limit}, ${store_waypoints}
-        # the resolved cell, with its files' paths and hashes: config.json and the map's metadata record it (a
-        # record keeps its own: its files may be elsewhere now, the sweep folder keeps copies, tasks.shipment)
-        if sweep_id is None or not isinstance(cfg.get("_cell"), dict) or "hash" not in cfg["_cell"]:
-            cfg["_cell"] = {**cell.resolved(), "joints": joint_table(cell)}
-        spec = SweepSpec(settings, cell, planning, regions, cfg["output_root"], "", cfg.get("_command"), cfg)
-        spec = replace(spec, sweep_id=sweep_id or spec.identity_hash())
-        cfg["_sweep_id"] = spec.sweep_id
-        return spec
+        # the resolved cell, with its files' paths and hashes, once (a record keeps its own: its files may be
+        # elsewhere now, the sweep folder keeps copies, tasks.shipment)
+        if resolved_cell is None:
+            resolved_cell = {**cell.resolved(), "joints": joint_table(cell)}
+        spec = SweepSpec(settings, cell, settings.planning, regions, normalize_root(settings.output_root), "",
+                         command, resolved_cell)
+        return replace(spec, sweep_id=sweep_id or spec.identity_hash())
 
     @staticmethod
     def from_record(cfg: dict) -> "SweepSpec":
-        """The spec of a recorded config (``config.json``, a map's ``config`` metadata), under the id it was made
+        """The spec of a recorded sweep (``config.json``, a map's ``config`` metadata), under the id it was made
         with (the code may have changed since)."""
-        cfg = copy.deepcopy(cfg)
-        # limits a record may predate (issue 23): its run had none; none of them changes a result or the id
-        cfg.setdefault("storage_timeout", STORAGE_TIMEOUT)
-        for section, keys in (("sweep", {"max_attempts": 2**62, "max_memory_gb": None, "dry_run": False}),
-                              ("ray", {"force_num_cpus": False})):
-            if isinstance(cfg.get(section), dict):
-                for k, v in keys.items():
-                    cfg[section].setdefault(k, v)
-        if isinstance(cfg.get("planning"), dict) and isinstance(cfg.get("sweep"), dict):  # before the interpolation
-            cfg["planning"].setdefault("time_limit", cfg["sweep"].get("time_limit"))
-            cfg["planning"].setdefault("keep_path", cfg.get("store_waypoints"))
-        return SweepSpec.from_dict(cfg, sweep_id=cfg.get("_sweep_id"))
+        return SweepRecord.from_json(cfg).spec
+
+    def record(self) -> "SweepRecord":
+        """What config.json and the map's metadata record of this sweep."""
+        return SweepRecord(self, planning_versions())
 
     # ---- views ----------------------------------------------------------------------------------------
     @property
@@ -156,7 +144,14 @@ class SweepSpec:
         return self.regions[name]
 
     def grasp_set(self, region: str) -> GraspSet:
-        return make_grasp_set(self.regions[region], self.cell)
+        """The region's test grasps, built once per spec (the driver builds them before the spec ships)."""
+        if region not in self._grasp_sets:
+            self._grasp_sets[region] = make_grasp_set(self.regions[region], self.cell)
+        return self._grasp_sets[region]
+
+    @functools.cached_property
+    def _grasp_sets(self) -> dict:
+        return {}
 
     def n_grasps(self, region: str) -> int:
         """The region's number of test grasps, without building them."""
@@ -167,11 +162,12 @@ class SweepSpec:
         """What the results depend on (not where they are written or which machines compute them): the recorded
         config minus the runtime sections and provenance keys, plus the cell's content, the code and the
         planning libraries' versions."""
-        ident = {k: v for k, v in self.raw.items() if k not in RUNTIME_ONLY and k != "hydra" and not k.startswith("_")}
-        ident = copy.deepcopy(ident)
-        for k in RUNTIME_SWEEP_KEYS:
+        ident = {k: v for k, v in to_dict(self.settings).items() if k not in RUNTIME_ONLY}
+        for k in RUNTIME_SWEEP_KEYS + ("region_overrides",):  # (the regions below are resolved)
             ident["sweep"].pop(k, None)
-        ident["cell_hash"] = self.raw["_cell"]["hash"]  # the cell's content hash (from_dict)
+        ident["regions"] = {name: plain_region(r) for name, r in self.regions.items()}
+        ident["cell"] = self.cell.to_dict()
+        ident["cell_hash"] = self.resolved_cell["hash"]  # the cell's content hash (from_dict)
         ident["schema_version"] = SCHEMA_VERSION
         ident["code"] = code_hash()  # results depend on the planning code: a change invalidates old shards
         ident["versions"] = planning_versions()
@@ -205,6 +201,11 @@ class SweepSpec:
         return join_root(self.output_root, self.sweep_id)
 
     def chunks(self) -> list[Chunk]:
+        return list(self._chunks)
+
+    @functools.cached_property
+    def _chunks(self) -> tuple:
+        """Every chunk of the grid, once per process (the driver's list ships with the spec)."""
         out = []
         sw = self.sweep
         sizes = {r: self.n_grasps(r) for r in sw.regions}
@@ -215,4 +216,106 @@ class SweepSpec:
                         n = sizes[r]
                         for k, s in enumerate(range(0, n, sw.chunk_size)):
                             out.append(Chunk(p, o, r, rep, k, s, min(s + sw.chunk_size, n)))
-        return out
+        return tuple(out)
+
+
+def plain_region(region) -> dict:
+    """A region as recorded: plain, null keys left out (a bin region's center/yaw/inner null means the cell's bin;
+    readers of a map's config, ``binpick_core.reachability.map.bin_spec``, take a present key as a value)."""
+    return {k: v for k, v in to_dict(region).items() if v is not None}
+
+
+@dataclass(frozen=True)
+class SweepRecord:
+    """What a sweep was, written once (``config.json``, the map's ``config`` metadata) and read back everywhere
+    (report, validate, goal check, evaluation, export, place): the typed sections, the resolved cell, the sweep
+    id, the command and the planning libraries' versions. :meth:`to_json` is its one written form: the config's
+    sections (the sweep's regions resolved) with ``_cell``, ``_sweep_id``, ``_command``, ``_versions``;
+    :meth:`from_json` its one reader, which also fills what older records lack."""
+    spec: SweepSpec
+    versions: dict
+
+    @property
+    def settings(self) -> RunSettings:
+        return self.spec.settings
+
+    @property
+    def cell(self) -> CellSpec:
+        return self.spec.cell
+
+    @property
+    def regions(self) -> dict:
+        """name -> Region: the sweep's regions, overrides applied."""
+        return self.spec.regions
+
+    @property
+    def resolved_cell(self) -> dict:
+        return self.spec.resolved_cell
+
+    @property
+    def sweep_id(self) -> str:
+        return self.spec.sweep_id
+
+    @property
+    def command(self) -> str | None:
+        return self.spec.command
+
+    def to_json(self) -> dict:
+        s = self.spec
+        d = to_dict(s.settings)
+        d["output_root"] = s.output_root
+        d["regions"] = {name: plain_region(r) for name, r in s.regions.items()}
+        d["sweep"]["region_overrides"] = {}  # applied: the regions above are resolved
+        d.update(_cell=s.resolved_cell, _sweep_id=s.sweep_id, _command=s.command, _versions=self.versions)
+        return d
+
+    @staticmethod
+    def from_json(d: dict) -> "SweepRecord":
+        """The record of ``d`` (a ``to_json``), under the id it was made with."""
+        if not isinstance(d, dict):
+            fail("config", f"a sweep record is a mapping, got {type(d).__name__}")
+        cfg = copy.deepcopy({k: v for k, v in d.items() if not k.startswith("_")})
+        # what a record may predate (issue 23, issue 24): its run had none; none of them changes a result or the id
+        cfg.setdefault("storage_timeout", STORAGE_TIMEOUT)
+        for section, keys in (("sweep", {"max_attempts": 2**62, "max_memory_gb": None, "dry_run": False,
+                                         "region_overrides": {}}),
+                              ("ray", {"force_num_cpus": False})):
+            if isinstance(cfg.get(section), dict):
+                for k, v in keys.items():
+                    cfg[section].setdefault(k, v)
+        if isinstance(cfg.get("planning"), dict) and isinstance(cfg.get("sweep"), dict):  # before the interpolation
+            cfg["planning"].setdefault("time_limit", cfg["sweep"].get("time_limit"))
+            cfg["planning"].setdefault("keep_path", cfg.get("store_waypoints"))
+            cfg["planning"].setdefault("budget", "time")  # sweeps recorded before planning.budget ran on the clock
+        cell = d.get("_cell") if isinstance(d.get("_cell"), dict) and "hash" in d["_cell"] else None
+        spec = SweepSpec.from_dict(cfg, sweep_id=d.get("_sweep_id"), command=d.get("_command"), resolved_cell=cell)
+        return SweepRecord(spec, d.get("_versions") or {})
+
+    @staticmethod
+    def read(root: str) -> "SweepRecord | None":
+        """The record of a sweep folder (local or a URI): its ``config.json``, else its map's ``config`` metadata;
+        None for a hand-built folder with neither."""
+        from binpick_core.files import Storage
+        storage = Storage(root)
+        data = storage.read_bytes("config.json")
+        if data is None:
+            import pyarrow.parquet as pq
+            path = os.path.join(root, "map.parquet")
+            if "://" in root or not os.path.isfile(path):
+                return None
+            data = (pq.read_schema(path).metadata or {}).get(b"config")
+            if data is None:
+                return None
+        try:
+            d = json.loads(data)
+        except ValueError:  # (BinpickError is a ValueError: only the parse is guarded here)
+            raise BinpickError(f"root: {storage.label('config.json')} is not valid JSON; rerun the sweep") from None
+        return SweepRecord.from_json(d)
+
+    @staticmethod
+    def of_map(source) -> "SweepRecord | None":
+        """The record a map (a ``ReachabilityMap`` or a map table) carries in its ``config`` metadata (None: a map
+        without one)."""
+        from binpick_core.reachability.map import table_config
+        d = source.config if hasattr(source, "config") else table_config(source)
+        return SweepRecord.from_json(d) if d else None

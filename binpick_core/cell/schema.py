@@ -358,19 +358,21 @@ class CellSpec:
         from .geometry_io import file_sha256
         return {role: {"path": p, "sha256": file_sha256(p)} for role, p in self.files().items()}
 
-    def content_hash(self) -> str:
+    def content_hash(self, file_hashes: dict | None = None) -> str:
         """Stable hash of the description *and* every file's content (16 hex digits); independent of where
-        the files are installed."""
+        the files are installed. ``file_hashes``: :meth:`file_hashes` when the caller has it already."""
         import hashlib
         import json
         h = hashlib.sha256(json.dumps(_without_locations(self.to_dict()), sort_keys=True, default=str).encode())
-        for role, f in sorted(self.file_hashes().items()):
+        for role, f in sorted((file_hashes or self.file_hashes()).items()):
             h.update(f"{role}={f['sha256']}".encode())
         return h.hexdigest()[:16]
 
     def resolved(self) -> dict:
-        """The whole cell as data with its files' paths and hashes: what config.json and the map record."""
-        return {"spec": self.to_dict(), "files": self.file_hashes(), "hash": self.content_hash()}
+        """The whole cell as data with its files' paths and hashes: what config.json and the map record (the
+        files found and hashed once)."""
+        files = self.file_hashes()
+        return {"spec": self.to_dict(), "files": files, "hash": self.content_hash(files)}
 
     # short names the collision code reads
     tool_parts = property(lambda self: self.tool.parts)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import BinpickError
-from ..cell.build import CellSpec, build_cell
+from ..cell.build import build_cell
 from ..collision.checker import CollisionChecker
 from ..collision.acm import robot_geoms
 from ..planning.ik import IKSolver, wrap_into_limits
@@ -59,11 +59,11 @@ class GoalCheck:
     @staticmethod
     def for_map(rmap: ReachabilityMap, checker: str = "filtered") -> "GoalCheck":
         """The goal check of the cell a map was made with (from the map's config)."""
-        cfg = rmap.config.get("cell")
-        if cfg is None:
+        spec = rmap.cell_spec()
+        if spec is None:
             raise BinpickError("ranking.goal_check: the map carries no cell config (a hand-built map?); "
                                "pass goal_check='off' or a GoalCheck of the cell")
-        return GoalCheck(build_cell(CellSpec.from_dict(cfg)), checker)
+        return GoalCheck(build_cell(spec), checker)
 
     def __call__(self, T) -> np.ndarray:
         return self.check(T)[0]

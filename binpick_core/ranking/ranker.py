@@ -236,7 +236,7 @@ class Ranker:
         self.settings = s
         if s.goal_check == "off":
             goal_checker = None
-        elif goal_checker is None and (s.goal_check == "on" or rmap.config.get("cell")):
+        elif goal_checker is None and (s.goal_check == "on" or "cell" in rmap.config):
             goal_checker = GoalCheck.for_map(rmap, s.checker)
         self.goal_check = goal_checker
         self.estimator = None

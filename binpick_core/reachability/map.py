@@ -29,7 +29,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -74,6 +74,21 @@ def table_config(table) -> dict:
         return json.loads(table_metadata(table).get("config", "{}"))
     except ValueError:
         return {}
+
+
+# The core's readers of a map's recorded config (the whole record is ``tasks.spec.SweepRecord``; the core reads
+# only the sections it knows, typed, from any config that holds them).
+def recorded_regions(cfg: dict) -> dict:
+    """name -> typed region of a recorded config ({} without regions)."""
+    from .grasps import region_from_dict
+    regions = cfg["regions"] if isinstance(cfg, dict) and isinstance(cfg.get("regions"), dict) else {}
+    return {name: region_from_dict(r, f"regions.{name}") for name, r in regions.items()}
+
+
+def recorded_cell(cfg: dict):
+    """The typed cell (``CellSpec``) of a recorded config, or None without one."""
+    from ..cell.build import CellSpec
+    return CellSpec.from_dict(cfg["cell"]) if isinstance(cfg, dict) and cfg.get("cell") else None
 
 
 # ---- the map ----------------------------------------------------------------------------------------------
@@ -227,15 +242,24 @@ class ReachabilityMap:
                 out[:, k] = (np.log(x) - lo) / span
         return out
 
+    def region_spec(self):
+        """The map's region as its config records it (a typed region, ``binpick_core.reachability.grasps``), or
+        None for a map without one."""
+        return recorded_regions(self.config).get(self.region) if self.region else None
+
+    def cell_spec(self):
+        """The cell its config records (``CellSpec``), or None for a hand-built map without one."""
+        return recorded_cell(self.config)
+
     def bin_spec(self):
         """The bin this map's region covers (from the map's config), or None for non-bin regions/no config."""
         from ..cell.build import BinSpec
-        cfg = self.config
-        reg = (cfg.get("regions") or {}).get(self.region) if self.region else None
-        if not cfg or not reg or reg.get("type") != "bin":
+        cfg, reg = self.config, self.region_spec()
+        if reg is None or reg.type != "bin":
             return None
-        b = BinSpec.from_dict((cfg.get("cell") or {}).get("bin"), "cell.bin")  # (the bin alone: any config)
-        return BinSpec.from_dict({**b.to_dict(), **{k: reg[k] for k in ("center", "yaw", "inner") if k in reg}})
+        cell = cfg["cell"] if isinstance(cfg.get("cell"), dict) else {}
+        b = BinSpec.from_dict(cell["bin"] if "bin" in cell else None, "cell.bin")  # (the bin alone: any config)
+        return replace(b, **{k: getattr(reg, k) for k in ("center", "yaw", "inner") if getattr(reg, k) is not None})
 
     def grid_spacing(self) -> float:
         """Largest nearest-neighbour distance between test points (the grid step; 0 for a single point)."""

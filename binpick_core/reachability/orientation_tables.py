@@ -8,11 +8,12 @@ import math
 
 import numpy as np
 
-from .grasps import orientation_set
+from ..typed import from_dict, to_dict
+from .grasps import Orientations, orientation_set
 from .levels import _reachable, _select, best_level
-from .map import table_config
+from .map import recorded_regions, table_config
 
-DEFAULT_ORIENTATIONS = {"tilt_deg": 30.0, "tilts": 3, "spins_deg": [0.0, 120.0, 240.0]}
+DEFAULT_ORIENTATIONS = to_dict(Orientations())  # (their home: grasps.Orientations)
 
 
 # ---- Table 7.3 / B.1: per-orientation reachability -------------------------------------------------------
@@ -20,21 +21,15 @@ def orientation_params(table=None, region=None, orientations=None) -> dict:
     """The region's orientation set: given, else from the map's ``config`` metadata, else the default."""
     if orientations:
         return dict(orientations)
-    cfg = table_config(table) if table is not None else {}
-    try:
-        regs = cfg.get("regions") or {}
-        r = regs.get(region) if region else (next(iter(regs.values())) if len(regs) == 1 else None)
-        if r and r.get("orientations"):
-            return dict(r["orientations"])
-    except AttributeError:  # a config of another shape: the default
-        pass
-    return dict(DEFAULT_ORIENTATIONS)
+    regs = recorded_regions(table_config(table)) if table is not None else {}
+    r = regs.get(region) if region else (next(iter(regs.values())) if len(regs) == 1 else None)
+    return to_dict(r.orientations) if r is not None else dict(DEFAULT_ORIENTATIONS)
 
 
 def describe_orientations(orientations: dict | None = None) -> list[dict]:
     """Per orientation id (the order of ``grasps.orientation_set``): tilts about base x / y, spin, the approach
     vector (tool z, into the part) and where the gripper comes from."""
-    o = dict(DEFAULT_ORIENTATIONS, **(orientations or {}))
+    o = to_dict(from_dict(Orientations, orientations, "orientations"))
     tilts, tilt = int(o["tilts"]), float(o["tilt_deg"])
     spins = [float(s) for s in o["spins_deg"]]
     R = orientation_set(tilt, tilts, tuple(spins))

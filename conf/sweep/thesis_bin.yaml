@@ -5,5 +5,4 @@ regions: [bin]
 repetitions: 5
 chunk_size: 180
 resume: true
-region_overrides: {}
 time_limit: 5.0

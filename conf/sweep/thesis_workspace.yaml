@@ -11,5 +11,4 @@ sweep:
   repetitions: 5
   chunk_size: 99
   resume: true
-  region_overrides: {}
   time_limit: 5.0

@@ -523,7 +523,7 @@ def test_a_record_made_before_the_limits_existed_is_still_read(tmp_path):
     from sweep_helpers import tiny_spec
     from tasks.spec import SweepSpec
     spec = tiny_spec(tmp_path)
-    old = {k: v for k, v in spec.raw.items() if k != "storage_timeout"}
+    old = {k: v for k, v in spec.record().to_json().items() if k != "storage_timeout"}
     old["sweep"] = {k: v for k, v in old["sweep"].items() if k not in ("max_attempts", "max_memory_gb", "dry_run")}
     old["ray"] = {k: v for k, v in old["ray"].items() if k != "force_num_cpus"}
     assert SweepSpec.from_record(old).sweep_id == spec.sweep_id

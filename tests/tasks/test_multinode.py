@@ -48,7 +48,7 @@ def _serial_map_path(root: str, extra) -> str:
     from tasks.shards import plan_chunk, store_shard
     serial = tiny_spec(root, extra)
     storage = Storage(serial.root)
-    storage.write_text("config.json", __import__("json").dumps(serial.raw))
+    storage.write_text("config.json", __import__("json").dumps(serial.record().to_json()))
     for c in serial.chunks():
         store_shard(storage, c, plan_chunk(serial, c))
     return reduce_sweep(serial, figures=False)["map"]

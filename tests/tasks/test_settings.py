@@ -99,6 +99,7 @@ def test_the_thesis_regions_have_the_thesis_sizes():
 
 
 def test_workers_receive_the_typed_spec_and_a_record_keeps_its_id(monkeypatch):
+    import json
     import pickle
 
     import tasks.spec as spec_mod
@@ -108,8 +109,11 @@ def test_workers_receive_the_typed_spec_and_a_record_keeps_its_id(monkeypatch):
     assert shipped == spec and isinstance(shipped.regions["bin"], BinRegion)
     assert len(shipped.chunks()) == len(spec.chunks()) == 2 * 108 // 12
     monkeypatch.setattr(spec_mod, "code_hash", lambda: "other-code")
-    again = SweepSpec.from_record(spec.raw)
-    assert again.sweep_id == spec.sweep_id == spec.raw["_sweep_id"]  # the id it was made under
+    record = spec.record().to_json()
+    again = SweepSpec.from_record(json.loads(json.dumps(record)))  # as config.json holds it
+    assert again.sweep_id == spec.sweep_id == record["_sweep_id"]  # the id it was made under
+    assert again.chunk_key(spec.chunks()[3]) == spec.chunk_key(spec.chunks()[3]) and again.regions == spec.regions
+    assert again.record().to_json() == {**record, "_versions": again.record().versions}
     assert SweepSpec.from_dict(compose(["sweep=tiny"])).sweep_id != spec.sweep_id  # new code, new id
 
 
@@ -140,3 +144,50 @@ def test_the_provenance_hashes_cover_what_they_say(tmp_path):
     assert hashes() == prev  # only .py files count
     (pkg / "planning" / "planner.py").rename(pkg / "planning" / "attempt.py")
     assert all(a != b for a, b in zip(hashes(), prev))  # a moved module is another key
+
+
+# The loaders: the record's (tasks/spec.py), Hydra's composition (tasks/config.py), the core's typed reader of a map's
+# recorded sections (binpick_core/reachability/map.py) and the plain cell's file paths (binpick_core/cell/schema.py).
+LOADERS = {"tasks/spec.py", "tasks/config.py", "binpick_core/reachability/map.py", "binpick_core/cell/schema.py",
+           "sweep/run.py"}  # sweep/run.py: its ray section is read in the driver's split (issue 24, the lead's part)
+CONFIG_GET = (r"\b(cfg|config|raw|ray_cfg|record)\.get\(|table_config\([^)]*\)\.get\(|"
+              r"\.get\([\"'](sweep|planning|cell|regions|weights|ray|reduce|scan|seed|store_waypoints|output_root|"
+              r"_cell|_sweep_id|_command)[\"']")
+
+
+def test_no_config_section_is_read_with_get_outside_the_loaders():
+    """Every reader of config data goes through the typed sections (``SweepRecord``, the models), so each key has
+    one default: the model's or conf/'s, never a reader's own ``.get(key, default)``."""
+    import re
+    hits = []
+    for pkg in ("binpick_core", "tasks", "results", "sweep"):
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            if rel in LOADERS:
+                continue
+            for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+                if re.search(CONFIG_GET, line):
+                    hits.append(f"{rel}:{i}: {line.strip()}")
+    assert not hits, "\n".join(hits)
+    assert re.search(CONFIG_GET, 'sw = cfg.get("sweep") or {}') and re.search(CONFIG_GET, 'x.get("planning")')
+
+
+def test_each_key_has_one_default():
+    """The run-level sections have no default in Python (conf/ is their home); planning and regions have theirs in
+    the models and no YAML in conf/ repeats them; the generated reference shows one default per field."""
+    import dataclasses
+
+    import yaml
+    from binpick_core.typed import reference
+    from tasks.settings import RaySection, ReduceSection, RunSettings, SweepSection, WeightsSection
+    for cls in (RunSettings, SweepSection, RaySection, WeightsSection, ReduceSection):
+        with_default = [f.name for f in dataclasses.fields(cls) if not f.default.is_required()]
+        assert not with_default, f"{cls.__name__}: {with_default} have a Python default; their home is conf/"
+    assert not (ROOT / "conf" / "planning").exists() and not (ROOT / "conf" / "regions").exists()
+    for path in (ROOT / "conf").rglob("*.yaml"):  # the files at the top level of the config (the others: a group's)
+        text = path.read_text()
+        if path.name == "config.yaml" or "@package _global_" in text:
+            keys = set(yaml.safe_load(text) or {})
+            assert not ({"planning", "regions"} & keys), f"{path}: planning/regions defaults live in the models"
+    rows = [r for r in reference(RunSettings, "config", compose()).splitlines() if r.startswith("| `")]
+    assert rows and all(len(r.split(" | ")) == 4 and r.split(" | ")[2].strip() for r in rows)
