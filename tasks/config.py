@@ -19,7 +19,8 @@ from hydra.core.config_store import ConfigStore
 
 from binpick_core.reachability.grasps import THESIS_REGIONS
 from binpick_core.planning.planner import PlanSettings
-from binpick_core.typed import to_dict
+from binpick_core.cell.schema import CELL_SCHEMA_NODE, CellSpec
+from binpick_core.typed import defaults, to_dict
 from tasks.spec import SweepSpec
 
 
@@ -31,6 +32,9 @@ def register_schema_defaults() -> None:
     cs = ConfigStore.instance()
     cs.store(group="planning", name="default", node={**to_dict(PlanSettings()), **PLANNING_INTERPOLATIONS})
     cs.store(group="regions", name="thesis", node={k: to_dict(v) for k, v in THESIS_REGIONS.items()})
+    # every default of the cell's schema: a cell YAML composing it (``defaults: [_schema, _self_]``) states only what
+    # differs, and every field still shows in ``--cfg job`` and overrides without ``+``
+    cs.store(group="cell", name=CELL_SCHEMA_NODE, node=defaults(CellSpec))
 
 
 register_schema_defaults()

@@ -22,6 +22,7 @@ from ..geometry import pose_matrix
 from ..typed import Bool, Float, Int, Text, fail, from_dict, section, to_dict
 
 THESIS_CELL = Path(__file__).resolve().parents[2] / "conf" / "cell" / "sintef_ur5.yaml"
+CELL_SCHEMA_NODE = "_schema"  # Hydra's node of these defaults (tasks/config.py), which a cell YAML may compose
 _SHAPE_FIELDS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",), "plane": (),
                  "mesh": ("file",)}
 
@@ -286,6 +287,8 @@ class CellSpec:
         """A self-contained cell YAML (one with a Hydra ``defaults:`` list is composed by ``tasks.config``)."""
         from ..files import read_yaml
         d = read_yaml(path, "cell")
+        if isinstance(d, dict) and d.get("defaults") == [CELL_SCHEMA_NODE, "_self_"]:
+            d = {k: v for k, v in d.items() if k != "defaults"}  # the schema's defaults: the model's own
         if isinstance(d, dict) and "defaults" in d:
             fail("cell.defaults", f"{path} composes other cells; load it through Hydra (tasks.config.compose)")
         return CellSpec.from_dict(d)

@@ -1,32 +1,19 @@
-# The thesis cell (seed = the 2019 NTNU thesis, ch. 7): our estimate of the SINTEF bin-picking cell, complete.
-# Every field is documented in binpick_core/cell/schema.py and docs/bring-your-own-cell.md. Other cells start
-# from this one with `defaults: [sintef_ur5, _self_]` (Hydra composition; a list you give replaces the whole list).
+# The thesis cell (seed = the 2019 NTNU thesis, ch. 7): our estimate of the SINTEF bin-picking cell. It states
+# what differs from the schema's defaults (`_schema`: binpick_core/cell/schema.py, docs/bring-your-own-cell.md;
+# no SRDF, so the ACM is sampled; all six joints planned; ik auto: analytic for the UR5; no .scene file) and the
+# thesis bin, every number cited. Other cells start from this one with `defaults: [sintef_ur5, _self_]` (Hydra
+# composition; a list you give replaces the whole list).
 # Poses: obstacles and bin in the robot's base frame (base_link, z up); tool parts and TCP in tool0.
+defaults:
+  - _schema
+  - _self_
 name: sintef_ur5
 robot:
   # The cell's UR5 (seed §1, Fig 7.1), example-robot-data's joint-limited model (±π; our choice, see README Design).
   urdf: package://example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf
-  srdf: null                   # no SRDF: the ACM is sampled (MoveIt setup assistant's way)
-  package_dirs: []
-  moveit_config: null          # or a MoveIt config package: its URDF/xacro, SRDF, joint_limits.yaml
-  xacro_args: {}
-  joint_limits: null
-  base_frame: base_link
-  tip_frame: tool0
-  ik: auto                     # analytic (ur-analytic-ik) for the UR5
-  ik_seeds: 32
-  group: null                  # all six joints are planned
-  joints: null
-  chain: null
-  locked: {}
-  locked_state: null
-  projection: null             # KPIECE/SBL: shoulder_pan, shoulder_lift (the thesis's MoveIt config)
   limits:
     velocity: 3.14159265       # rad/s, every joint: UR5 data sheet 180°/s (the thesis gives no value)
     acceleration: 3.14159265   # rad/s², UR5 default joint acceleration (teach pendant: 80°/s² .. 2500)
-    velocity_scaling: null     # 1.0 (no joint_limits.yaml)
-    acceleration_scaling: null # 1.0 (no joint_limits.yaml)
-    joints: {}
 tool:
   # tool0: z out of the flange. The camera housing hangs below the flange; the L-shaped suction gripper comes
   # out of the housing's far edge and turns back towards the flange axis (seed Fig 7.3, 7.4).
@@ -44,7 +31,6 @@ obstacles:
   - {name: kinect_arm, type: box, size: [0.50, 0.06, 0.06], xyz: [-0.20, 0.55, 0.97],
      touches: [kinect_post]}  # its end is fastened inside the post
   - {name: table, type: box, size: [0.80, 1.20, 0.04], xyz: [0.65, 0.0, -0.065]}
-scene: null                    # no MoveIt .scene file
 bin:
   enabled: true
   center: [0.55, 0.0, -0.035]  # centre of the inner bottom, base frame
@@ -57,4 +43,3 @@ bin:
 scan_configurations:
   # camera ~0.55 m above the bin, looking down (seed §7.1.1: Zivid optimal range 50-60 cm)
   north: [-0.2, -1.4, 1.077, -1.248, -1.5708, -0.2]
-acm: {samples: 10000, seed: 0}
