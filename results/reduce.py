@@ -25,7 +25,7 @@ from binpick_core.reachability.reduce import build_map
 from binpick_core.typed import to_dict
 from tasks.shards import SHARD_DIR, SHARD_SCHEMA, read_table, scan_shards
 from tasks.provenance import package_versions
-from tasks.spec import Chunk, SweepSpec
+from tasks.spec import Chunk, SweepRecord, SweepSpec
 
 # A hand-built folder of shards (no config.json, so no chunk list): only files named as a chunk maps them.
 _SHARD_NAME = re.compile(r"^shards/planner=([^/]+)/objective=([^/]+)/region=([^/]+)/rep=(\d+)/part-\d{5}\.arrow$")
@@ -70,14 +70,8 @@ def local_sweep(root: str) -> str:
 
 def sweep_spec(storage: Storage) -> SweepSpec | None:
     """The sweep written in ``config.json`` (None for a hand-built folder without one)."""
-    data = storage.read_bytes("config.json")
-    if data is None:
-        return None
-    try:
-        record = json.loads(data)
-    except ValueError:  # (BinpickError is a ValueError: only the parse is guarded here)
-        raise BinpickError(f"root: {storage.label('config.json')} is not valid JSON; rerun the sweep") from None
-    return SweepSpec.from_record(record)
+    record = SweepRecord.read(storage.root, or_map=False)
+    return record.spec if record is not None else None
 
 
 def missing_message(spec: SweepSpec, bad: dict, n_chunks: int, where: str) -> str:

@@ -142,7 +142,7 @@ def _robot_limits(m):
     maps from before per-joint limits: their single ``max_velocity``/``max_acceleration``, else 180 °/s, 180 °/s²."""
     from tasks.spec import SweepRecord
     record = SweepRecord.of_map(m) if table_config(m) else None
-    joints = record.resolved_cell.get("joints") if record is not None else None
+    joints = record.spec.resolved_cell.get("joints") if record is not None else None
     if joints:
         planned = [j for j in joints if j["planned"]]
         return np.array([j["velocity"] for j in planned]), np.array([j["acceleration"] for j in planned])

@@ -232,7 +232,7 @@ class SweepRecord:
     id, the command and the planning libraries' versions. :meth:`to_json` is its one written form: the config's
     sections (the sweep's regions resolved) with ``_cell``, ``_sweep_id``, ``_command``, ``_versions``;
     :meth:`from_json` its one reader, which also fills what older records lack."""
-    spec: SweepSpec
+    spec: SweepSpec  # (its sweep_id, command and resolved_cell are the record's)
     versions: dict
 
     @property
@@ -247,18 +247,6 @@ class SweepRecord:
     def regions(self) -> dict:
         """name -> Region: the sweep's regions, overrides applied."""
         return self.spec.regions
-
-    @property
-    def resolved_cell(self) -> dict:
-        return self.spec.resolved_cell
-
-    @property
-    def sweep_id(self) -> str:
-        return self.spec.sweep_id
-
-    @property
-    def command(self) -> str | None:
-        return self.spec.command
 
     def to_json(self) -> dict:
         s = self.spec
@@ -292,12 +280,14 @@ class SweepRecord:
         return SweepRecord(spec, d.get("_versions") or {})
 
     @staticmethod
-    def read(root: str) -> "SweepRecord | None":
-        """The record of a sweep folder (local or a URI): its ``config.json``, else its map's ``config`` metadata;
-        None for a hand-built folder with neither."""
+    def read(root: str, or_map: bool = True) -> "SweepRecord | None":
+        """The record of a sweep folder (local or a URI): its ``config.json``, else (``or_map``) its map's
+        ``config`` metadata; None for a hand-built folder with neither."""
         from binpick_core.files import Storage
         storage = Storage(root)
         data = storage.read_bytes("config.json")
+        if data is None and not or_map:
+            return None
         if data is None:
             import pyarrow.parquet as pq
             path = os.path.join(root, "map.parquet")
