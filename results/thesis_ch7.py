@@ -20,7 +20,7 @@ import os
 import numpy as np
 
 from binpick_core.geometry import bin_transform
-from binpick_core.reachability.map import group_mask, recorded_cell, recorded_regions, table_columns, table_config
+from binpick_core.reachability.map import group_mask, recorded_cell_spec, recorded_regions, table_columns, table_config
 from results.figures import _plt, draw_heatmap, level_grid
 from results.place import hydra_overrides
 from results.thesis import IK, Artifact, _boxplot, _default_group, _save, groups
@@ -263,7 +263,7 @@ def placement_study(m, out: str, planner=None, objective=None, region=None, curr
         p, o, r = _default_group(m, region)
         planner, objective, region = planner or p, objective or o, region or r
     if current_bin is None:
-        cell = recorded_cell(table_config(m))
+        cell = recorded_cell_spec(table_config(m))
         current_bin = cell.bin if cell is not None else BinSpec()  # (no record: the thesis bin)
     pl, levels = placement.place_from_map(m, planner, objective, region, **kw)
     tr = bin_transform(current_bin, pl)

@@ -85,7 +85,7 @@ def recorded_regions(cfg: dict) -> dict:
     return {name: region_from_dict(r, f"regions.{name}") for name, r in regions.items()}
 
 
-def recorded_cell(cfg: dict):
+def recorded_cell_spec(cfg: dict):
     """The typed cell (``CellSpec``) of a recorded config, or None without one."""
     from ..cell.build import CellSpec
     return CellSpec.from_dict(cfg["cell"]) if isinstance(cfg, dict) and cfg.get("cell") else None
@@ -249,7 +249,7 @@ class ReachabilityMap:
 
     def cell_spec(self):
         """The cell its config records (``CellSpec``), or None for a hand-built map without one."""
-        return recorded_cell(self.config)
+        return recorded_cell_spec(self.config)
 
     def bin_spec(self):
         """The bin this map's region covers (from the map's config), or None for non-bin regions/no config."""
