@@ -32,10 +32,11 @@ import yaml  # PyYAML comes with hydra-core
 from binpick_core import BinpickError, checked_number
 from binpick_core.cell.build import CellSpec, build_cell
 from binpick_core.files import write_text_atomic
-from binpick_core.reachability.placement import DEFAULT_INNER, check_bin, place_from_map
+from binpick_core.reachability.placement import DEFAULT_INNER, PlacementSettings, check_bin, place_from_map
 from results import thesis as th
 from results.cli import run_checked
-from results.export import sweep_config
+from results.export import sweep_record
+from tasks.spec import SweepRecord
 
 DEFAULT_NAME = "placed"
 
@@ -71,20 +72,22 @@ def _pair(text: str, flag: str, integer=False) -> tuple:
     return v
 
 
-def choose_group(m, cfg: dict, planner=None, objective=None, region=None) -> tuple[str, str, str]:
+def choose_group(m, record: SweepRecord, planner=None, objective=None, region=None) -> tuple[str, str, str]:
     """(planner, objective, region) to place from: a boxes region with a path-planner map."""
     regions = th.regions(m)
+
+    def kind(r):
+        return record.regions[r].type if r in record.regions else "boxes"
     if region is None:
-        boxes = [r for r in regions if ((cfg.get("regions") or {}).get(r) or {}).get("type", "boxes") == "boxes"]
+        boxes = [r for r in regions if kind(r) == "boxes"]
         if not boxes:
             raise BinpickError(f"map: regions {regions} are bin regions (they map only the bin's own area); sweep a "
                                f"workspace region (region=workspace) to place the bin")
         region = boxes[0]
     elif region not in regions:
         raise BinpickError(f"--region: {region!r} is not in the map; it has {regions}")
-    kind = ((cfg.get("regions") or {}).get(region) or {}).get("type", "boxes")
-    if kind != "boxes":
-        raise BinpickError(f"--region: {region!r} is a {kind} region (it maps only the bin's own area); give a "
+    if kind(region) != "boxes":
+        raise BinpickError(f"--region: {region!r} is a {kind(region)} region (it maps only the bin's own area); give a "
                            f"boxes region (e.g. region=workspace)")
     paths = th.groups(m, region)
     if not paths:
@@ -107,18 +110,17 @@ def place(root: str, inner=DEFAULT_INNER, height: float | None = None, planner=N
     if not os.path.isfile(mp):
         raise BinpickError(f"root: {root} has no map.parquet; give a sweep folder (<output_root>/<sweep id>)")
     m = pq.read_table(mp)
-    cfg = sweep_config(root)
-    g = choose_group(m, cfg, planner, objective, region)
+    record = sweep_record(root)
+    g = choose_group(m, record, planner, objective, region)
     kw = dict(search)
     if height is not None:
         kw["grasp_height"] = checked_number(height, "--height", above=0)
     placement, levels = place_from_map(m, *g, inner=inner, **kw)
-    old = CellSpec.from_dict(cfg.get("cell") or {})
-    d = old.to_dict()
+    d = record.cell.to_dict()
     d["name"] = name
     d["bin"] = {**d["bin"], **placement.cell_bin(), "enabled": True}
     cell = build_cell(CellSpec.from_dict(d))  # also refuses a scan configuration in collision (ACM-filtered)
-    q = cell.scan(cfg.get("scan"))
+    q = cell.scan(record.settings.scan)
     checks = check_bin(cell, q)
     if checks["collisions"]:
         part, other, dist = min(checks["collisions"], key=lambda c: c[2])
@@ -170,9 +172,11 @@ def main(argv=None) -> int:
                          "(default 0.035, the bin region's height)")
     ap.add_argument("--planner"), ap.add_argument("--objective"), ap.add_argument("--region")
     ap.add_argument("--counts", default="14,20", help="test points of the printed bin sweep (default %(default)s)")
-    ap.add_argument("--min-base-distance", type=float, default=0.30, help="keep-away rule [m] (default %(default)s)")
-    ap.add_argument("--step", type=float, default=0.01, help="centre search step [m] (default %(default)s)")
-    ap.add_argument("--yaw-step", type=float, default=5.0, help="yaw search step [deg] (default %(default)s)")
+    search = PlacementSettings.__pydantic_fields__  # the search's defaults have their home in the model
+    for flag, key, what in (("--min-base-distance", "min_base_distance", "keep-away rule [m]"),
+                            ("--step", "step", "centre search step [m]"), ("--yaw-step", "yaw_step_deg",
+                                                                           "yaw search step [deg]")):
+        ap.add_argument(flag, type=float, dest=key, help=f"{what} (default {search[key].default:g})")
     ap.add_argument("--out", default=None, help="folder (default <root>/placement)")
     ap.add_argument("--name", default=DEFAULT_NAME, help="name of the written cell and region (default %(default)s)")
     a = ap.parse_args(argv)
@@ -180,9 +184,8 @@ def main(argv=None) -> int:
     def run(a):
         return place(a.root, _pair(a.inner, "--inner"), a.height, a.planner, a.objective, a.region, a.out, a.name,
                      _pair(a.counts, "--counts", integer=True),
-                     min_base_distance=checked_number(a.min_base_distance, "--min-base-distance", minimum=0),
-                     step=checked_number(a.step, "--step", above=0),
-                     yaw_step_deg=checked_number(a.yaw_step, "--yaw-step", above=0))
+                     **{k: getattr(a, k) for k in ("min_base_distance", "step", "yaw_step_deg")
+                        if getattr(a, k) is not None})
 
     r, code = run_checked(run, a)
     if r:

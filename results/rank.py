@@ -130,10 +130,12 @@ def run(args) -> dict:
     folder = (split_file(args.map, "map.parquet")[0] if is_uri(args.map)
               else args.map if os.path.isdir(args.map) else os.path.dirname(os.path.abspath(args.map)))
     from tasks.shipment import CELL_DIR, recorded_cell
-    if (settings.goal_check != "off" and rmap.config.get("cell")
+    from tasks.spec import SweepRecord
+    record = SweepRecord.of_map(rmap) if rmap.config else None
+    if (settings.goal_check != "off" and record is not None
             and Storage(folder).exists(f"{CELL_DIR}/shipment.json")):
         from binpick_core.ranking.goal_check import GoalCheck
-        checker = GoalCheck(recorded_cell(folder, rmap.config), settings.checker)
+        checker = GoalCheck(recorded_cell(folder, record.cell), settings.checker)
     ranker = Ranker(rmap, settings, goal_checker=checker)
     ranking = ranker.rank(grasps, by_quadrant=not args.no_quadrants)
     write_ranking(ranking, args.out)

@@ -26,7 +26,7 @@ from binpick_core.typed import to_dict
 from tasks.shard_layout import PARTITIONING, SHARD_DIR, SHARD_SCHEMA, parse_shard_path
 from tasks.shards import read_table, scan_shards
 from tasks.provenance import package_versions
-from tasks.spec import Chunk, SweepSpec
+from tasks.spec import Chunk, SweepRecord, SweepSpec
 
 MAX_WARNINGS = 10
 
@@ -65,14 +65,8 @@ def local_sweep(root: str) -> str:
 
 def sweep_spec(storage: Storage) -> SweepSpec | None:
     """The sweep written in ``config.json`` (None for a hand-built folder without one)."""
-    data = storage.read_bytes("config.json")
-    if data is None:
-        return None
-    try:
-        record = json.loads(data)
-    except ValueError:  # (BinpickError is a ValueError: only the parse is guarded here)
-        raise BinpickError(f"root: {storage.label('config.json')} is not valid JSON; rerun the sweep") from None
-    return SweepSpec.from_record(record)
+    record = SweepRecord.read(storage.root, or_map=False)
+    return record.spec if record is not None else None
 
 
 def missing_message(spec: SweepSpec, bad: dict, n_chunks: int, where: str) -> str:
@@ -179,9 +173,9 @@ def reduce_sweep(spec: SweepSpec, figures: bool = True, allow_partial: bool | No
     attempts, info = read_attempts(root, allow_partial, spec, warn_extra_files)
     attempts = attempts.select([c for c in attempts.column_names if c != "path"])  # (goals: the map's rep_goal)
     m = build_map(attempts, to_dict(spec.settings.weights))
-    meta = {"sweep_id": spec.sweep_id, "cell_hash": spec.cell_spec().content_hash(),
-            "weights": json.dumps(spec.raw["weights"]), "versions": json.dumps(package_versions()),
-            "config": json.dumps(spec.raw, default=str, sort_keys=True),  # the record (tasks.spec)
+    meta = {"sweep_id": spec.sweep_id, "cell_hash": spec.resolved_cell["hash"],
+            "weights": json.dumps(to_dict(spec.settings.weights)), "versions": json.dumps(package_versions()),
+            "config": json.dumps(spec.record().to_json(), default=str, sort_keys=True),  # tasks.spec.SweepRecord
             "partial": json.dumps(info["partial"]), "missing_chunks": str(info["missing_chunks"]),
             "chunks": str(info["chunks"])}
     m = m.replace_schema_metadata(meta)

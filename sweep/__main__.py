@@ -82,8 +82,8 @@ def _main(terminated) -> int:
             from tasks.size import preflight
             from tasks.spec import SweepSpec
             raw = to_plain(cfg, HydraConfig.get())
-            raw["_command"] = "`" + " ".join(["python -m sweep", *map(shlex.quote, HydraConfig.get().overrides.task)]) + "`"
-            spec = SweepSpec.from_dict(raw)
+            command = "`" + " ".join(["python -m sweep", *map(shlex.quote, HydraConfig.get().overrides.task)]) + "`"
+            spec = SweepSpec.from_dict(raw, command=command)
             preflight(spec)  # the size first: a dry run or a refused sweep loads none of the driver's work
             if spec.sweep.dry_run:
                 out = {"dry_run": True}
@@ -167,8 +167,8 @@ def _dry_run(argv) -> int | None:
             cause = f"\n{e.__cause__}" if e.__cause__ else ""  # (Hydra's app prints the cause too)
             error(_one_line(f'{e}{cause}'))
             return 2
-        raw["_command"] = "`" + " ".join(["python -m sweep", *map(shlex.quote, overrides)]) + "`"
-        preflight(SweepSpec.from_dict(raw))
+        command = "`" + " ".join(["python -m sweep", *map(shlex.quote, overrides)]) + "`"
+        preflight(SweepSpec.from_dict(raw, command=command))
     except BinpickError as e:
         _debug()
         error(str(e))
