@@ -4,10 +4,10 @@
            [--work /tmp/binpick-equivalence] [--python-checker]
 
 One worker process per side (each ``--before`` ref: a detached worktree of that commit, made as
-benchmarks/equivalence.py makes it; the last side: this checkout), each with its own code on PYTHONPATH, its default PlanSettings (5 s,
-the cell's certificate tables filled by ``prepare``) and its own sample of the thesis bin grasps (checked equal
-by a hash). The driver sends the same (pair, grasp, seed = grasp id) to both, one after the other, alternating
-which goes first, and never runs both at once; each worker measures the CPU of its ``plan`` call
+benchmarks/equivalence.py makes it; the last side: this checkout), each with its own code on PYTHONPATH, its
+default PlanSettings (5 s, the cell's certificate tables filled by ``prepare``) and its own sample of the thesis
+bin grasps (checked equal by a hash). The driver sends the same (pair, grasp, seed = grasp id) to every side, one
+after the other, the order rotating, and never runs two at once; each worker measures the CPU of its ``plan`` call
 (time.process_time: the other load on the shared machine does not count). ``--python-checker``: a third side,
 this checkout with the compiled state check off (the Python checker, still selectable).
 
@@ -183,7 +183,7 @@ def main(argv=None):
         cols = "  ".join(f"{t[n] / m * 1e3:7.1f} {t[n] / t['after']:5.2f}x {sm[n]:3d}/{nr[n]:3d}" + " " * 4
                          for n in others)
         print(f"{pair:22s} {t['after'] / m * 1e3:7.1f}  {cols}  ({planned}, {bound})", flush=True)
-    cols = "  ".join(f"{tot[n] / n_all * 1e3:7.1f} {tot[n] / tot['after']:5.2f}x {n_same[n]:4d}/{n_near[n]:4d}" + " " * 2
+    cols = "  ".join(f"{tot[n] / n_all * 1e3:7.1f} {tot[n] / tot['after']:5.2f}x {n_same[n]:4d}/{n_near[n]:4d}  "
                      for n in others)
     print(f"{'mix (all pairs)':22s} {tot['after'] / n_all * 1e3:7.1f}  {cols}  of {n_all} attempts "
           f"({n_bound} budget-ended apart)")

@@ -170,7 +170,7 @@ class CollisionChecker:
                                                 np.asarray(q, dtype=float), True))
 
     FK_SLACK = 1e-9  # m off the clearance bounds: their vectorized FK may differ from pinocchio's in the last bits
-    BOX_SLACK = 1e-7  # m off the box bound (a tight one): GJK's tolerance, the hull's AABB vs the mesh's in the last bits
+    BOX_SLACK = 1e-7  # m off the box bound (a tight one): GJK's tolerance, hull vs mesh AABB in the last bits
 
     def clearance(self, q, exact: bool = False) -> float:
         """Distance [m] from the robot to the environment (the obstacles; ≤ 0 in contact): the minimum over the
