@@ -131,9 +131,10 @@ def run(args) -> dict:
               else args.map if os.path.isdir(args.map) else os.path.dirname(os.path.abspath(args.map)))
     from tasks.shipment import CELL_DIR, recorded_cell
     from tasks.spec import SweepRecord
-    record = SweepRecord.of_map(rmap) if rmap.config else None
-    if (settings.goal_check != "off" and record is not None
-            and Storage(folder).exists(f"{CELL_DIR}/shipment.json")):
+    # a sweep folder (local or s3://) keeps its cell's files; a hand-made map's own recorded cell is the Ranker's
+    kept = rmap.config and Storage(folder).exists(f"{CELL_DIR}/shipment.json")
+    record = SweepRecord.of_map(rmap) if kept else None
+    if settings.goal_check != "off" and record is not None:
         from binpick_core.ranking.goal_check import GoalCheck
         checker = GoalCheck(recorded_cell(folder, record.cell), settings.checker)
     ranker = Ranker(rmap, settings, goal_checker=checker)

@@ -55,4 +55,4 @@ def test_the_command_line_keeps_the_logger(tmp_path):
                        cwd=tmp_path, capture_output=True, text=True, timeout=120,
                        env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert r.returncode == 2, r.stderr
-    assert r.stderr.splitlines() == ["error: ray.num_cpus: must be an integer ≥ 1 and ≤ 1000000, got 0"], r.stderr
+    assert r.stderr.splitlines() == ["error: ray.num_cpus: must be greater than or equal to 1, got 0"], r.stderr

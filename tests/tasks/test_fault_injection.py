@@ -317,7 +317,7 @@ def test_ctrl_c_and_sigterm_twenty_times_end_in_their_line(tmp_path, warm_cache)
 
 _HANGS_AFTER_A_SIGNAL = """
 import os, signal, time
-from sweep import signals
+from tasks import signals
 signals.EXIT_GRACE_S = {grace}
 signals.install_sigterm()
 try:
