@@ -30,7 +30,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from binpick_core.planning.planner import PathPlanner, PlanSettings, _bisection_order  # noqa: E402
+from binpick_core.planning.planner import PathPlanner, PlanSettings  # noqa: E402
+from binpick_core.planning.validators import bisection_order  # noqa: E402
 from bench_thesis_bin import checks_made, sample_grasps  # noqa: E402
 
 
@@ -66,7 +67,7 @@ def python_motion_validator(pp):
             if ch.in_collision(b):
                 return False
             n, d = space.validSegmentCount(s1, s2), b - a
-            return not any(ch.in_collision(a + d * (k / n)) for k in _bisection_order(n))
+            return not any(ch.in_collision(a + d * (k / n)) for k in bisection_order(n))
     mv = PythonLoop(pp.si)
     pp.si.setMotionValidator(mv)
     pp._keep.append(mv)

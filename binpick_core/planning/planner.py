@@ -227,25 +227,6 @@ class Attempt:
     collision_at: np.ndarray | None = field(default=None, repr=False)
 
 
-_ORDERS: dict = {}
-
-
-def _bisection_order(n: int):
-    """Interior indices 1..n-1 in bisection order (coarse to fine) like OMPL's DiscreteMotionValidator:
-    a colliding stretch is found after few checks."""
-    if n not in _ORDERS:
-        order, seen, queue = [], set(), [(0, n)]
-        while queue:
-            lo, hi = queue.pop(0)
-            mid = (lo + hi) // 2
-            if lo < mid < hi and mid not in seen:
-                seen.add(mid)
-                order.append(mid)
-                queue += [(lo, mid), (mid, hi)]
-        _ORDERS[n] = order
-    return _ORDERS[n]
-
-
 def _ompl_seed(seed: int) -> int:
     """OMPL seeds must be positive 32-bit."""
     return int(seed) % 2147483646 + 1
@@ -287,9 +268,10 @@ class PathPlanner:
         self.amax = cell.acceleration_limits
         self.space, self.nq = self.joints.space, cell.nq
         st = self.settings
-        self._counting = Attempt("error", 0)  # the attempt whose n_checks the validity checkers count
+        from .validators import CheckCount
+        self.count = CheckCount()  # the current attempt's checks made through Python (the validators count here)
         self.certifier = PathCertifier(self.checker)
-        self.refute_motions = True  # the repair's discrete check before a certificate (off: benchmarks/bench_repair.py)
+        self._certified = None  # the repair's certified motion validator (refute_motions)
         self._certificate = None  # of the last path checked
         self.si = self._space_information(st.resolution, st.motion_check_mm)
         self.si_motion = (self._space_information(st.resolution, 0.0, per_motion=True)  # planning.per_motion
@@ -305,58 +287,11 @@ class PathPlanner:
         ``resolution`` rad, or (``swept_mm`` > 0) motion validation with a Cartesian spacing, or (``certified``)
         motions certified continuously as the returned paths are, or (``per_motion``) one validator call per
         motion through the exact filter."""
-        ob, checker, space, pp, joints = self._ob, self.checker, self.space, self, self.joints
-        si = ob.SpaceInformation(space)
+        from .validators import CertifiedMotionValidator, SweptMotionValidator, Validity
+        checker, joints, count = self.checker, self.joints, self.count
+        si = self._ob.SpaceInformation(self.space)
 
-        class Validity(ob.StateValidityChecker):
-            def isValid(self, s):
-                pp._counting.n_checks += 1
-                return not checker.in_collision(joints.read(s))
-
-            def clearance(self, s):
-                return checker.clearance(joints.read(s))
-
-            def clearance_along(self, Q):  # batched, for the clearance objective
-                return checker.clearance_along(Q)
-
-            motion = staticmethod(joints.motion)  # (a, b) of a motion, for the clearance objective
-
-        radii, step = self.radii, max(swept_mm, 1e-3) / 1000.0
-
-        class SweptMotionValidator(ob.MotionValidator):
-            """Discrete motion check with a Cartesian spacing: states are placed so that no robot point moves
-            more than ``swept_mm`` between two checks (joint steps weighted by the sweep radii), instead of a
-            fixed joint-space resolution that lets the far-out tool jump through thin bin walls."""
-
-            def checkMotion(self, s1, s2, *_):
-                a, b = joints.motion(s1, s2)
-                pp._counting.n_checks += 1
-                if checker.in_collision(b):
-                    return False
-                n = int(np.ceil(float(radii @ np.abs(b - a)) / step))
-                for k in _bisection_order(n):
-                    pp._counting.n_checks += 1
-                    if checker.in_collision(a + (k / n) * (b - a)):
-                        return False
-                return True
-
-        certifier = self.certifier
-
-        class CertifiedMotionValidator(ob.MotionValidator):
-            """A motion is valid iff its certificate holds: the repaired path then passes the path check. OMPL's
-            discrete check at ``resolution`` runs first: a state it finds in collision refutes the motion at a
-            fraction of a certificate's cost (most motions the repair tries collide; measured in
-            docs/performance.md)."""
-
-            def checkMotion(self, s1, s2, *_):
-                n = space.validSegmentCount(s1, s2)
-                pp._counting.n_checks += n  # the work a discrete check of the motion is (the budget's unit)
-                a, b = joints.motion(s1, s2)
-                if pp.refute_motions and checker.motion_in_collision(a, b, n):
-                    return False
-                return certifier.certify(np.array([a, b]), clearance=False).free
-
-        validity = Validity(si)
+        validity = Validity(si, checker, joints, count)
         if self.compiled is not None:
             self.compiled.install(si)  # (then OMPL's DiscreteMotionValidator is faster than any Python one)
         else:
@@ -365,10 +300,11 @@ class PathPlanner:
         self.joints.set_resolution(si, resolution)
         keep = [validity]  # the C++ side does not own Python objects: keep them alive with si
         if certified:
-            keep.append(CertifiedMotionValidator(si))
+            keep.append(CertifiedMotionValidator(si, checker, joints, count, self.certifier))
+            self._certified = keep[-1]
             si.setMotionValidator(keep[-1])
         elif swept_mm > 0:
-            keep.append(SweptMotionValidator(si))
+            keep.append(SweptMotionValidator(si, checker, joints, count, self.radii, swept_mm))
             si.setMotionValidator(keep[-1])
         elif per_motion:  # (set before the first setup: a second setup draws new random projections)
             keep.append(motion_validator(si, checker, count=self._count_checks, motion=joints.motion))
@@ -388,7 +324,17 @@ class PathPlanner:
         return make_objective(name, si, self._validity[id(si)])
 
     def _count_checks(self, n: int) -> None:
-        self._counting.n_checks += n
+        self.count.n += n
+
+    @property
+    def refute_motions(self) -> bool:
+        """The repair's discrete check before a certificate (off: benchmarks/bench_repair.py)."""
+        return self._certified is None or self._certified.refute
+
+    @refute_motions.setter
+    def refute_motions(self, on: bool) -> None:
+        if self._certified is not None:
+            self._certified.refute = on
 
     def _waypoints(self, path) -> np.ndarray:
         """MoveIt-style interpolation of a solution path, as an (n × nq) array (continuous joints unwrapped:
@@ -514,7 +460,7 @@ class PathPlanner:
 
     def checks_so_far(self) -> int:
         """State-validity checks of the current attempt so far (``n_checks``); cheap, readable while OMPL plans."""
-        return self._counting.n_checks + (self.compiled.calls - self._calls0 if self.compiled is not None else 0)
+        return self.count.n + (self.compiled.calls - self._calls0 if self.compiled is not None else 0)
 
     def _plan_to_configurations(self, goals, planner: str, objective: str, seed: int, start) -> Attempt:
         """Plan with the fast motion validation. If the path check (certificate or dense re-check) finds a
@@ -526,7 +472,7 @@ class PathPlanner:
         check_objective(objective)
         st = self.settings
         att = Attempt("error", seed, len(goals), len(goals))
-        self._counting = att
+        self.count.n = 0
         try:
             si = self.si if PLANNERS[planner].last_valid else self.si_motion
             found = self._solve(si, goals, planner, objective, seed, start, att)
