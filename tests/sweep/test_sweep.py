@@ -182,4 +182,4 @@ def test_sweep_id_changes_with_the_planning_code(tmp_path, monkeypatch):
     monkeypatch.setattr(spec_mod, "code_hash", lambda: "another-version")
     b = tiny_spec(tmp_path)
     assert a.sweep_id != b.sweep_id
-    assert spec_mod.SweepSpec.from_record(a.raw).sweep_id == a.sweep_id  # a recorded config keeps its id
+    assert spec_mod.SweepSpec.from_record(a.record().to_json()).sweep_id == a.sweep_id  # a recorded config keeps its id
