@@ -8,7 +8,8 @@ import json
 import pyarrow as pa
 
 from sweep_helpers import row, tiny_spec
-from tasks.shards import SHARD_SCHEMA, reuse_chunks, shard_metadata, store_computed
+from tasks.shard_layout import SHARD_SCHEMA
+from tasks.shards import reuse_chunks, shard_metadata, store_computed
 from binpick_core.files import Storage
 
 
