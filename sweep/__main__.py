@@ -8,6 +8,7 @@ traceback as well.
 from __future__ import annotations
 
 import io
+import logging
 import os
 import shlex
 import signal
@@ -33,8 +34,11 @@ def main() -> int:
         # (Python may wrap it: a KeyboardInterrupt inside a class body's __set_name__ becomes a RuntimeError)
         report(interrupted_line(terminated(e)))
         code = 143 if terminated(e) else 130
-    if any(t.name == "storage-check" and t.is_alive() for t in threading.enumerate()):
-        # a storage check that got no answer is still inside pyarrow, whose exit handlers would wait for it
+    if signalled() or any(t.name == "storage-check" and t.is_alive() for t in threading.enumerate()):
+        # A storage check that got no answer is still inside pyarrow, whose exit handlers would wait for it.
+        # After a signal, the interpreter's own exit may still end the process by SIGINT (exit -2, not 130:
+        # seen once on CI, the line already printed); shards, tables and Ray are closed by now.
+        logging.shutdown()
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)
