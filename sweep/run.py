@@ -22,7 +22,7 @@ from binpick_core import BinpickError
 from binpick_core.files import Storage, is_deterministic_os_error, is_uri
 from binpick_core.log import note
 from binpick_core.storage_lock import SweepLock
-from tasks.ray_cluster import CONNECT_TIMEOUT, init_ray, probe_address
+from tasks.ray_cluster import init_ray, probe_address
 from tasks.run_log import RunLog
 from tasks.shard_layout import SHARD_DIR
 from tasks.shards import reuse_chunks, run_chunk, scan_shards, store_computed, summary
@@ -164,7 +164,7 @@ def run_sweep(spec: SweepSpec, progress: bool = True, snapshot: dict | None = No
     resume = spec.sweep.resume
     cluster = spec.settings.ray
     if cluster.address:  # an unreachable or ambiguous cluster fails before anything is written
-        probe_address(cluster.address, float(cluster.connect_timeout or CONNECT_TIMEOUT))
+        probe_address(cluster.address, cluster.connect_timeout)
     # the output root answers, within a bounded time, before any work (an object store without credentials hung)
     made = [] if is_uri(spec.root) else [p for p in (spec.root, spec.output_root) if not os.path.exists(p)]
     storage = Storage.open_checked(spec.root, spec.settings.storage_timeout)

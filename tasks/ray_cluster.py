@@ -13,7 +13,7 @@ from binpick_core import BinpickError
 from tasks.signals import install_sigterm, raise_signal_exception, signals_installed
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
-CONNECT_TIMEOUT = 30.0  # s, default of ray.connect_timeout (conf/ray/*.yaml set it too)
+_REACHED: set = set()  # addresses probed in this process: the driver probes before writing, then starts Ray
 
 
 def probe_address(address: str, timeout: float) -> None:
@@ -25,6 +25,8 @@ def probe_address(address: str, timeout: float) -> None:
             raise BinpickError(f"ray.address: auto is ambiguous, {len(found)} Ray instances run on this machine "
                                f"({shown}); give one as ray.address=<host:port>")
         return  # one (or none: ray.init fails fast)
+    if address in _REACHED:
+        return
     hostport = address.removeprefix("ray://")
     host, _, port = hostport.rpartition(":")
     if not host or not port.isdigit():
@@ -34,6 +36,7 @@ def probe_address(address: str, timeout: float) -> None:
     except OSError as e:
         raise BinpickError(f"ray.address: cannot reach {address} within {timeout:g} s ({e.strerror or e}); start "
                            f"the cluster (`ray start --head`) or fix ray.address / ray.connect_timeout") from None
+    _REACHED.add(address)
 
 
 def local_ray_instances() -> list[tuple[str, str]]:
@@ -67,7 +70,7 @@ def local_ray_instances() -> list[tuple[str, str]]:
 _OWN_RAY: dict = {}  # the ray.* settings of the Ray this driver started (a multirun's later jobs may differ)
 
 
-def init_ray(address: str | None = None, num_cpus: int | None = None, connect_timeout: float | None = None,
+def init_ray(address: str | None = None, num_cpus: int | None = None, connect_timeout: float = 0.0,
              log_to_driver: bool = True):
     """Ray joined at ``address`` (probed first within ``connect_timeout``; our code shipped to the workers) or,
     without one, a local Ray of our own with ``num_cpus`` workers (the ``ray`` section's meanings). A Ray already
@@ -81,8 +84,10 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, connect_ti
         ray.shutdown()  # ours, started for another job of a multirun with other ray.* settings
     _OWN_RAY["settings"] = wanted
     kwargs = dict(include_dashboard=False, log_to_driver=log_to_driver, configure_logging=False)
+    timeout = float(connect_timeout)
+    if address and timeout <= 0:
+        raise ValueError("init_ray: an address needs its connect_timeout (the ray section's)")
     try:
-        timeout = float(connect_timeout or CONNECT_TIMEOUT)
         if address:
             probe_address(address, timeout)
             # Ship our code to the cluster's workers (they may not have this checkout).

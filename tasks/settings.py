@@ -84,8 +84,7 @@ class RaySection:
     max_retries: Int = Field(ge=0, le=100, description="a task whose worker died is retried this often")
     max_in_flight: Annotated[Int, Field(ge=1, le=1_000_000)] | None = Field(
         description="tasks queued at once (null: 2 × the cluster's CPUs)")
-    connect_timeout: Seconds | None = Field(description="seconds to reach ``address`` before failing with one "
-                                                        "line")
+    connect_timeout: Seconds = Field(description="seconds to reach ``address`` before failing with one line")
 
 
 Weight = Annotated[Float, Field(ge=0)]
