@@ -129,6 +129,9 @@ class CollisionChecker:
         self._env_lo = np.array([boxes[o][0] for _, _, o in env]).reshape(-1, 3)
         self._env_hi = np.array([boxes[o][1] for _, _, o in env]).reshape(-1, 3)
 
+    def new_attempt(self) -> None:
+        """A planning attempt starts (what a checker remembers of states lasts one attempt)."""
+
     def in_collision(self, q) -> bool:
         """Exact (= pure mesh) answer: hulls first, meshes only when some hulls touch."""
         pin = self._pin

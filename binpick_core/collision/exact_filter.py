@@ -34,6 +34,7 @@ from .sphere_covers import _cluster, sphere_cover
 TABLE_SAMPLES = 400  # uniform states to decide which tables pay
 TABLE_PAYS = 0.05  # ... a table where the spheres flag a free pair in at least this fraction of them
 GROUPS = 8  # a cover's spheres are tested in this many groups first
+VERDICTS_KEPT = 100_000  # flagged states whose coal verdict an attempt remembers (then the memo starts afresh)
 
 
 class FilteredChecker(CollisionChecker):
@@ -111,6 +112,7 @@ class FilteredChecker(CollisionChecker):
         self._keep_paying_tables()
         self.flagged_states = 0  # states that needed coal on some pair
         self.flagged_pairs = 0
+        self._verdicts = {}  # flagged state (its bytes) -> coal's verdict: an attempt re-checks 8-9 % of them
 
     def _keep_paying_tables(self, samples=TABLE_SAMPLES):
         """Use a table only for pairs the spheres often fail to separate although they are apart: on ``samples``
@@ -208,16 +210,32 @@ class FilteredChecker(CollisionChecker):
         nf, nu = self.flag(q)
         return self._finish(q, nf, nu)
 
+    def new_attempt(self) -> None:
+        """Forget the verdicts of the last attempt: within one, OMPL re-checks states (its simplifier, lazy
+        planners); across attempts a sweep's seeds differ, so repeats are rare there and the memo stays small."""
+        self._verdicts.clear()
+
     def _finish(self, q, nf, nu) -> bool:
         """Prove the unknown certificate cells met at q, then run coal on the ``nf`` flagged pairs."""
         for u in range(nu):
             self.certs.prove(int(self._upair[u]), int(self._ucell[u]), q)
         if nf == 0:
             return False
-        pin = self._pin
         self.flagged_states += 1
         self.flagged_pairs += nf
-        cell = self.cell
+        # the verdict is the exact checker's, a function of q alone (cold-started GJK, whatever pairs the kernel
+        # flags): a repeated state gets it from the memo
+        key = q.tobytes()
+        hit = self._verdicts.get(key)
+        if hit is None:
+            if len(self._verdicts) >= VERDICTS_KEPT:
+                self._verdicts.clear()
+            hit = self._verdicts[key] = self._coal_verdict(q, nf)
+        return hit
+
+    def _coal_verdict(self, q, nf) -> bool:
+        """Coal on the ``nf`` flagged pairs at q: hulls, then the meshes of the pairs whose hulls touch."""
+        pin, cell = self._pin, self.cell
         pin.updateGeometryPlacements(self.model, self.data, cell.hull_model, self.hull_data, q)
         meshes_placed = False
         for k in self._flagged[:nf].tolist():

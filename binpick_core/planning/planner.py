@@ -454,6 +454,7 @@ class PathPlanner:
     def plan_to_configurations(self, goals, planner: str, objective: str, seed: int, start) -> Attempt:
         """:meth:`_plan_to_configurations`, with the compiled check's calls counted in ``n_checks``."""
         self._calls0 = self.compiled.calls if self.compiled is not None else 0
+        self.checker.new_attempt()
         att = self._plan_to_configurations(goals, planner, objective, seed, start)
         att.n_checks = self.checks_so_far()
         return att
