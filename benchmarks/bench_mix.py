@@ -4,9 +4,9 @@
            [--work /tmp/binpick-equivalence] [--python-checker]
 
 One worker process per side (each ``--before`` ref: a detached worktree of that commit, made as
-benchmarks/equivalence.py makes it; the last side: this checkout), each with its own code on PYTHONPATH, its
-default PlanSettings (5 s, the cell's certificate tables filled by ``prepare``) and its own sample of the thesis
-bin grasps (checked equal by a hash). The driver sends the same (pair, grasp, seed = grasp id) to every side, one
+benchmarks/equivalence.py makes it, with its optional compiled state check built as ``pip install`` builds it;
+the last side: this checkout), each with its own code on PYTHONPATH, its default PlanSettings (5 s, the cell's
+certificate tables filled by ``prepare``) and its own sample of the thesis bin grasps (checked equal by a hash). The driver sends the same (pair, grasp, seed = grasp id) to every side, one
 after the other, the order rotating, and never runs two at once; each worker measures the CPU of its ``plan`` call
 (time.process_time: the other load on the shared machine does not count). ``--python-checker``: a third side,
 this checkout with the compiled state check off (the Python checker, still selectable).
@@ -100,6 +100,16 @@ class Side:
         self.p.wait()
 
 
+def build_compiled_check(src: str) -> None:
+    """Build a side's optional compiled state check in its checkout, as ``pip install`` does (its default): a
+    side without it would be measured with the Python checker. Commits before the extension have none."""
+    ext = os.path.join(src, "binpick_core", "collision", "_ompl_state_check.cpp")
+    if os.path.isfile(ext) and not any(f.startswith("_ompl_state_check.") and f.endswith(".so")
+                                       for f in os.listdir(os.path.dirname(ext))):
+        subprocess.run([sys.executable, "setup.py", "build_ext", "--inplace"], cwd=src, check=True,
+                       env=dict(os.environ, PYTHONPATH=src), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
 def same(a, b, tol=1e-12) -> bool:
     """Equal records but for a min_clearance within ``tol`` m."""
     if a[4] is None or b[4] is None:
@@ -126,6 +136,7 @@ def main(argv=None):
     srcs, labels = {}, {}
     for ref in args.before.split(","):
         srcs[ref], labels[ref], _ = side_dir(ref, args.work)
+        build_compiled_check(srcs[ref])
     befores = list(srcs)
     srcs["after"] = ROOT
     if args.python_checker:
@@ -141,8 +152,10 @@ def main(argv=None):
     ids, pairs = hello["ids"], args.pairs.split(",")
     print(f"# {time.strftime('%Y-%m-%d')} python benchmarks/bench_mix.py --before {args.before} --grasps "
           f"{args.grasps} --seed {args.seed}{' --python-checker' if args.python_checker else ''}")
-    print("# sides: " + "; ".join(f"{r}: {labels[r]}" for r in befores) + f"; after: {head} (this checkout, "
-          f"compiled check on)" + ("; python: this checkout, the Python checker" if args.python_checker else ""))
+    on = {n: "on" if sides[n].hello.get("compiled") else "off" for n in names}
+    print("# sides: " + "; ".join(f"{r}: {labels[r]}, compiled check {on[r]}" for r in befores) + f"; after: {head} "
+          f"(this checkout, compiled check on)"
+          + ("; python: this checkout, the Python checker" if args.python_checker else ""))
     print(f"# per attempt: {len(ids)} thesis bin grasps per pair, seed = grasp id, 5 s; CPU ms per attempt (worker "
           f"process time) over the attempts that ended by themselves; sides interleaved attempt by attempt, the "
           f"order rotating; per side: ms, its ratio to after, identical / ≈ attempts")

@@ -272,3 +272,47 @@ def test_clearance_bounds_are_below_coal_and_the_boxes_prune(cell, checker, filt
                                     fcl.Transform(gm.oMg[g].rotation, gm.oMg[g].translation)) for g in (a, b)]
         d = fcl.distance(*objs, fcl.DistanceRequest(), fcl.DistanceResult())
         assert bound[0][p] <= d + 2e-5
+
+
+def test_a_remembered_verdict_is_the_meshes(cell, checker, tmp_path):
+    """The verdicts an attempt remembers for the flagged states it re-checks equal a pure mesh check (every
+    active pair, no filter, no hulls) of the same states, the first time and from the memo; a new attempt
+    forgets them."""
+    f = FilteredChecker(cell, cache_dir=tmp_path, lazy=True)
+    Q = _configs(cell, checker, 1500, 1500, 300, seed=21)
+    want = np.array([checker.mesh_in_collision(q) for q in Q])
+    first = np.array([f.in_collision(q) for q in Q])
+    remembered = len(f._verdicts)
+    assert remembered > 500  # the filter flags enough of these states for the memo to matter
+    calls = []
+    f._coal_verdict = lambda q, nf: calls.append(1)  # from here on coal would answer wrongly (None)
+    again = np.array([f.in_collision(q) for q in Q])
+    assert not calls  # every flagged state came from the memo
+    assert np.array_equal(first, want) and np.array_equal(again, want)
+    assert 0.1 < want.mean() < 0.9
+    f.new_attempt()
+    assert not f._verdicts
+
+
+def test_the_memo_leaves_every_attempt_as_it_was(cell, tmp_path, monkeypatch):
+    """Planning with the verdict memo and without it (coal on every flagged state): the same attempts."""
+    class Forgetful(dict):
+        def __setitem__(self, key, value):
+            pass
+    _with_tables(cell, tmp_path)
+    monkeypatch.setenv("BINPICK_CACHE", str(tmp_path))
+    gs = make_grasp_set({"type": "bin", "counts": [14, 20]}, cell.spec)
+    settings = PlanSettings(time_limit=5.0, keep_path=True)
+    with_memo = PathPlanner(cell, settings)
+    assert isinstance(with_memo.checker, FilteredChecker)
+    without = PathPlanner(cell, settings)
+    without.checker._verdicts = Forgetful()
+    hits = 0
+    for planner, objective, g in (("LBKPIECE1", "length", 5000), ("RRTConnect", "clearance", 3000)):
+        n0 = with_memo.checker.flagged_states
+        a = with_memo.plan(gs.pose(g), planner, objective, seed=g)
+        hits += with_memo.checker.flagged_states - n0 - len(with_memo.checker._verdicts)
+        b = without.plan(gs.pose(g), planner, objective, seed=g)
+        assert (a.outcome, a.waypoints, a.n_checks, a.repaired) == (b.outcome, b.waypoints, b.n_checks, b.repaired)
+        assert np.array_equal(a.path, b.path) and np.array_equal(a.min_clearance, b.min_clearance, equal_nan=True)
+    assert hits > 0  # the memo did answer states
