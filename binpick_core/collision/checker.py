@@ -209,11 +209,10 @@ class CollisionChecker:
                 if exact:
                     pin.updateGeometryPlacements(self.model, self.data, self.cell.mesh_model, self.mesh_data)
                 placed = i
-            pin.computeDistance(self.cell.hull_model, self.hull_data, k)
-            d = self.hull_data.distanceResults[k].min_distance
+            # (the result coal returns: reading it back from distanceResults costs a Python proxy per call)
+            d = pin.computeDistance(self.cell.hull_model, self.hull_data, k).min_distance
             if exact and d < best:  # hull ≤ mesh: only pairs whose hull beats the best need the mesh
-                pin.computeDistance(self.cell.mesh_model, self.mesh_data, k)
-                d = self.mesh_data.distanceResults[k].min_distance
+                d = pin.computeDistance(self.cell.mesh_model, self.mesh_data, k).min_distance
             best = min(best, d)
         return float(best)
 

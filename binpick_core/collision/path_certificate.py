@@ -167,10 +167,8 @@ class PathCertifier:
             self.states += 1
 
     def _distances(self, model, data, ks, as_list=False):
-        compute, results, out = self._pin.computeDistance, data.distanceResults, []
-        for k in (ks.tolist() if isinstance(ks, np.ndarray) else ks):
-            compute(model, data, k)
-            out.append(results[k].min_distance)
+        compute = self._pin.computeDistance
+        out = [compute(model, data, k).min_distance for k in (ks.tolist() if isinstance(ks, np.ndarray) else ks)]
         self.distances += len(out)
         return out if as_list else np.array(out)
 
@@ -206,8 +204,7 @@ class PathCertifier:
         if sel:
             for i, d in zip(sel, self._hull(q, [ks[i] for i in sel], as_list=True)):
                 D[i], level[i] = d, self._hull_level_of[ks[i]]
-        need_of = dict(zip(idx, need))
-        sel = [i for i in idx if level[i] == 1 and D[i] <= (need_of[i] if clear[i] else min(need_of[i], HULL_BISECT))]
+        sel = [i for i, n in zip(idx, need) if level[i] == 1 and D[i] <= (n if clear[i] else min(n, HULL_BISECT))]
         if sel:
             for i, d in zip(sel, self._mesh(q, [ks[i] for i in sel], as_list=True)):
                 D[i], level[i] = d, 2
