@@ -6,9 +6,10 @@
 One worker process per side (each ``--before`` ref: a detached worktree of that commit, made as
 benchmarks/equivalence.py makes it, with its optional compiled state check built as ``pip install`` builds it;
 the last side: this checkout), each with its own code on PYTHONPATH, its default PlanSettings (5 s, the cell's
-certificate tables filled by ``prepare``) and its own sample of the thesis bin grasps (checked equal by a hash). The driver sends the same (pair, grasp, seed = grasp id) to every side, one
-after the other, the order rotating, and never runs two at once; each worker measures the CPU of its ``plan`` call
-(time.process_time: the other load on the shared machine does not count). ``--python-checker``: a third side,
+certificate tables filled by ``prepare``) and its own sample of the thesis bin grasps (checked equal by a hash).
+The driver sends the same (pair, grasp, seed = grasp id) to every side, one after the other, the order rotating,
+and never runs two at once; each worker measures the CPU of its ``plan`` call (time.process_time: the other load
+on the shared machine does not count). ``--python-checker``: a third side,
 this checkout with the compiled state check off (the Python checker, still selectable).
 
 Identical = same outcome, waypoints, n_checks, repaired, min_clearance (bit for bit) and path; "≈" counts the

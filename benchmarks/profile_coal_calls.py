@@ -6,7 +6,8 @@ In-process, the default PathPlanner (compiled check on, tables filled by ``prepa
 grasps per pair, seed = grasp id. Phases (CPU, wrapped): the path certificate, the ``clearance`` objective's
 motionCost, coal's finish of flagged states (from the compiled check's functor; inside a certificate it counts
 there), IK. Coal calls are counted by a proxy for pinocchio's module in the checker and the certifier: per phase,
-distance and collision calls on hulls and meshes, with their CPU.
+distance and collision calls on hulls and meshes (for the mesh pairs of the certificate: clearance pairs, ``env``,
+or self pairs), the mesh calls with their CPU (the wrapping adds ~1 µs a call to the phases' shares).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ PAIRS = ",".join(f"{p}:{o}" for p in ("LBKPIECE1", "RRTConnect", "SBL")
 
 
 class Counted:
-    """pinocchio's module with computeDistance/computeCollision counted and timed per (phase, call, model)."""
+    """pinocchio's module with computeDistance/computeCollision counted per (phase, call, model), mesh calls timed."""
 
     def __init__(self, pin, cell, where):
         self._p, self._where = pin, where
@@ -47,12 +48,14 @@ class Counted:
             if name == "computeDistance" and kind == "mesh":  # which pairs need the exact mesh distance
                 kind += "/env" if a[-1] in self.env else "/self"
             key = ("/".join(self._where[1:]) or "other", name, kind)
+            self.n[key] += 1
+            if not kind.startswith("mesh"):  # (a clock read costs ~1 µs: the ~5 µs hull calls go untimed)
+                return fn(model, *a)
             c = time.process_time()
             try:
                 return fn(model, *a)
             finally:
                 self.t[key] += time.process_time() - c
-                self.n[key] += 1
         return call
 
     def __getattr__(self, name):
@@ -110,8 +113,10 @@ def main(argv=None):
         print(f"{k:16s} {t[k] / total:6.1%} {calls[k] / n:9.1f}")
     print(f"{'phase':28s} {'coal call':18s} {'model':9s} {'per att':>8s} {'µs each':>8s} {'share':>6s}")
     for key in sorted(proxy.n):
+        timed = key in proxy.t
         print(f"{key[0]:28s} {key[1]:18s} {key[2]:9s} {proxy.n[key] / n:8.1f} "
-              f"{proxy.t[key] / proxy.n[key] * 1e6:8.1f} {proxy.t[key] / total:6.1%}")
+              + (f"{proxy.t[key] / proxy.n[key] * 1e6:8.1f} {proxy.t[key] / total:6.1%}" if timed else
+                 f"{'-':>8s} {'-':>6s}"))
 
 
 if __name__ == "__main__":
