@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -37,6 +37,7 @@ class Counted:
         self._kind = {id(cell.hull_model): "hull", id(cell.mesh_model): "mesh"}
         self.n, self.t = defaultdict(int), defaultdict(float)
         self.env = set()
+        self.by_pair = defaultdict(Counter)  # the same keys: calls per collision pair
         for name in ("computeDistance", "computeCollision"):
             setattr(self, name, self._counted(name))
 
@@ -49,6 +50,7 @@ class Counted:
                 kind += "/env" if a[-1] in self.env else "/self"
             key = ("/".join(self._where[1:]) or "other", name, kind)
             self.n[key] += 1
+            self.by_pair[key][a[-1]] += 1
             if not kind.startswith("mesh"):  # (a clock read costs ~1 µs: the ~5 µs hull calls go untimed)
                 return fn(model, *a)
             c = time.process_time()
@@ -117,6 +119,11 @@ def main(argv=None):
         print(f"{key[0]:28s} {key[1]:18s} {key[2]:9s} {proxy.n[key] / n:8.1f} "
               + (f"{proxy.t[key] / proxy.n[key] * 1e6:8.1f} {proxy.t[key] / total:6.1%}" if timed else
                  f"{'-':>8s} {'-':>6s}"))
+    names = [f"{cell.geom_links[a]}-{cell.geom_links[b]}" for a, b in pp.checker.pairs]
+    print("the pairs most of them are for (calls per attempt):")
+    for key in sorted(proxy.n):
+        top = proxy.by_pair[key].most_common(3)
+        print(f"  {key[0]} {key[1]} {key[2]}: " + ", ".join(f"{names[k]} {c / n:.1f}" for k, c in top))
 
 
 if __name__ == "__main__":
