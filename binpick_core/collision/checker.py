@@ -129,6 +129,9 @@ class CollisionChecker:
         self._env_lo = np.array([boxes[o][0] for _, _, o in env]).reshape(-1, 3)
         self._env_hi = np.array([boxes[o][1] for _, _, o in env]).reshape(-1, 3)
 
+    def new_attempt(self) -> None:
+        """A planning attempt starts (what a checker remembers of states lasts one attempt)."""
+
     def in_collision(self, q) -> bool:
         """Exact (= pure mesh) answer: hulls first, meshes only when some hulls touch."""
         pin = self._pin
@@ -206,11 +209,10 @@ class CollisionChecker:
                 if exact:
                     pin.updateGeometryPlacements(self.model, self.data, self.cell.mesh_model, self.mesh_data)
                 placed = i
-            pin.computeDistance(self.cell.hull_model, self.hull_data, k)
-            d = self.hull_data.distanceResults[k].min_distance
+            # (the result coal returns: reading it back from distanceResults costs a Python proxy per call)
+            d = pin.computeDistance(self.cell.hull_model, self.hull_data, k).min_distance
             if exact and d < best:  # hull ≤ mesh: only pairs whose hull beats the best need the mesh
-                pin.computeDistance(self.cell.mesh_model, self.mesh_data, k)
-                d = self.mesh_data.distanceResults[k].min_distance
+                d = pin.computeDistance(self.cell.mesh_model, self.mesh_data, k).min_distance
             best = min(best, d)
         return float(best)
 
