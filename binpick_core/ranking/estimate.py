@@ -18,8 +18,8 @@
 
 The map's own verdict where the goal is free (``p_path``): the kernel-weighted success rate (successes over
 repetitions) of the test grasps around whose goal was free; a test grasp whose goal collided says nothing about a
-pose whose goal does not. With the goal check, a pose is called unreachable when it is below
-``RankSettings.path_threshold``.
+pose whose goal does not. With the goal check and ``RankSettings.verdict='kernel'``, a pose is called unreachable
+when it is below ``RankSettings.path_threshold`` (the default verdict is in joint space: verdict.py).
 
 Every estimate has an uncertainty: the weighted standard deviation of its repetitions' (moved) costs. A pose
 with no successful repetition around it gets the median cost of the map's reachable test grasps and their

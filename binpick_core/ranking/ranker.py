@@ -23,8 +23,10 @@ Goal check (``goal_check``, default ``auto``: on when the map carries its cell):
 checked as the planner would — every IK branch inside the joint limits, each collision-checked at the goal
 (:class:`GoalCheck`). A grasp whose pose has no collision-free branch is unreachable whatever its matched test
 grasp says (``goal`` = ``no_ik`` / ``goal_in_collision``). With the goal check, ``reachable`` is the goal
-check's verdict, and the map's where the goal is free: a free goal is unreachable when the free-goal test grasps
-around it mostly failed (``path_threshold``, estimate.py's ``p_path``). With ``estimate='nearest'`` a free goal
+check's verdict, and the map's where the goal is free (``verdict``): by default a free goal is unreachable when
+the labelled goal configurations nearest each of its free IK branches were mostly not reached (verdict.py,
+``path_threshold``); ``verdict='kernel'``: when the free-goal test grasps around the pose mostly failed
+(estimate.py's ``p_path``). With ``estimate='nearest'`` a free goal
 whose matched test grasp is unreachable (``map_reachable``) has no map cost and is ranked after those with one.
 
 The grasps themselves (the (d, v) convention, frame completion, quadrants, the bin transform, grasp files):
@@ -46,6 +48,7 @@ from .. import BinpickError
 from ..typed import Float, Int, fail, section
 from ..files import write_atomic
 from .goal_check import GOAL_OK, GOAL_UNCHECKED, GoalCheck  # noqa: F401  (GoalCheck: imported from here in docs)
+from .verdict import JointVerdict
 from .grasp_io import (_X_REF, QUADRANTS, Grasps, bin_transform, read_grasps,  # noqa: F401  (the last three:
                        transform_grasps)                                        # imported from here in docs)
 from ..reachability.map import ReachabilityMap, matrix_to_quat, quat_angle
@@ -97,9 +100,15 @@ class RankSettings:
     branch_radius: Positive = Field(1.0, description="a repetition's goal farther from every branch of the pose "
                                                      "is left out [rad]")
     path_threshold: Annotated[Float, Field(ge=0)] = Field(
-        0.5, description="with the goal check: a free goal is unreachable when the free-goal test grasps around "
-                         "it succeeded less often than this (estimate.py's p_path; 0: the goal check alone "
-                         "decides)")
+        0.5, description="with the goal check: a free goal is unreachable when less than this of the map's "
+                         "evidence around it was reached (verdict.py / estimate.py's p_path; 0: the goal check "
+                         "alone decides)")
+    verdict: Literal["joint", "kernel"] = Field(
+        "joint", description="the map's verdict on a free goal: joint (the labelled goal configurations nearest "
+                             "each free IK branch, binpick_core/ranking/verdict.py; needs the map's rep_goal, else "
+                             "kernel) or kernel (the free-goal test grasps around the pose, estimate.py)")
+    verdict_neighbours: Count = Field(5, description="the labelled goal configurations nearest a branch that "
+                                                     "vote on it (verdict=joint)")
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -239,8 +248,12 @@ class Ranker:
         elif goal_checker is None and (s.goal_check == "on" or "cell" in rmap.config):
             goal_checker = GoalCheck.for_map(rmap, s.checker)
         self.goal_check = goal_checker
+        self.verdict = None  # the map's verdict on free goals in joint space (verdict.py), else the kernel's
+        if goal_checker is not None and s.path_threshold > 0 and s.verdict == "joint" and JointVerdict.usable(rmap):
+            self.verdict = JointVerdict(rmap, goal_checker, s.verdict_neighbours, s.path_threshold)
+        self.kernel_verdict = goal_checker is not None and s.path_threshold > 0 and self.verdict is None
         self.estimator = None
-        if s.estimate != "nearest" or (goal_checker is not None and s.path_threshold > 0):
+        if s.estimate != "nearest" or self.kernel_verdict:
             from .estimate import CostEstimator
             h_pos = s.kernel_position or rmap.grid_spacing() or s.tolerance
             h_ang = s.kernel_angle or orientation_spacing(rmap) or math.pi / 6
@@ -261,8 +274,11 @@ class Ranker:
             beyond |= m.phi2 > s.angle_tolerance
         branches = bounds = None
         if self.goal_check is not None:  # (branch: the planner's first free goal is the branch its path ends in)
-            goal, W, _, first = self.goal_check.check(T, planner_order=s.estimate == "branch")
+            goal, W, all_bounds, first = self.goal_check.check(T, planner_order=s.estimate == "branch")
             reach = goal == GOAL_OK
+            if self.verdict is not None:  # the map's verdict where the goal is free; the path ends in that branch
+                to = self.verdict(W, all_bounds, first)
+                reach, first = reach & (to >= 0), np.where(to >= 0, to, first)
             branches, bounds = W[first[first >= 0]], np.r_[0, np.cumsum(first >= 0)]
         else:
             goal, reach = np.full(len(T), GOAL_UNCHECKED, object), map_reach
@@ -271,7 +287,7 @@ class Ranker:
             use = s.estimate == "branch"
             e = self.estimator(T[:, :3, 3], matrix_to_quat(T[:, :3, :3]), branches if use else None,
                                bounds if use else None)
-            if self.goal_check is not None and s.path_threshold > 0:  # the map's verdict where the goal is free
+            if self.kernel_verdict:  # the map's verdict where the goal is free, from the workspace neighbours
                 reach = reach & ~(e.p_path < s.path_threshold)
         if s.estimate == "nearest":  # the thesis: the matched test grasp's cost, none when it is unreachable
             path, sd, has = J - match_cost, np.full(len(T), np.nan), map_reach
