@@ -13,7 +13,8 @@ can miss a path that exists). The plans are cached next to the output (``--fresh
 
 Reachability: ``map-only`` (the matched test grasp's reachability, :class:`Ranker` with ``goal_check='off'``),
 ``goal check only`` (the pose's own IK branches collision-checked) and ``map + goal check`` (the default Ranker:
-a free goal is unreachable where the free-goal test grasps around it mostly failed, ``RankSettings.path_threshold``):
+a free goal is unreachable where the map's labelled goal configurations nearest its free branches were mostly not
+reached, ``RankSettings.verdict``; also with ``verdict='kernel'``, the free-goal test grasps around the pose):
 accuracy, precision, recall, the confusion matrix, overall and by the distance φ1 to the matched test grasp,
 accuracies with 95% Wilson intervals, and the gain of map + goal check over the goal check alone with a 95%
 paired bootstrap interval over poses; the ceiling of any verdict is the second plan's outcome as the verdict on
@@ -188,7 +189,9 @@ def run(args) -> dict:
            "goal_check_ms_per_pose": 1e3 * t_goal / len(T),
            "truth": {"plans": args.truth_plans, "reachable": int(truth.sum()), "rescued": rescued}}
     phi1 = s_map.phi1
-    preds = {"map_only": s_map.reachable, "goal_only": s_goal.goal == "ok", "map_goal": s_goal.reachable}
+    s_kernel = Ranker(rmap, goal_checker=with_goal.goal_check, verdict="kernel").score_poses(T)
+    preds = {"map_only": s_map.reachable, "goal_only": s_goal.goal == "ok", "map_goal": s_goal.reachable,
+             "map_goal_kernel": s_kernel.reachable}
     for name, pred in preds.items():
         res[name] = {"all": binary_metrics(pred, truth)}
         m = res[name]["all"]
@@ -239,7 +242,8 @@ def table(res: dict) -> str:
              f"  truth: reachable = any of {t['plans']} independent plan(s) succeeded: {t['reachable']} poses"
              + (f" ({t['rescued']} of them failed the first plan)" if t["plans"] > 1 else ""),
              f"  {'':<36}{'accuracy':>9}{'precision':>10}{'recall':>8}{'TP':>6}{'FP':>6}{'FN':>6}{'TN':>6}"]
-    for name, lab in (("map_only", "map only"), ("goal_only", "goal check only"), ("map_goal", "map + goal check")):
+    for name, lab in (("map_only", "map only"), ("goal_only", "goal check only"), ("map_goal", "map + goal check"),
+                      ("map_goal_kernel", "map + goal check, kernel verdict")):
         for part, m in res[name].items():
             lines.append(f"  {lab + ('' if part == 'all' else ', ' + part):<36}{m['accuracy']:>9.3f}"
                          f"{m['precision']:>10.3f}{m['recall']:>8.3f}{m['tp']:>6}{m['fp']:>6}{m['fn']:>6}{m['tn']:>6}"
@@ -247,7 +251,7 @@ def table(res: dict) -> str:
     lines.append(f"  map-only false positives by planned outcome: {res['map_only_false_positive_outcomes']}")
     lines.append(f"  goal check: {res['goal_check_ms_per_pose']:.3f} ms a pose (scoring with it, incl. the match)")
     iv = lambda x, ci, f="{:.3f}": f"{f.format(x)} [{f.format(ci[0])}, {f.format(ci[1])}]"  # noqa: E731
-    for name in ("map_only", "goal_only", "map_goal"):
+    for name in ("map_only", "goal_only", "map_goal", "map_goal_kernel"):
         m = res[name]["all"]
         lines.append(f"  accuracy {name}: {iv(m['accuracy'], m['accuracy_ci95'])} (95% Wilson)")
     g, c, f = res["gain_over_goal_check"], res["ceiling_retest_reachability"], res["free_goal"]

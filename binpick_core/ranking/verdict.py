@@ -62,19 +62,21 @@ class JointVerdict:
     def __call__(self, branches, bounds, first) -> np.ndarray:
         """Per pose, the index in ``branches`` of the first collision-free branch the map calls reachable (−1:
         none), from :meth:`GoalCheck.check`'s (branches, bounds, goal): the branches before ``first`` collide;
-        one after it is collision-checked only where the branches before it are not called reachable."""
+        one after it is collision-checked only where the free ones before it are called unreachable."""
         first = np.asarray(first, np.int64)
         out = np.full(len(first), -1, np.int64)
         ok = np.flatnonzero(first >= 0)
         if not len(ok):
             return out
-        lo, n = first[ok], np.asarray(bounds)[ok + 1] - first[ok]  # every branch from the first free one on
-        start = np.r_[0, np.cumsum(n)[:-1]]
-        good = self.reached_fraction(branches[np.repeat(lo - start, n) + np.arange(n.sum())]) >= self.threshold
-        out[ok[good[start]]] = lo[good[start]]
-        for j in np.flatnonzero(~good[start]):  # the first free branch is called unreachable: look further
-            for k in np.flatnonzero(good[start[j]:start[j] + n[j]]):
+        good = self.reached_fraction(branches[first[ok]]) >= self.threshold  # the first free branch
+        out[ok[good]] = first[ok[good]]
+        bad = ok[~good]  # the first free branch is called unreachable: the branches after it, one query
+        lo, n = first[bad] + 1, np.asarray(bounds)[bad + 1] - first[bad] - 1
+        start = np.r_[0, np.cumsum(n)[:-1]].astype(np.int64)
+        later = self.reached_fraction(branches[np.repeat(lo - start, n) + np.arange(n.sum())]) >= self.threshold
+        for j in range(len(bad)):
+            for k in np.flatnonzero(later[start[j]:start[j] + n[j]]):  # (in order: the first free one)
                 if not self.in_collision(branches[lo[j] + k]):
-                    out[ok[j]] = lo[j] + k
+                    out[bad[j]] = lo[j] + k
                     break
         return out
