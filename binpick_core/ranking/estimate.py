@@ -91,9 +91,10 @@ class CostEstimator:
                 self.slope, self.intercept = (float(c) for c in np.polyfit(lg, self.sample_cost, 1))
                 self.fit_sd = float(np.std(self.sample_cost - self.intercept - self.slope * lg))
 
-    def __call__(self, positions, quats, branches=None, bounds=None) -> Estimate:
+    def __call__(self, positions, quats, branches=None, bounds=None, with_p_path: bool = True) -> Estimate:
         """Estimates at poses (positions (n, 3), unit quaternions (n, 4)); ``branches``/``bounds`` as
-        :meth:`GoalCheck.check` returns them (None: the kernel estimate)."""
+        :meth:`GoalCheck.check` returns them (None: the kernel estimate); ``with_p_path`` False: ``p_path`` is
+        left NaN (the default verdict does not read it)."""
         rmap = self.map
         p, q = np.asarray(positions, float).reshape(-1, 3), np.asarray(quats, float).reshape(-1, 4)
         n = len(p)
@@ -103,14 +104,16 @@ class CostEstimator:
         rows = rmap.point_rows[pts.reshape(n, k)].reshape(n, -1)  # (n, k·m), −1 padding
         r0 = np.maximum(rows, 0)
         d1 = np.repeat(dist.reshape(n, k) ** 2, m, axis=1)  # a test grasp's φ1² is its point's
-        dot = np.abs(np.einsum("nd,nrd->nr", q, rmap.quat[r0]))
+        dot = np.abs((rmap.quat[r0] @ q[:, :, None])[..., 0])
         d2 = 2.0 * np.arccos(np.minimum(dot, 1.0))  # the rotation angle (to ~1e-8 rad: enough for a weight)
         lw = -0.5 * (d1 / self.h_pos ** 2 + (d2 / self.h_ang) ** 2)
         # the path's odds where the goal is free: over the test grasps whose goal was free, their success rate
-        free = (rows >= 0) & self.goal_free[r0]
-        wf = np.where(free, np.exp(lw - lw.max(1, keepdims=True)), 0.0)
-        with np.errstate(invalid="ignore"):
-            p_path = (wf * self.success_rate[r0]).sum(1) / wf.sum(1)
+        p_path = np.full(n, np.nan)
+        if with_p_path:
+            free = (rows >= 0) & self.goal_free[r0]
+            wf = np.where(free, np.exp(lw - lw.max(1, keepdims=True)), 0.0)
+            with np.errstate(invalid="ignore"):
+                p_path = (wf * self.success_rate[r0]).sum(1) / wf.sum(1)
         lw = np.where((rows >= 0) & (self.row_samples[r0, 0] >= 0), lw, -np.inf)  # those with a success
         reps = self.row_samples.shape[1]
         top = min(-(-self.samples // reps), lw.shape[1])  # the heaviest test grasps, then their repetitions

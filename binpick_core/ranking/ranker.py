@@ -286,7 +286,7 @@ class Ranker:
         if self.estimator is not None:
             use = s.estimate == "branch"
             e = self.estimator(T[:, :3, 3], matrix_to_quat(T[:, :3, :3]), branches if use else None,
-                               bounds if use else None)
+                               bounds if use else None, with_p_path=self.kernel_verdict)
             if self.kernel_verdict:  # the map's verdict where the goal is free, from the workspace neighbours
                 reach = reach & ~(e.p_path < s.path_threshold)
         if s.estimate == "nearest":  # the thesis: the matched test grasp's cost, none when it is unreachable
