@@ -5,11 +5,12 @@
 The map is a real sweep's (its cell, its repetitions' goals: the ``branch`` estimate needs them; ``python -m
 sweep`` makes the default one); the grasps are the synthetic detector's 4 × 100 for scene ``--seed``, with the
 camera at the map's scan configuration. Steady state: median wall and CPU of ``Ranker(map, estimate=e).rank`` for
-the goal check alone with the thesis's estimate (the ranking before issue 26), and ``nearest`` (the thesis's
-estimate with the map's verdict on free goals), ``kernel`` and ``branch``, all with the same goal check (the exact
-filter), interleaved in one loop so every variant sees the same load (target ≤ 20 ms CPU; PASS/MISS; on a loaded
-machine CPU times inflate too: the ratio to *before* is the measure). Building each estimator is timed
-once. The orders must keep the goal check's verdicts (exit code 1 otherwise).
+the goal check alone with the thesis's estimate (the ranking before issue 26), ``branch`` with the workspace
+kernel's verdict on free goals (the default of ``faba716``), and ``nearest`` (the thesis's estimate with the map's
+verdict on free goals, in joint space), ``kernel`` and ``branch`` (today's default), all with the same goal check
+(the exact filter), interleaved in one loop so every variant sees the same load (target ≤ 20 ms CPU; PASS/MISS;
+on a loaded machine CPU times inflate too: the ratio to *before* is the measure). Building each ranker (its
+estimator and verdict) is timed once. The estimates must agree on the verdicts (exit code 1 otherwise).
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ def main(argv=None) -> int:
     g = detect(make_scene(a.seed, bin_spec=rmap.bin_spec()), camera=camera_position(gc.cell))
     build, rankers = {}, {}
     variants = {"goal check alone (before)": {"estimate": "nearest", "path_threshold": 0.0},
+                "branch, kernel verdict": {"estimate": "branch", "verdict": "kernel"},
                 **{e: {"estimate": e} for e in ESTIMATES}}
     for e, kw in variants.items():
         c0 = time.process_time()
@@ -62,7 +64,7 @@ def main(argv=None) -> int:
     med = {k: (1e3 * float(np.median(w)), 1e3 * float(np.median(c))) for k, (w, c) in times.items()}
     out = {e: rankers[e].rank(g) for e in variants}
     verdicts = {e: out[e].scores.reachable[np.argsort(out[e].order)] for e in variants}
-    same = all(np.array_equal(verdicts["nearest"], v) for v in verdicts.values())
+    same = all(np.array_equal(verdicts["nearest"], verdicts[e]) for e in ESTIMATES)
     nocost = {e: int((out[e].scores.reachable & ~np.isfinite(out[e].scores.cost)).sum()) for e in variants}
     base = med["goal check alone (before)"][1]
     print(f"bench_estimate: {len(g)} grasps vs {a.map} ({len(rmap)} test grasps), goal check (filtered) on its "
@@ -73,8 +75,10 @@ def main(argv=None) -> int:
         w, c = med[e]
         print(f"  {e:<28}{w:14.2f}{c:9.2f}{c / base:9.2f}   {build[e]:12.1f}   {nocost[e]:>4}   "
               f"{'PASS' if c <= TARGET_MS else 'MISS'} (target ≤ {TARGET_MS:g} ms CPU)")
-    print(f"  goal verdicts {'identical' if same else 'DIFFER'} across the estimates; "
-          f"{int(verdicts['nearest'].sum())} of {len(g)} reachable")
+    print(f"  verdicts {'identical' if same else 'DIFFER'} across the estimates; "
+          f"{int(verdicts['nearest'].sum())} of {len(g)} reachable ({int(verdicts['branch, kernel verdict'].sum())} "
+          f"with the kernel verdict, {int(verdicts['goal check alone (before)'].sum())} by the goal check alone); "
+          f"{1e3 * med['branch'][1] / len(g):.1f} µs a grasp (CPU, branch)")
     return 0 if same else 1
 
 
