@@ -76,7 +76,9 @@ def rank_agreement(pred, truth, n_boot: int = 1000, seed: int = 0) -> dict:
     for name, f in (("spearman", rho), ("concordance", concordance)):
         b = np.array([f(i) for i in boot])
         out[name] = f(np.arange(n))
-        out[f"{name}_ci95"] = [float(np.nanpercentile(b, 2.5)), float(np.nanpercentile(b, 97.5))]
+        b = b[np.isfinite(b)]  # resamples without a defined value (all one truth) carry no interval
+        out[f"{name}_ci95"] = ([float(np.percentile(b, 2.5)), float(np.percentile(b, 97.5))] if len(b)
+                               else [float("nan")] * 2)
     return out
 
 
