@@ -6,11 +6,12 @@ The map is a real sweep's (its cell, its repetitions' goals: the ``branch`` esti
 sweep`` makes the default one); the grasps are the synthetic detector's 4 × 100 for scene ``--seed``, with the
 camera at the map's scan configuration. Steady state: median wall and CPU of ``Ranker(map, estimate=e).rank`` for
 the goal check alone with the thesis's estimate (the ranking before issue 26), ``branch`` with the workspace
-kernel's verdict on free goals (the default of ``faba716``), and ``nearest`` (the thesis's estimate with the map's
+kernel's verdict on free goals (the default of ``faba716``), then ``nearest`` (the thesis's estimate with the map's
 verdict on free goals, in joint space), ``kernel`` and ``branch`` (today's default), all with the same goal check
-(the exact filter), interleaved in one loop so every variant sees the same load (target ≤ 20 ms CPU; PASS/MISS;
-on a loaded machine CPU times inflate too: the ratio to *before* is the measure). Building each ranker (its
-estimator and verdict) is timed once. The estimates must agree on the verdicts (exit code 1 otherwise).
+(the exact filter, the analytic IK pose by pose), interleaved in one loop so every variant sees the same load
+(target ≤ 20 ms CPU; PASS/MISS; on a loaded machine CPU times inflate too: the ratio to *before* is the measure).
+Building each ranker (its estimator and verdict) is timed once. The estimates must agree on the verdicts (exit
+code 1 otherwise).
 """
 
 from __future__ import annotations
@@ -45,12 +46,13 @@ def main(argv=None) -> int:
     gc = GoalCheck.for_map(rmap, "filtered")
     g = detect(make_scene(a.seed, bin_spec=rmap.bin_spec()), camera=camera_position(gc.cell))
     build, rankers = {}, {}
-    variants = {"goal check alone (before)": {"estimate": "nearest", "path_threshold": 0.0},
-                "branch, kernel verdict": {"estimate": "branch", "verdict": "kernel"},
-                **{e: {"estimate": e} for e in ESTIMATES}}
-    for e, kw in variants.items():
+    before, old_default = {"estimate": "nearest", "path_threshold": 0.0}, {"estimate": "branch", "verdict": "kernel"}
+    variants = {"goal check alone (before)": (before, gc),
+                "branch, kernel verdict": (old_default, gc),
+                **{e: ({"estimate": e}, gc) for e in ESTIMATES}}
+    for e, (kw, checker) in variants.items():
         c0 = time.process_time()
-        rankers[e] = Ranker(rmap, goal_checker=gc, **kw)
+        rankers[e] = Ranker(rmap, goal_checker=checker, **kw)
         build[e] = 1e3 * (time.process_time() - c0)
     runs = {e: rankers[e].rank for e in variants}
     times = {k: ([], []) for k in runs}

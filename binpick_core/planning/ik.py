@@ -100,6 +100,16 @@ class IKSolver:
                 return mod, np.linalg.inv(A)
         return None
 
+    def analytic_all(self, T_tcp) -> tuple[np.ndarray, np.ndarray]:
+        """Every analytic solution of each of the TCP poses T_tcp (n, 4, 4), unwrapped, as the module gives them:
+        (solutions (m, 6), owner (m,)), pose ``owner[r]``'s in the module's order (pose by pose: the module has
+        no batch call)."""
+        mod, A_inv = self.ur_model
+        tips = A_inv @ np.asarray(T_tcp, float).reshape(-1, 4, 4) @ self._tcp_inv.homogeneous
+        sols = [mod.inverse_kinematics(np.ascontiguousarray(t)) for t in tips]
+        return (np.array([q for s in sols for q in s], float).reshape(-1, 6),
+                np.repeat(np.arange(len(tips)), [len(s) for s in sols]).astype(np.int64))
+
     # -- solving ------------------------------------------------------------------------------------------
     def solve(self, T_tcp, ref=None, check_collision: bool = True) -> IKResult:
         T_tcp = np.asarray(T_tcp, dtype=float)

@@ -71,10 +71,12 @@ class CostEstimator:
         row, self.sample_cost = row[order], J[order]
         if goal is not None:
             self.sample_goal = goal[order]
+            self.sample_goal_sq = (self.sample_goal * self.sample_goal).sum(1)  # once per map, not per query
         counts = np.bincount(row, minlength=len(rmap))
         self.row_samples = np.full((len(rmap), max(1, counts.max(initial=0))), -1, np.int64)  # samples of each row
         first = np.r_[0, np.cumsum(counts)[:-1]]
         self.row_samples[row, np.arange(len(row)) - first[row]] = np.arange(len(row))
+        self.row_success = self.row_samples[:, 0] >= 0  # a row with a successful repetition
         cols_ = rmap.columns
         self.success_rate = (np.asarray(cols_["success_count"], float) / np.asarray(cols_["repetitions"], float)
                              if "success_count" in cols_ and "repetitions" in cols_ else rmap.reachable.astype(float))
@@ -114,7 +116,7 @@ class CostEstimator:
             wf = np.where(free, np.exp(lw - lw.max(1, keepdims=True)), 0.0)
             with np.errstate(invalid="ignore"):
                 p_path = (wf * self.success_rate[r0]).sum(1) / wf.sum(1)
-        lw = np.where((rows >= 0) & (self.row_samples[r0, 0] >= 0), lw, -np.inf)  # those with a success
+        lw = np.where((rows >= 0) & self.row_success[r0], lw, -np.inf)  # those with a success
         reps = self.row_samples.shape[1]
         top = min(-(-self.samples // reps), lw.shape[1])  # the heaviest test grasps, then their repetitions
         pick = np.argpartition(-lw, top - 1, axis=1)[:, :top]
@@ -151,7 +153,7 @@ class CostEstimator:
         has, logd = ~np.isnan(W[..., 0]), None
         W0 = np.where(has[..., None], W, 0.0)
         G = self.sample_goal[s0]  # (n, S, nq)
-        d2 = (G * G).sum(2)[..., None] + (W0 * W0).sum(2)[:, None, :] - 2.0 * np.einsum("nsd,nbd->nsb", G, W0)
+        d2 = self.sample_goal_sq[s0][..., None] + (W0 * W0).sum(2)[:, None, :] - 2.0 * np.einsum("nsd,nbd->nsb", G, W0)
         d2 = np.where(has[:, None, :], d2, np.inf)  # (n, S, B) squared distances
         b = d2.argmin(2)
         valid = valid & (np.take_along_axis(d2, b[..., None], 2)[..., 0] <= self.branch_radius ** 2)

@@ -84,16 +84,8 @@ class GoalCheck:
             W = np.concatenate(per) if per else np.zeros((0, cell.nq))
             bounds = np.r_[0, np.cumsum([len(b) for b in per])].astype(np.int64)
         else:
-            # analytic IK pose by pose (the solver has no batch call), then the planner's wrapping in one batch
-            mod, A_inv = ik.ur_model
-            tips = A_inv @ T @ ik._tcp_inv.homogeneous
-            sols, owner = [], []
-            for i, t in enumerate(tips):
-                s = mod.inverse_kinematics(t)
-                sols += s
-                owner += [i] * len(s)
-            owner = np.asarray(owner, np.int64)
-            W, ok = wrap_into_limits(np.array(sols).reshape(-1, cell.nq), cell.lower, cell.upper, self._ref)
+            sols, owner = ik.analytic_all(T)  # the analytic IK, then the planner's wrapping in one batch
+            W, ok = wrap_into_limits(sols, cell.lower, cell.upper, self._ref)
             pose = owner[ok]  # (rows with a NaN fail the limit test: IKSolver leaves them out)
             by = (np.argsort(pose, kind="stable") if planner_order  # per pose: the solver's order, as IKSolver
                   else np.lexsort((np.linalg.norm(W - self._ref, axis=1), pose)))  # per pose, nearest the scan first
@@ -109,29 +101,43 @@ class GoalCheck:
         """(verdict, index of the first free branch or −1)."""
         if not len(branches):
             return "no_ik", -1
-        ck = self.checker
-        if not ck.in_collision(branches[0]):
+        collides, everywhere = self._first_branch(branches[0], len(branches) > 1)
+        if not collides:
             return GOAL_OK, 0
-        if len(branches) > 1 and self._tool_hits_scene(branches[0]):
+        if everywhere:
             return "goal_in_collision", -1  # the same in every branch
         for k in range(1, len(branches)):  # (stops at the first free one)
-            if not ck.in_collision(branches[k]):
+            if not self.checker.in_collision(branches[k]):
                 return GOAL_OK, k
         return "goal_in_collision", -1
 
-    def _tool_hits_scene(self, q) -> bool:
-        """Whether a tool–environment pair collides at q, exactly: coal (hulls, then meshes where they touch)
-        on those pairs, as the checkers' own pair tests."""
+    def _first_branch(self, q, more: bool) -> tuple[bool, bool]:
+        """(whether q collides, whether a tool–environment pair does: then so does every branch; asked only where
+        ``more`` branches follow), exactly: coal (hulls, then meshes where they touch) on the pairs, as the
+        checkers' own pair tests. With the filter, coal tests the tool–environment pairs its proofs could not
+        clear (FilteredChecker.flag) first, so a hit there answers both (on 400 detector grasps the planner's
+        first branch collides at 89 poses, at 60 of them by the tool)."""
         ck, pin, cell = self.checker, self._pin, self.cell
-        pairs = self._tool_pairs
-        if hasattr(ck, "flag"):  # the filter: only the pairs its proofs cannot clear (FilteredChecker.flag)
-            nf, _ = ck.flag(q)
-            pairs = [k for k in ck._flagged[:nf].tolist() if self._tool_env[k]]
-        if not pairs:
-            return False
+        if not hasattr(ck, "flag"):
+            if not ck.in_collision(q):
+                return False, False
+            pin.updateGeometryPlacements(ck.model, ck.data, cell.hull_model, ck.hull_data, q)
+            pin.updateGeometryPlacements(ck.model, ck.data, cell.mesh_model, ck.mesh_data)
+            return True, more and self._hit(self._tool_pairs)
+        nf, _ = ck.flag(q)  # (certificate cells it met unproven stay so: a proof only speeds up later states)
+        if not nf:
+            return False, False
+        flagged = ck._flagged[:nf].tolist()
+        tool, rest = [k for k in flagged if self._tool_env[k]], [k for k in flagged if not self._tool_env[k]]
         pin.updateGeometryPlacements(ck.model, ck.data, cell.hull_model, ck.hull_data, q)
-        hulls_touch = [k for k in pairs if pin.computeCollision(cell.hull_model, ck.hull_data, k)]
-        if not hulls_touch:
-            return False
         pin.updateGeometryPlacements(ck.model, ck.data, cell.mesh_model, ck.mesh_data)
-        return any(pin.computeCollision(cell.mesh_model, ck.mesh_data, k) for k in hulls_touch)
+        if self._hit(tool):
+            return True, True
+        return self._hit(rest), False
+
+    def _hit(self, pairs) -> bool:
+        """Whether one of the pairs collides (hulls, then meshes where they touch), the checker's hulls and
+        meshes placed at the state."""
+        ck, pin, cell = self.checker, self._pin, self.cell
+        return any(pin.computeCollision(cell.hull_model, ck.hull_data, k)
+                   and pin.computeCollision(cell.mesh_model, ck.mesh_data, k) for k in pairs)

@@ -115,3 +115,41 @@ def test_planner_order_finds_the_planners_first_goal_state(cell):
             assert np.allclose(W[goal[i]], valid[0], atol=1e-9)
             first_differs += not np.allclose(valid[0], gc.check(t[None])[1][gc.check(t[None])[3][0]], atol=1e-9)
     assert first_differs > 0  # the planner's order is not the nearest-first order the verdict uses
+
+
+def test_goal_check_equals_python_fcl_on_every_branch_of_random_poses(cell):
+    """The ranking's goal check (compiled IK batch, exact filter, tool shortcut) against an independent one:
+    ur-analytic-ik pose by pose, the planner's wrapping into the limits in the planner's order, and python-fcl
+    (not coal) on every robot pair of every branch. Poses: the TCP poses of 150 random configurations and 250 in
+    and around the bin. The verdicts, the branches and the first collision-free branch are the same."""
+    import fcl
+    import pinocchio as pin
+    from test_collision import _exact, _fcl_geometry, _fcl_pair_hits
+    from binpick_core.planning.ik import wrap_into_limits
+    objs = [fcl.CollisionObject(_fcl_geometry(go.geometry), fcl.Transform()) for go in cell.mesh_model.geometryObjects]
+    data, gd = cell.model.createData(), _exact(pin.GeometryData(cell.mesh_model))
+    pairs = [(p.first, p.second) for p in cell.mesh_model.collisionPairs]
+    rng = np.random.default_rng(26)
+    T = [cell.tcp_pose(q) for q in rng.uniform(cell.lower, cell.upper, (150, cell.nq))]
+    b = cell.spec.bin
+    local = np.column_stack([rng.uniform(-b.inner[0] / 2 - 0.05, b.inner[0] / 2 + 0.05, 250),
+                             rng.uniform(-b.inner[1] / 2 - 0.05, b.inner[1] / 2 + 0.05, 250), rng.uniform(0, 0.2, 250)])
+    T += [pose(p, rot_z(s) @ rot_x(a) @ DOWN) for p, s, a in zip(local @ b.pose[:3, :3].T + b.pose[:3, 3],
+                                                                    rng.uniform(-np.pi, np.pi, 250),
+                                                                    rng.uniform(-1.0, 1.0, 250))]
+    T = np.array(T)
+    gc = GoalCheck(cell)
+    verdicts, W, bounds, goal = gc.check(T, planner_order=True)
+    mod, A_inv = gc.ik.ur_model
+    tcp_inv = np.linalg.inv(cell.tcp.homogeneous)
+    seen = set()
+    for i, t in enumerate(T):
+        raw = np.array(mod.inverse_kinematics(np.ascontiguousarray(A_inv @ t @ tcp_inv))).reshape(-1, 6)
+        branches = wrap_into_limits(raw, cell.lower, cell.upper, cell.scan())[0] if len(raw) else raw
+        assert np.array_equal(W[bounds[i]:bounds[i + 1]], branches)
+        free = [k for k, q in enumerate(branches) if not _fcl_pair_hits(cell, objs, q, data, gd, pairs).any()]
+        expect = "no_ik" if not len(branches) else ("ok" if free else "goal_in_collision")
+        assert verdicts[i] == expect, (i, verdicts[i], expect)
+        assert goal[i] == (bounds[i] + free[0] if free else -1)
+        seen.add((expect, bool(free) and free[0] > 0))
+    assert {("no_ik", False), ("goal_in_collision", False), ("ok", False), ("ok", True)} <= seen, seen
