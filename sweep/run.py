@@ -115,12 +115,11 @@ def execute(spec: SweepSpec, todo, progress: bool = True, on_chunk=None, storage
                         raise BinpickError(f"cannot write {storage.label('run.json')} ({_first_line(e)}); "
                                            f"{_kept(storage, reused + len(done))}") from None
     finally:
+        # Interrupted or failed: the pending tasks are left to Ray's shutdown (a local Ray's processes end with
+        # it, a cluster ends the tasks of a driver that left). ray.cancel races with a reply in flight and aborts
+        # the driver (Ray's "Tried to complete task that was not pending", once in CI; ray-project/ray#54798).
+        # Only the driver writes shards, so none is half-written; written ones stay valid for a rerun.
         bar.close()
-        for ref in pending:  # interrupted or failed: cancel the rest; written shards stay valid for a rerun
-            try:
-                ray.cancel(ref, force=True)
-            except Exception:
-                pass
     return done
 
 
